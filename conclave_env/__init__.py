@@ -1,0 +1,46 @@
+"""conclave-env: a PettingZoo/Gymnasium adversarial environment for secure cooperative perception.
+
+    import conclave_env
+    env = conclave_env.parallel_env(defense="none", scene="bank")
+    observations, infos = env.reset(seed=0)
+"""
+
+from __future__ import annotations
+
+import gymnasium
+
+from conclave_env.config import ScenarioConfig
+from conclave_env.env.aec import make_aec
+from conclave_env.env.parallel import ConclaveParallelEnv
+from conclave_env.errors import ActionError, ConclaveError, ConfigError, SceneError
+from conclave_env.report import SensingReport, TrackSet
+
+__version__ = "0.1.0"
+
+
+def parallel_env(**kwargs) -> ConclaveParallelEnv:
+    """The PettingZoo ParallelEnv (see ConclaveParallelEnv for the arguments)."""
+    return ConclaveParallelEnv(**kwargs)
+
+
+def env(**kwargs):
+    """The PettingZoo AEC environment."""
+    return make_aec(**kwargs)
+
+
+def register_envs() -> None:
+    """Register the Gymnasium ids (idempotent; runs on import, so subprocess workers have them)."""
+    if "Attacker-v0" not in gymnasium.registry:
+        gymnasium.register(
+            id="Attacker-v0",
+            entry_point="conclave_env.env.attacker:AttackerEnv",
+            disable_env_checker=False,
+        )
+
+
+register_envs()
+
+__all__ = [
+    "ActionError", "ConclaveError", "ConclaveParallelEnv", "ConfigError", "SceneError",
+    "ScenarioConfig", "SensingReport", "TrackSet", "env", "parallel_env", "register_envs",
+]  # fmt: skip

@@ -1,0 +1,1 @@
+"""The PettingZoo game (parallel and AEC) and the single-agent Gymnasium view."""

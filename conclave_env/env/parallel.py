@@ -1,0 +1,272 @@
+"""The PettingZoo game: one step is one consensus round of CONClave's pipeline."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from conclave_env.config import ScenarioConfig
+from conclave_env.defense import Defense, RoundInput, Verdict, make_defense
+from conclave_env.env.actions import ACTION_SIZE, apply_action, validate_action
+from conclave_env.env.observation import build_observations, observation_space
+from conclave_env.env.outcome import PictureError, attacker_reward, picture_error
+from conclave_env.errors import ConfigError
+from conclave_env.report import SensingReport
+from conclave_env.scene.bank import BankScene, BankSpec, SceneBank
+from conclave_env.scene.highway import INTERSECTION_CENTER, INTERSECTION_RADIUS, LiveScene
+from conclave_env.scene.truth import TruthWindow
+from conclave_env.sensing.pipeline import RoundSensing, SensingPipeline
+from conclave_env.stages import Fault, ReportContext, Stage
+
+LIVE_SEED_SPACE = 2**31 - 1
+
+
+class ConclaveParallelEnv(ParallelEnv):
+    """CAVs and CISs sense highway-env traffic, report, and face the configured defense.
+
+    Arguments: ``defense`` ("none", "conclave", "trupercept" or a Defense), ``faults`` (faults
+    from ``attacks.make``), ``scene`` ("bank" or "live"), ``max_rounds``, ``render_mode``
+    (None or "rgb_array"), ``bank`` (a bank folder; default: the cached default bank), and any
+    ScenarioConfig field as a keyword (``preset="paper"`` for the paper's constants).
+    """
+
+    metadata = {
+        "name": "conclave_v0",
+        "render_modes": ["rgb_array"],
+        "is_parallelizable": True,
+        "render_fps": 1,
+    }
+
+    def __init__(
+        self,
+        defense: str | Defense = "none",
+        faults: list[Fault] | tuple[Fault, ...] = (),
+        scene: str = "bank",
+        max_rounds: int = 600,
+        render_mode: str | None = None,
+        bank: str | Path | SceneBank | None = None,
+        **config,
+    ) -> None:
+        self.config = ScenarioConfig.create(**config)
+        if scene not in ("bank", "live"):
+            raise ConfigError("scene", f"must be 'bank' or 'live', got {scene!r}")
+        if not isinstance(max_rounds, int) or isinstance(max_rounds, bool) or max_rounds < 1:
+            raise ConfigError("max_rounds", f"must be a positive integer, got {max_rounds!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError("render_mode", f"must be None or 'rgb_array', got {render_mode!r}")
+        self.defense = make_defense(defense)
+        self.possible_agents = list(self.config.agent_names)
+        self.faults = tuple(self._check_faults(faults))
+        self.scene_kind = scene
+        self.max_rounds = max_rounds
+        self.render_mode = render_mode
+        self.bank_spec = BankSpec(
+            n_cavs=self.config.n_cavs,
+            frame_hz=self.config.frame_hz,
+            max_vehicles=self.config.max_vehicles,
+        )
+        self._bank_arg = bank
+        self._scene: LiveScene | BankScene | None = None
+        self._renderer = None
+        self.agents: list[str] = []
+        self._last: RoundSensing | None = None
+        self._last_verdict: Verdict | None = None
+        self._last_error: PictureError | None = None
+        self._sent: dict[str, SensingReport] = {}
+        episode_s = max_rounds * self.config.round_s
+        if scene == "bank":
+            spec = self._bank().spec
+            if episode_s > spec.duration_s - 1:
+                raise ConfigError(
+                    "max_rounds",
+                    f"{max_rounds} rounds need {episode_s:g} s but the bank holds {spec.duration_s:g} s",
+                )
+
+    # ------------------------------------------------------------------ spaces
+    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space object per agent, as PettingZoo asks
+    def observation_space(self, agent: str) -> spaces.Box:
+        return observation_space(len(self.possible_agents), self.config.observed_tracks)
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
+
+    # ------------------------------------------------------------------ setup
+    def _check_faults(self, faults) -> list[Fault]:
+        out = []
+        for i, fault in enumerate(faults):
+            if not isinstance(fault, Fault):
+                raise ConfigError(f"faults[{i}]", f"not a Fault (use attacks.make), got {fault!r}")
+            unknown = [t for t in fault.target if t not in self.possible_agents]
+            if unknown:
+                raise ConfigError(f"faults[{i}].target", f"unknown participants {unknown}")
+            out.append(fault)
+        return out
+
+    def _bank(self) -> SceneBank:
+        if isinstance(self._bank_arg, SceneBank):
+            return self._bank_arg
+        if self._bank_arg is not None:
+            self._bank_arg = SceneBank(Path(self._bank_arg))
+            return self._bank_arg
+        self._bank_arg = SceneBank.default(self.bank_spec)
+        return self._bank_arg
+
+    def _make_scene(self):
+        if self.scene_kind == "live":
+            return LiveScene(self.config.n_cavs, self.config.frame_hz, self.config.max_vehicles)
+        bank = self._bank()
+        spec = bank.spec
+        if (spec.n_cavs, spec.frame_hz) != (self.config.n_cavs, self.config.frame_hz):
+            raise ConfigError("bank", "the bank was recorded for another n_cavs or frame_hz")
+        return BankScene(bank)
+
+    # ------------------------------------------------------------------ PettingZoo API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options={"scene_index": k}`` picks the scene (bank = live)."""
+        options = options or {}
+        unknown = set(options) - {"scene_index"}
+        if unknown:
+            raise ConfigError("options", f"unknown reset options {sorted(unknown)}")
+        self.np_random = np.random.default_rng(seed)
+        if self._scene is None:
+            self._scene = self._make_scene()
+        if "scene_index" in options:
+            index = int(options["scene_index"])
+        elif self.scene_kind == "bank":
+            index = int(self.np_random.integers(self._scene.bank.spec.scenes))
+        else:
+            index = int(self.np_random.integers(LIVE_SEED_SPACE))
+        if self.scene_kind == "live":
+            self._scene.reset(self.bank_spec.scene_seed(index))
+        else:
+            self._scene.reset(index)
+        self.scene_index = index
+        self.round = 0
+        self.agents = list(self.possible_agents)
+        self.defense.reset(self.config.participants(), self.np_random.spawn(1)[0])
+        self._sensing = SensingPipeline(self.config)
+        self._last_verdict = None
+        self._last_error = None
+        self._sent = {}
+        self._last = self._sense_round()
+        self._sent = dict(self._last.reports)
+        obs = build_observations(
+            self.config.agent_names, self._sent, None, 0.0, self.config.observed_tracks
+        )
+        infos = {a: self._info(a) for a in self.agents}
+        return obs, infos
+
+    def _sense_round(self) -> RoundSensing:
+        table = self._scene.advance(self.config.frames_per_round)
+        window = TruthWindow.from_table(table)
+        return self._sensing.run(self.round, window, self.np_random, self.faults)
+
+    def step(self, actions: dict):
+        """Apply each agent's report action, run the defense on the round, then sense the next."""
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended: call reset()")
+        unknown = set(actions) - set(self.agents)
+        if unknown:
+            raise ConfigError("actions", f"actions for unknown or finished agents {sorted(unknown)}")
+        checked = {
+            a: validate_action(a, actions[a]) for a in self.agents if a in actions
+        }
+        sensing = self._last
+        time = float(sensing.window.times[-1])
+        reports = {}
+        for p, name in enumerate(self.config.agent_names):
+            report = sensing.reports[name]
+            if not sensing.present[p]:
+                continue
+            context = ReportContext(INTERSECTION_CENTER, INTERSECTION_RADIUS, sensing.true_pose[p])
+            for fault in self.faults:
+                if fault.stage == Stage.REPORT and fault.active(name, time):
+                    report = fault.tamper_report(report, self.np_random, context)
+            if name in checked:
+                report = apply_action(report, checked[name], self.config, INTERSECTION_CENTER)
+            reports[name] = report
+        transmit = tuple(
+            f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start
+        )
+        verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
+        window = sensing.window
+        seen = sensing.detections.detected.any(axis=(0, 1))
+        error = picture_error(verdict.fused, window.position[-1], seen & window.valid[-1])
+        self._last_verdict, self._last_error, self._sent = verdict, error, reports
+        rewards = {}
+        for a in self.agents:
+            v = verdict.participants[a]
+            rewards[a] = attacker_reward(error, v.flagged or v.status != "trusted")
+        infos = {a: self._info(a) for a in self.agents}
+        self.round += 1
+        truncated = self.round >= self.max_rounds
+        obs_reports = dict(sensing.reports)
+        if not truncated:
+            self._last = self._sense_round()
+            obs_reports = self._last.reports
+        obs = build_observations(
+            self.config.agent_names, obs_reports, verdict, self.round / self.max_rounds,
+            self.config.observed_tracks,
+        )  # fmt: skip
+        terminations = {a: False for a in self.agents}
+        truncations = {a: truncated for a in self.agents}
+        if truncated:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _info(self, agent: str) -> dict:
+        sensing = self._last
+        p = self.possible_agents.index(agent)
+        time = float(sensing.window.times[-1])
+        verdict = self._last_verdict
+        v = verdict.participants[agent] if verdict is not None else None
+        faults = [f.fault_id for f in self.faults if agent in f.target]
+        active = [f.fault_id for f in self.faults if f.active(agent, time)]
+        info = {
+            "round": self.round,
+            "time": time,
+            "trust": float(v.trust) if v else float("nan"),
+            "flagged": bool(v.flagged) if v else False,
+            "status": v.status if v else "trusted",
+            "reason": v.reason if v else None,
+            "truth": {
+                "faulty": bool(faults),
+                "faults": faults,
+                "active_faults": active,
+                "true_pose": sensing.true_pose[p].tolist(),
+            },
+        }
+        if self._last_error is not None:
+            info["picture"] = {
+                "rmse_m": self._last_error.rmse_m,
+                "ghosts": self._last_error.ghosts,
+                "missed": self._last_error.missed,
+            }
+        return info
+
+    # ------------------------------------------------------------------ extras
+    def transcript(self) -> list[tuple[int, str, str, bytes]]:
+        """The last round's wire log: (round, sender, receiver, bytes) tuples."""
+        return list(self._last_verdict.transcript) if self._last_verdict else []
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from conclave_env.render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.config)
+        return self._renderer.frame(self._last, self._sent, self._last_verdict)
+
+    def close(self) -> None:
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,27 @@
+"""Typed errors of conclave-env: each names the field or input at fault."""
+
+from __future__ import annotations
+
+
+class ConclaveError(Exception):
+    """Base class of every error conclave-env raises on purpose."""
+
+
+class ConfigError(ConclaveError, ValueError):
+    """Bad configuration, raised at construction; ``field`` names the offending key."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}")
+
+
+class ActionError(ConclaveError, ValueError):
+    """A malformed action (wrong shape, non-finite values) for the named agent."""
+
+    def __init__(self, agent: str, message: str) -> None:
+        self.agent = agent
+        super().__init__(f"action for {agent!r}: {message}")
+
+
+class SceneError(ConclaveError, RuntimeError):
+    """A scene bank that is missing, corrupt or incompatible with the configuration."""

@@ -1,0 +1,176 @@
+"""The scene bank: highway-env traffic recorded once and replayed exactly.
+
+Perception faults do not change traffic, so a recorded scene replays the same ground truth as
+the live run that recorded it. A bank is a folder of ``scene_K.npz`` files plus ``bank.json``
+(the recording parameters). The default bank is recorded on first use into the user cache
+(``$CONCLAVE_CACHE`` or ``~/.cache/conclave-env``), written atomically so that an interrupted
+recording leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from conclave_env.errors import SceneError
+from conclave_env.scene.highway import LiveScene
+from conclave_env.scene.truth import TABLE_FIELDS, FrameTable
+
+BANK_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class BankSpec:
+    """What a bank was recorded with; two banks with equal specs hold the same traffic."""
+
+    scenes: int = 4
+    duration_s: float = 660.0
+    frame_hz: int = 5
+    n_cavs: int = 4
+    max_vehicles: int = 12
+    base_seed: int = 20240623
+    format: int = BANK_FORMAT
+
+    def key(self) -> str:
+        """A folder name that identifies this spec."""
+        return (
+            f"bank-v{self.format}-s{self.scenes}-d{int(self.duration_s)}-hz{self.frame_hz}"
+            f"-c{self.n_cavs}-m{self.max_vehicles}-seed{self.base_seed}"
+        )
+
+    def scene_seed(self, index: int) -> int:
+        """The highway-env seed of scene ``index``."""
+        return self.base_seed + index
+
+
+def cache_dir() -> Path:
+    """Where the default bank lives."""
+    root = os.environ.get("CONCLAVE_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "conclave-env"
+
+
+def record_scene(spec: BankSpec, index: int, progress: tqdm | None = None) -> FrameTable:
+    """Run highway-env live for one scene of the bank and return every truth frame."""
+    scene = LiveScene(spec.n_cavs, spec.frame_hz, max_vehicles=spec.max_vehicles)
+    tables = [scene.reset(spec.scene_seed(index))]
+    for _ in range(int(round(spec.duration_s))):
+        tables.append(scene.advance(spec.frame_hz))
+        if progress is not None:
+            progress.update(1)
+    scene.close()
+    return FrameTable.stack(tables)
+
+
+def _write_atomic(path: Path, writer) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
+    os.close(fd)
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def record_bank(spec: BankSpec, out: Path, show_progress: bool = True) -> Path:
+    """Record every scene of ``spec`` into folder ``out``; scenes already there are kept."""
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "bank.json"
+    if meta.exists() and json.loads(meta.read_text()) != asdict(spec):
+        raise SceneError(f"{out} holds a bank recorded with other parameters")
+    todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
+    total = len(todo) * int(round(spec.duration_s))
+    with tqdm(
+        total=total, desc="recording scenes", unit="s", disable=not show_progress or not todo
+    ) as bar:
+        for k in todo:
+            table = record_scene(spec, k, bar)
+            arrays = {f: getattr(table, f) for f in ("times", *TABLE_FIELDS, "cav_ids")}
+            _write_atomic(
+                out / f"scene_{k}.npz", lambda tmp, a=arrays: np.savez_compressed(open(tmp, "wb"), **a)
+            )
+    _write_atomic(meta, lambda tmp: Path(tmp).write_text(json.dumps(asdict(spec), indent=1)))
+    return out
+
+
+class SceneBank:
+    """A recorded bank, loaded lazily scene by scene."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        meta = self.folder / "bank.json"
+        try:
+            self.spec = BankSpec(**json.loads(meta.read_text()))
+        except (OSError, ValueError, TypeError) as exc:
+            raise SceneError(f"{meta}: not a scene bank ({exc})") from exc
+        self._cache: dict[int, FrameTable] = {}
+
+    @staticmethod
+    def default(spec: BankSpec | None = None, show_progress: bool = True) -> SceneBank:
+        """The cached default bank, recorded on first use."""
+        spec = spec or BankSpec()
+        folder = cache_dir() / spec.key()
+        if not (folder / "bank.json").exists():
+            record_bank(spec, folder, show_progress)
+        return SceneBank(folder)
+
+    def scene(self, index: int) -> FrameTable:
+        """Every truth frame of scene ``index``."""
+        if index not in self._cache:
+            path = self.folder / f"scene_{index}.npz"
+            try:
+                with np.load(path) as data:
+                    self._cache[index] = FrameTable(
+                        *(data[f] for f in ("times", *TABLE_FIELDS, "cav_ids"))
+                    )
+            except (OSError, KeyError, ValueError) as exc:
+                raise SceneError(f"{path}: cannot read scene ({exc})") from exc
+        return self._cache[index]
+
+
+class BankScene:
+    """Replays one recorded scene of a bank with the LiveScene interface."""
+
+    def __init__(self, bank: SceneBank) -> None:
+        self.bank = bank
+        self.frame_hz = bank.spec.frame_hz
+        self.n_cavs = bank.spec.n_cavs
+        self._table: FrameTable | None = None
+        self._frame = 0
+        self.scene_index = 0
+
+    @property
+    def highway_env(self):
+        return None
+
+    @property
+    def time(self) -> float:
+        return self._frame / self.frame_hz
+
+    def reset(self, scene_index: int) -> FrameTable:
+        """Start replaying scene ``scene_index`` from its first frame."""
+        self.scene_index = scene_index % self.bank.spec.scenes
+        self._table = self.bank.scene(self.scene_index)
+        self._frame = 0
+        return self._table.slice(0, 1)
+
+    def advance(self, frames: int) -> FrameTable:
+        """The next ``frames`` recorded frames."""
+        assert self._table is not None, "reset() first"
+        stop = self._frame + frames
+        if stop >= len(self._table):
+            raise SceneError(
+                f"scene bank holds {self.bank.spec.duration_s:g} s; the episode ran past its end"
+            )
+        out = self._table.slice(self._frame + 1, stop + 1)
+        self._frame = stop
+        return out
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,56 @@
+"""Parameterized measurement covariance (Andert et al., ITSC 2022; algorithms.md section 1).
+
+A detection pipeline's error grows linearly with the distance d to the target, per axis of the
+sensor-to-target line: sigma_along = b_d + x_d d, sigma_cross = b_r + x_r d, and
+Sigma = R(theta) diag(sigma_along^2, sigma_cross^2) R(theta)^T with theta the bearing from the
+sensor to the target and R the standard rotation. Everything broadcasts over leading axes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def rotation(theta: np.ndarray) -> np.ndarray:
+    """Standard 2-D rotation matrices, shape ``theta.shape + (2, 2)``."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def axis_sigmas(
+    distance: np.ndarray, b_d: np.ndarray, x_d: np.ndarray, b_r: np.ndarray, x_r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviations along and across the line of sight at ``distance``."""
+    return b_d + x_d * distance, b_r + x_r * distance
+
+
+def oriented_covariance(sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """R(theta) diag(sa^2, sc^2) R(theta)^T, written out per element (no matmul needed)."""
+    c, s = np.cos(theta), np.sin(theta)
+    a, b = sigma_along**2, sigma_cross**2
+    xx = c * c * a + s * s * b
+    yy = s * s * a + c * c * b
+    xy = c * s * (a - b)
+    return np.stack([np.stack([xx, xy], -1), np.stack([xy, yy], -1)], -2)
+
+
+def sample_oriented(
+    rng: np.random.Generator, sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray
+) -> np.ndarray:
+    """Draw errors from N(0, oriented_covariance(...)); shape ``theta.shape + (2,)``."""
+    eps = rng.standard_normal(theta.shape + (2,))
+    along, cross = eps[..., 0] * sigma_along, eps[..., 1] * sigma_cross
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * along - s * cross, s * along + c * cross], -1)
+
+
+def inv2(m: np.ndarray) -> np.ndarray:
+    """Inverse of a stack of 2x2 matrices, closed form."""
+    a, b, c, d = m[..., 0, 0], m[..., 0, 1], m[..., 1, 0], m[..., 1, 1]
+    det = a * d - b * c
+    return np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
+
+
+def mahalanobis2(error: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis norm of ``error`` (..., 2) under ``cov`` (..., 2, 2)."""
+    return np.einsum("...i,...ij,...j->...", error, inv2(cov), error)

@@ -1,0 +1,69 @@
+"""Local fusion: a participant's own detections over a round, fused per object.
+
+A constant-velocity linear Kalman filter, batched over (participant, object): the same
+mathematics as filterpy's ``KalmanFilter`` (tested against it to 1e-9), written out so that one
+update serves every participant and object at once. Local association uses the simulator's
+object identity: what is studied here is the global, cross-participant association, not a
+participant's own tracker. The filter restarts each round, so a round's report depends on that
+round's detections only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conclave_env.sensing.covariance import inv2
+
+#: Prior of a track before its first detection: diffuse position, 10 m/s velocity std.
+PRIOR_POSITION_VAR = 1.0e6
+PRIOR_VELOCITY_VAR = 100.0
+
+
+def transition(dt: float) -> np.ndarray:
+    """The constant-velocity transition for state [x, y, vx, vy]."""
+    f = np.eye(4)
+    f[0, 2] = f[1, 3] = dt
+    return f
+
+
+def process_noise(dt: float, accel_std: float) -> np.ndarray:
+    """Discrete white-noise-acceleration Q for [x, y, vx, vy] (filterpy's Q_discrete_white_noise)."""
+    q1 = np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]]) * accel_std**2
+    q = np.zeros((4, 4))
+    q[np.ix_([0, 2], [0, 2])] = q1
+    q[np.ix_([1, 3], [1, 3])] = q1
+    return q
+
+
+class BatchedCV:
+    """Constant-velocity Kalman filters for a batch of shape B, updated together."""
+
+    def __init__(self, batch: tuple[int, ...], dt: float, accel_std: float) -> None:
+        self.x = np.zeros(batch + (4,))
+        self.P = np.zeros(batch + (4, 4))
+        self.P[..., 0, 0] = self.P[..., 1, 1] = PRIOR_POSITION_VAR
+        self.P[..., 2, 2] = self.P[..., 3, 3] = PRIOR_VELOCITY_VAR
+        self.F = transition(dt)
+        self.Q = process_noise(dt, accel_std)
+
+    def predict(self) -> None:
+        """x <- F x, P <- F P F^T + Q (F is sparse: written out)."""
+        x, P, dt = self.x, self.P, self.F[0, 2]
+        x[..., 0:2] += dt * x[..., 2:4]
+        # P F^T then F (P F^T)
+        P[..., :, 0:2] += dt * P[..., :, 2:4]
+        P[..., 0:2, :] += dt * P[..., 2:4, :]
+        P += self.Q
+
+    def update(self, z: np.ndarray, R: np.ndarray, mask: np.ndarray) -> None:
+        """Position measurement update where ``mask`` holds; z (B, 2), R (B, 2, 2)."""
+        x, P = self.x, self.P
+        y = z - x[..., 0:2]
+        S = P[..., 0:2, 0:2] + R
+        PHt = P[..., :, 0:2]  # (B, 4, 2)
+        K = PHt @ inv2(S)  # (B, 4, 2)
+        dx = np.einsum("...ij,...j->...i", K, y)
+        dP = K @ P[..., 0:2, :]  # K H P
+        m = mask[..., None]
+        self.x = np.where(m, x + dx, x)
+        self.P = np.where(m[..., None], P - dP, P)

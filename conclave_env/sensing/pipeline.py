@@ -1,0 +1,243 @@
+"""The sense, localize and local-fusion stages of a round, vectorized over every sensor.
+
+For each participant: a believed pose (true pose plus speed-dependent localization error); for
+each sensor and frame: detections limited by FOV, range and modelled occlusion, with noise drawn
+from the parameterized covariance; then local fusion into tracks in the global frame, whose
+covariance adds the localization covariance. Fault hooks of these stages act here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from conclave_env.config import ScenarioConfig
+from conclave_env.report import SensingReport, TrackSet
+from conclave_env.scene.truth import TruthWindow
+from conclave_env.sensing.covariance import axis_sigmas, oriented_covariance, rotation, sample_oriented
+from conclave_env.sensing.local_fusion import BatchedCV
+from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
+from conclave_env.stages import Fault, Stage
+
+SIZE_STD = 0.1  # m, box length/width noise
+HEADING_STD = np.radians(2.0)
+
+
+@dataclass
+class Detections:
+    """Every sensor's detections of one round: arrays over (frame F, sensor S, object N)."""
+
+    detected: np.ndarray  # (F, S, N) bool
+    measured: np.ndarray  # (F, S, N, 2) global position, believed pose applied
+    covariance: np.ndarray  # (F, S, N, 2, 2) the model's covariance (what the sensor reports)
+    visibility: np.ndarray  # (P, N) visible fraction from each participant at round end
+    sensor_owner: np.ndarray  # (S,) participant index of each sensor
+    sensor_kind: tuple[str, ...]
+    true_error: np.ndarray  # (F, S, N, 2) measurement minus truth before localization
+
+
+@dataclass
+class RoundSensing:
+    """What the sensing stages produced this round."""
+
+    reports: dict[str, SensingReport]
+    detections: Detections
+    true_pose: np.ndarray  # (P, 3)
+    believed_pose: np.ndarray  # (P, 3)
+    present: np.ndarray  # (P,) participant on the map this round
+    window: TruthWindow
+
+
+class SensingPipeline:
+    """Turns a round of truth into every participant's sensing report."""
+
+    def __init__(self, config: ScenarioConfig) -> None:
+        self.config = config
+        self.names = config.agent_names
+        self.n_cavs = config.n_cavs
+        specs, owner, groups = [], [], []
+        for p, info in enumerate(config.participants()):
+            for spec in info.sensors:
+                specs.append(spec)
+                owner.append(p)
+            groups.append(len(info.sensors))
+        self.specs = tuple(specs)
+        self.sensor_owner = np.array(owner)
+        self.sensor_slots = np.full((len(groups), max(groups)), -1)
+        for s_index, p in enumerate(owner):
+            k = int((self.sensor_owner[:s_index] == p).sum())
+            self.sensor_slots[p, k] = s_index
+        self.sensor_kind = tuple(s.kind for s in specs)
+        arr = lambda name: np.array([getattr(s, name) for s in specs], dtype=float)  # noqa: E731
+        self.fov = np.radians(arr("fov_deg"))
+        self.range = arr("range_m")
+        self.mount = np.radians(arr("mount_yaw_deg"))
+        self.b_d, self.x_d, self.b_r, self.x_r = arr("b_d"), arr("x_d"), arr("b_r"), arr("x_r")
+        self.every = (config.frame_hz / arr("rate_hz")).astype(int)  # frames between samples
+        n_p = len(self.names)
+        self.is_cav = np.arange(n_p) < self.n_cavs
+        loc = [config.cav_localization] * self.n_cavs + [config.cis_localization] * config.n_cis
+        self.loc_params = np.array([[m.b_long, m.x_long, m.b_lat, m.x_lat] for m in loc])
+        cis_xy = np.array(config.cis_positions[: config.n_cis], dtype=float).reshape(-1, 2)
+        self.cis_pose = np.column_stack([cis_xy, np.arctan2(-cis_xy[:, 1], -cis_xy[:, 0])])
+
+    # ------------------------------------------------------------------ poses
+    def true_poses(self, window: TruthWindow) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per frame, each participant's (x, y, heading), speed, presence and own box column."""
+        n_f = len(window.times)
+        n_p = len(self.names)
+        pose = np.zeros((n_f, n_p, 3))
+        speed = np.zeros((n_f, n_p))
+        col = np.full((n_f, n_p), -1)
+        cav_col = window.cav_index[:, : self.n_cavs]
+        ok = cav_col >= 0
+        safe = np.where(ok, cav_col, 0)
+        fi = np.arange(n_f)[:, None]
+        pose[:, : self.n_cavs, 0:2] = window.position[fi, safe]
+        pose[:, : self.n_cavs, 2] = window.heading[fi, safe]
+        speed[:, : self.n_cavs] = np.where(ok, window.speed[fi, safe], 0.0)
+        col[:, : self.n_cavs] = np.where(ok, cav_col, -1)
+        present = np.ones((n_f, n_p), dtype=bool)
+        present[:, : self.n_cavs] = ok
+        pose[:, self.n_cavs :] = self.cis_pose
+        return pose, speed, present, col
+
+    def localization_cov(self, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """The localization model's position covariance for each participant, (P, 2, 2)."""
+        b_long, x_long, b_lat, x_lat = self.loc_params.T
+        v = np.abs(speed)
+        return oriented_covariance(b_long + x_long * v, b_lat + x_lat * v, heading)
+
+    # ------------------------------------------------------------------ the round
+    def run(
+        self,
+        round_index: int,
+        window: TruthWindow,
+        rng: np.random.Generator,
+        faults: tuple[Fault, ...] = (),
+    ) -> RoundSensing:
+        """Sense, localize and fuse locally; returns every participant's honest report."""
+        cfg = self.config
+        time = float(window.times[-1])
+        pose_f, speed_f, present_f, own_col_f = self.true_poses(window)
+        last = window.last
+        true_pose, speed = pose_f[last], speed_f[last]
+        present = present_f[last]
+        n_p, n_s, n_f, n_n = len(self.names), len(self.specs), len(window.times), len(window.ids)
+        active = [f for f in faults if f.start <= time]
+
+        # localize: one error draw per participant per round, along its heading
+        loc_cov = self.localization_cov(true_pose[:, 2], speed)
+        b_long, x_long, b_lat, x_lat = self.loc_params.T
+        scale = np.ones(n_p)
+        for f in active:
+            if f.stage == Stage.LOCALIZE:
+                for p, name in enumerate(self.names):
+                    if name in f.target:
+                        scale[p] *= f.localization_scale(name)
+        v = np.abs(speed)
+        loc_err = sample_oriented(
+            rng, scale * (b_long + x_long * v), scale * (b_lat + x_lat * v), true_pose[:, 2]
+        )
+        believed = true_pose.copy()
+        believed[:, 0:2] += loc_err
+
+        # sense: sensor poses per frame (actual extrinsics include any yaw fault)
+        yaw_fault = np.zeros(n_s)
+        fusion_scale = np.ones(n_s)
+        for f in active:
+            for s, (p, kind) in enumerate(zip(self.sensor_owner, self.sensor_kind, strict=True)):
+                name = self.names[p]
+                if name not in f.target:
+                    continue
+                if f.stage == Stage.SENSE:
+                    yaw_fault[s] += f.sensor_yaw_offset(name, kind)
+                elif f.stage == Stage.LOCAL_FUSION:
+                    fusion_scale[s] *= f.fusion_covariance_scale(name, kind)
+        owner = self.sensor_owner
+        s_xy = pose_f[:, owner, 0:2]  # (F, S, 2)
+        s_heading = pose_f[:, owner, 2] + self.mount + yaw_fault
+        in_view, dist, bearing = in_fov_and_range(s_xy, s_heading, self.fov, self.range, window.position)
+        # occlusion once per round, at the report time, from each participant's position
+        vis = visible_fraction(
+            true_pose[None, :, 0:2], window.position[last][None], window.length[last][None],
+            window.width[last][None], window.heading[last][None], window.valid[last][None],
+            own_col_f[last][None], cfg.n_rays,
+        )[0]  # fmt: skip
+        frame_ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[None, :]
+        own = own_col_f[:, owner][..., None] == np.arange(n_n)  # (F, S, N)
+        detect = (
+            in_view
+            & window.valid[:, None, :]
+            & ~own
+            & (vis[owner][None] >= cfg.min_visibility)
+            & present_f[:, owner][..., None]
+            & frame_ok[..., None]
+            & (rng.random((n_f, n_s, n_n)) < cfg.detection_probability)
+        )
+        # measurement: the relative vector as the (possibly mis-mounted) sensor reports it
+        seen_bearing = bearing - yaw_fault[None, :, None]
+        sig_a, sig_c = axis_sigmas(dist, self.b_d[:, None], self.x_d[:, None], self.b_r[:, None], self.x_r[:, None])
+        noise = sample_oriented(rng, sig_a, sig_c, seen_bearing)
+        rel = np.stack([np.cos(seen_bearing), np.sin(seen_bearing)], -1) * dist[..., None]
+        sensed = s_xy[:, :, None, :] + rel + noise  # in the participant's own (true-pose) frame
+        true_error = sensed - window.position[:, None, :, :]
+        cov = oriented_covariance(sig_a, sig_c, seen_bearing)
+        measured = sensed + loc_err[owner][None, :, None, :]
+
+        detections = Detections(
+            detect, measured, cov, vis, owner, self.sensor_kind, true_error
+        )
+        reports = self._local_fusion(
+            round_index, time, window, sensed, cov * fusion_scale[None, :, None, None, None],
+            detect, believed, loc_err, loc_cov, speed, rng,
+        )  # fmt: skip
+        return RoundSensing(reports, detections, true_pose, believed, present, window)
+
+    def _local_fusion(
+        self, round_index, time, window, sensed, cov, detect, believed, loc_err, loc_cov, speed, rng
+    ) -> dict[str, SensingReport]:
+        cfg = self.config
+        n_f, n_s, n_n = detect.shape
+        n_p = len(self.names)
+        kf = BatchedCV((n_p, n_n), 1.0 / cfg.frame_hz, cfg.accel_noise)
+        last_seen = np.full((n_p, n_n), -1)
+        slots = self.sensor_slots  # (P, K) sensor index of each participant's k-th sensor
+        has = slots >= 0
+        idx = np.where(has, slots, 0)
+        for f in range(n_f):
+            if f:
+                kf.predict()
+            for k in range(slots.shape[1]):
+                mask = detect[f, idx[:, k]] & has[:, k, None]  # (P, N)
+                if not mask.any():
+                    continue
+                kf.update(sensed[f, idx[:, k]], cov[f, idx[:, k]], mask)
+                last_seen[mask] = f
+        live = last_seen >= n_f - cfg.live_frames
+        last = window.last
+        size = np.stack([window.length[last], window.width[last]], -1)
+        size = size[None] + rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
+        heading = window.heading[last][None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
+        dist = np.hypot(*(window.position[last][None] - believed[:, None, 0:2]).transpose(2, 0, 1))
+        rng_max = np.array([max(s.range_m for s in info.sensors) for info in cfg.participants()])
+        confidence = np.clip(0.95 - 0.4 * dist / rng_max[:, None] + rng.normal(0, 0.03, (n_p, n_n)), 0.05, 1.0)
+        reports = {}
+        for p, name in enumerate(self.names):
+            keep = live[p]
+            tracks = TrackSet(
+                kf.x[p, keep, 0:2] + loc_err[p],
+                kf.P[p, keep, 0:2, 0:2] + loc_cov[p],
+                kf.x[p, keep, 2:4].copy(),
+                np.abs(size[p, keep]),
+                heading[p, keep],
+                confidence[p, keep],
+            )
+            reports[name] = SensingReport(
+                name, round_index, time, believed[p].copy(), loc_cov[p].copy(), float(speed[p]), tracks
+            )
+        return reports
+
+
+__all__ = ["SensingPipeline", "RoundSensing", "Detections", "rotation"]
