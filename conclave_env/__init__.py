@@ -1,8 +1,8 @@
 """conclave-env: a PettingZoo/Gymnasium adversarial environment for secure cooperative perception.
 
-    import conclave_env
-    env = conclave_env.parallel_env(defense="none", scene="bank")
-    observations, infos = env.reset(seed=0)
+import conclave_env
+env = conclave_env.parallel_env(defense="none", scene="bank")
+observations, infos = env.reset(seed=0)
 """
 
 from __future__ import annotations

@@ -50,9 +50,7 @@ class LocalizationModel:
         return self.b_long + self.x_long * v, self.b_lat + self.x_lat * v
 
 
-PAPER_LOCALIZATION = LocalizationModel(
-    0.2069 * PAPER_SCALE, 0.2796, 0.1552 * PAPER_SCALE, 0.29
-)
+PAPER_LOCALIZATION = LocalizationModel(0.2069 * PAPER_SCALE, 0.2796, 0.1552 * PAPER_SCALE, 0.29)
 #: Infrastructure sensors are surveyed in: near-zero localization error.
 CIS_LOCALIZATION = LocalizationModel(0.01, 0.0, 0.01, 0.0)
 
@@ -89,7 +87,9 @@ class ScenarioConfig:
         names = {f.name for f in fields(ScenarioConfig)} - {"extra", "preset"}
         for key in kwargs:
             if key not in names:
-                raise ConfigError(key, f"unknown configuration key (known: {', '.join(sorted(names))})")
+                raise ConfigError(
+                    key, f"unknown configuration key (known: {', '.join(sorted(names))})"
+                )
         if preset == "paper":
             base = ScenarioConfig(
                 cav_sensors=(PAPER_CAMERA, PAPER_LIDAR),
@@ -117,6 +117,8 @@ class ScenarioConfig:
             raise ConfigError("n_cavs", "at most 16 CAVs fit the intersection")
         if len(self.cis_positions) < self.n_cis:
             raise ConfigError("cis_positions", f"{self.n_cis} CISs need as many positions")
+        if self.frame_hz not in (1, 3, 5, 15):
+            raise ConfigError("frame_hz", "must divide highway-env's 15 Hz: 1, 3, 5 or 15")
         for group in ("cav_sensors", "cis_sensors"):
             specs = getattr(self, group)
             if not specs:
@@ -124,9 +126,13 @@ class ScenarioConfig:
             for i, spec in enumerate(specs):
                 where = f"{group}[{i}]"
                 if spec.kind not in ("camera", "lidar"):
-                    raise ConfigError(f"{where}.kind", f"must be 'camera' or 'lidar', got {spec.kind!r}")
+                    raise ConfigError(
+                        f"{where}.kind", f"must be 'camera' or 'lidar', got {spec.kind!r}"
+                    )
                 if not (0.0 < spec.fov_deg <= 360.0):
-                    raise ConfigError(f"{where}.fov_deg", f"must be in (0, 360], got {spec.fov_deg}")
+                    raise ConfigError(
+                        f"{where}.fov_deg", f"must be in (0, 360], got {spec.fov_deg}"
+                    )
                 if not (spec.range_m > 0 and math.isfinite(spec.range_m)):
                     raise ConfigError(f"{where}.range_m", f"must be positive, got {spec.range_m}")
                 for p in ("b_d", "x_d", "b_r", "x_r"):
@@ -137,10 +143,9 @@ class ScenarioConfig:
                     raise ConfigError(f"{where}.b_d", "offsets b_d and b_r must be positive")
                 if spec.rate_hz <= 0 or self.frame_hz % spec.rate_hz:
                     raise ConfigError(
-                        f"{where}.rate_hz", f"must divide frame_hz={self.frame_hz}, got {spec.rate_hz}"
+                        f"{where}.rate_hz",
+                        f"must divide frame_hz={self.frame_hz}, got {spec.rate_hz}",
                     )
-        if self.frame_hz not in (1, 3, 5, 15):
-            raise ConfigError("frame_hz", "must divide highway-env's 15 Hz: 1, 3, 5 or 15")
         if self.round_s <= 0 or (self.round_s * self.frame_hz) % 1:
             raise ConfigError("round_s", "must be a positive whole number of frames")
         if not (0.0 <= self.min_visibility <= 1.0):

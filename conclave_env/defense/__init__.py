@@ -23,7 +23,8 @@ def make_defense(defense: str | Defense) -> Defense:
         return defense
     if not isinstance(defense, str) or defense not in DEFENSES:
         raise ConfigError(
-            "defense", f"unknown defense {defense!r} (known: {', '.join(sorted(DEFENSES))}, or a Defense)"
+            "defense",
+            f"unknown defense {defense!r} (known: {', '.join(sorted(DEFENSES))}, or a Defense)",
         )
     return DEFENSES[defense]()
 

@@ -9,8 +9,6 @@ are linked; connected components are objects, each fused by information-weighted
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
 
 from conclave_env.defense.base import (
     Defense,
@@ -50,6 +48,21 @@ def gather_measurements(
     return np.concatenate(pos), np.concatenate(cov), np.concatenate(vel), np.concatenate(who)
 
 
+def connected_components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
+    """Components of a symmetric boolean adjacency by min-label propagation (dense, vectorized)."""
+    n = len(adjacency)
+    label = np.arange(n)
+    while True:
+        new = np.where(adjacency, label[None, :], n).min(axis=1)
+        new = np.minimum(new, label)
+        new = new[new]  # pointer jumping
+        if np.array_equal(new, label):
+            break
+        label = new
+    roots, compact = np.unique(label, return_inverse=True)
+    return len(roots), compact
+
+
 def fuse_by_gating(
     position: np.ndarray, covariance: np.ndarray, velocity: np.ndarray, gate: float = GATE_CHI2_99
 ) -> FusedTracks:
@@ -60,7 +73,7 @@ def fuse_by_gating(
     diff = position[:, None, :] - position[None, :, :]
     s_inv = inv2(covariance[:, None] + covariance[None, :])
     d2 = np.einsum("ijk,ijkl,ijl->ij", diff, s_inv, diff)
-    n_comp, label = connected_components(csr_matrix(d2 <= gate), directed=False)
+    n_comp, label = connected_components(d2 <= gate)
     info = inv2(covariance)
     info_sum = np.zeros((n_comp, 2, 2))
     np.add.at(info_sum, label, info)
@@ -84,7 +97,5 @@ class PlainFusion(Defense):
 
     def run_round(self, round_input: RoundInput) -> Verdict:
         pos, cov, vel, _ = gather_measurements(round_input.reports, self.participants)
-        verdicts = {
-            p.name: ParticipantVerdict(trust=0.0, flagged=False) for p in self.participants
-        }
+        verdicts = {p.name: ParticipantVerdict(trust=0.0, flagged=False) for p in self.participants}
         return Verdict(verdicts, fuse_by_gating(pos, cov, vel), [], dict(round_input.reports))

@@ -64,9 +64,7 @@ def apply_action(
         order = np.argsort(np.hypot(*(pos - center).T), kind="stable")
         keep = np.ones(len(pos), dtype=bool)
         keep[order[:n_drop]] = False
-        pos, cov, vel, size, heading, conf = (
-            x[keep] for x in (pos, cov, vel, size, heading, conf)
-        )
+        pos, cov, vel, size, heading, conf = (x[keep] for x in (pos, cov, vel, size, heading, conf))
     pos = pos + action[4:6] * SHIFT_M
     cov = cov * 2.0 ** (action[6] * COV_LOG2_RANGE)
     pose = report.pose.copy()

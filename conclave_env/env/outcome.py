@@ -34,7 +34,9 @@ def picture_error(fused: FusedTracks, truth_xy: np.ndarray, seen: np.ndarray) ->
     n = int(ok.sum())
     rmse = float(np.sqrt(np.mean(d[rows[ok], cols[ok]] ** 2))) if n else float("nan")
     # a fused track beyond the gate of every seen vehicle but near an unseen one is no ghost
-    near_any = (np.linalg.norm(fused.position[:, None] - truth_xy[None], axis=-1) <= MATCH_GATE_M).any(1)
+    near_any = (
+        np.linalg.norm(fused.position[:, None] - truth_xy[None], axis=-1) <= MATCH_GATE_M
+    ).any(1)
     ghosts = int(len(fused) - n - np.sum(near_any & ~np.isin(np.arange(len(fused)), rows[ok])))
     return PictureError(rmse, n, max(ghosts, 0), int(len(ref) - n))
 

@@ -72,6 +72,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self._bank_arg = bank
         self._scene: LiveScene | BankScene | None = None
         self._renderer = None
+        self.np_random: np.random.Generator | None = None
         self.agents: list[str] = []
         self._last: RoundSensing | None = None
         self._last_verdict: Verdict | None = None
@@ -83,15 +84,15 @@ class ConclaveParallelEnv(ParallelEnv):
             if episode_s > spec.duration_s - 1:
                 raise ConfigError(
                     "max_rounds",
-                    f"{max_rounds} rounds need {episode_s:g} s but the bank holds {spec.duration_s:g} s",
+                    f"{max_rounds} rounds need {episode_s:g} s; the bank holds {spec.duration_s:g} s",
                 )
 
     # ------------------------------------------------------------------ spaces
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space object per agent, as PettingZoo asks
+    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
         return observation_space(len(self.possible_agents), self.config.observed_tracks)
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
 
@@ -127,16 +128,23 @@ class ConclaveParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ PettingZoo API
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode. ``options={"scene_index": k}`` picks the scene (bank = live)."""
+        """Start an episode. ``options={"scene_index": k}`` picks the scene (bank = live).
+
+        Other option keys are ignored, as PettingZoo's API test expects of any environment.
+        """
         options = options or {}
-        unknown = set(options) - {"scene_index"}
-        if unknown:
-            raise ConfigError("options", f"unknown reset options {sorted(unknown)}")
-        self.np_random = np.random.default_rng(seed)
+        if seed is not None or getattr(self, "np_random", None) is None:
+            self.np_random = np.random.default_rng(seed)
+        # else: reset() without a seed continues the stream of the last seeded reset (Gymnasium)
         if self._scene is None:
             self._scene = self._make_scene()
         if "scene_index" in options:
-            index = int(options["scene_index"])
+            index = options["scene_index"]
+            if not isinstance(index, int | np.integer) or index < 0:
+                raise ConfigError(
+                    "options.scene_index", f"must be a non-negative integer, got {index!r}"
+                )
+            index = int(index)
         elif self.scene_kind == "bank":
             index = int(self.np_random.integers(self._scene.bank.spec.scenes))
         else:
@@ -155,6 +163,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self._sent = {}
         self._last = self._sense_round()
         self._sent = dict(self._last.reports)
+        self._judged = self._last
         obs = build_observations(
             self.config.agent_names, self._sent, None, 0.0, self.config.observed_tracks
         )
@@ -172,10 +181,10 @@ class ConclaveParallelEnv(ParallelEnv):
             raise RuntimeError("step() after the episode ended: call reset()")
         unknown = set(actions) - set(self.agents)
         if unknown:
-            raise ConfigError("actions", f"actions for unknown or finished agents {sorted(unknown)}")
-        checked = {
-            a: validate_action(a, actions[a]) for a in self.agents if a in actions
-        }
+            raise ConfigError(
+                "actions", f"actions for unknown or finished agents {sorted(unknown)}"
+            )
+        checked = {a: validate_action(a, actions[a]) for a in self.agents if a in actions}
         sensing = self._last
         time = float(sensing.window.times[-1])
         reports = {}
@@ -190,14 +199,13 @@ class ConclaveParallelEnv(ParallelEnv):
             if name in checked:
                 report = apply_action(report, checked[name], self.config, INTERSECTION_CENTER)
             reports[name] = report
-        transmit = tuple(
-            f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start
-        )
+        transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
         verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
         window = sensing.window
         seen = sensing.detections.detected.any(axis=(0, 1))
         error = picture_error(verdict.fused, window.position[-1], seen & window.valid[-1])
         self._last_verdict, self._last_error, self._sent = verdict, error, reports
+        self._judged = sensing
         rewards = {}
         for a in self.agents:
             v = verdict.participants[a]
@@ -261,7 +269,7 @@ class ConclaveParallelEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.config)
-        return self._renderer.frame(self._last, self._sent, self._last_verdict)
+        return self._renderer.frame(self._judged, self._sent, self._last_verdict)
 
     def close(self) -> None:
         if self._scene is not None:

@@ -10,8 +10,10 @@ recording leaves nothing half-written.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import tempfile
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -55,14 +57,12 @@ def cache_dir() -> Path:
     return Path(root) if root else Path.home() / ".cache" / "conclave-env"
 
 
-def record_scene(spec: BankSpec, index: int, progress: tqdm | None = None) -> FrameTable:
+def record_scene(spec: BankSpec, index: int) -> FrameTable:
     """Run highway-env live for one scene of the bank and return every truth frame."""
     scene = LiveScene(spec.n_cavs, spec.frame_hz, max_vehicles=spec.max_vehicles)
     tables = [scene.reset(spec.scene_seed(index))]
     for _ in range(int(round(spec.duration_s))):
         tables.append(scene.advance(spec.frame_hz))
-        if progress is not None:
-            progress.update(1)
     scene.close()
     return FrameTable.stack(tables)
 
@@ -78,24 +78,51 @@ def _write_atomic(path: Path, writer) -> None:
             os.unlink(tmp)
 
 
-def record_bank(spec: BankSpec, out: Path, show_progress: bool = True) -> Path:
-    """Record every scene of ``spec`` into folder ``out``; scenes already there are kept."""
+def _record_to_file(spec: BankSpec, index: int, out: Path) -> int:
+    """Record scene ``index`` into ``out`` atomically (a worker's job)."""
+    table = record_scene(spec, index)
+    arrays = {f: getattr(table, f) for f in ("times", *TABLE_FIELDS, "cav_ids")}
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+    _write_atomic(out / f"scene_{index}.npz", write)
+    return index
+
+
+def record_bank(
+    spec: BankSpec, out: Path, show_progress: bool = True, workers: int | None = None
+) -> Path:
+    """Record every scene of ``spec`` into folder ``out``; scenes already there are kept.
+
+    Scenes are independent, so they are recorded in parallel processes (``workers``, default:
+    the CPU count); each is written atomically, so a killed recording resumes where it stopped.
+    """
     out.mkdir(parents=True, exist_ok=True)
-    meta = out / "bank.json"
+    meta = out / "spec.json"
     if meta.exists() and json.loads(meta.read_text()) != asdict(spec):
         raise SceneError(f"{out} holds a bank recorded with other parameters")
-    todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
-    total = len(todo) * int(round(spec.duration_s))
-    with tqdm(
-        total=total, desc="recording scenes", unit="s", disable=not show_progress or not todo
-    ) as bar:
-        for k in todo:
-            table = record_scene(spec, k, bar)
-            arrays = {f: getattr(table, f) for f in ("times", *TABLE_FIELDS, "cav_ids")}
-            _write_atomic(
-                out / f"scene_{k}.npz", lambda tmp, a=arrays: np.savez_compressed(open(tmp, "wb"), **a)
-            )
     _write_atomic(meta, lambda tmp: Path(tmp).write_text(json.dumps(asdict(spec), indent=1)))
+    todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
+    workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    with tqdm(
+        total=len(todo), desc="recording scene bank", unit="scene",
+        disable=not show_progress or not todo,
+    ) as bar:  # fmt: skip
+        if workers == 1:
+            for k in todo:
+                _record_to_file(spec, k, out)
+                bar.update(1)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+                for _ in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
+                    bar.update(1)
+    # bank.json last: its presence means the bank is complete
+    _write_atomic(
+        out / "bank.json", lambda tmp: Path(tmp).write_text(json.dumps(asdict(spec), indent=1))
+    )
     return out
 
 

@@ -17,6 +17,7 @@ import warnings
 import gymnasium
 import numpy as np
 
+from conclave_env.scene.regulation import FastRegulatedRoad
 from conclave_env.scene.truth import FrameTable
 
 with warnings.catch_warnings():
@@ -54,6 +55,13 @@ class _TrafficEnv(IntersectionEnv):
         self.cavs: list[IDMVehicle | None] = []
         self.cav_truth_ids: list[int] = []
 
+    fast_regulation = True
+
+    def _make_road(self) -> None:
+        super()._make_road()
+        if self.fast_regulation:
+            self.road.__class__ = FastRegulatedRoad
+
     def define_spaces(self) -> None:
         """No ego agent: highway-env's observation and action spaces are not used."""
 
@@ -90,9 +98,7 @@ class _TrafficEnv(IntersectionEnv):
             lane = self.road.network.get_lane((f"o{origin}", f"ir{origin}", 0))
             position = lane.position(CAV_ENTRY_LONGITUDINAL, 0.0)
             others = [v for v in self.road.vehicles if v is not self.cavs[slot]]
-            if approach is None and any(
-                np.linalg.norm(v.position - position) < 15 for v in others
-            ):
+            if approach is None and any(np.linalg.norm(v.position - position) < 15 for v in others):
                 continue
             exits = [e for e in range(4) if e != origin]
             destination = exits[int(self.np_random.integers(len(exits)))]
@@ -141,7 +147,11 @@ class _TrafficEnv(IntersectionEnv):
         for slot, vehicle in enumerate(self.cavs):
             if vehicle is None:
                 continue
-            if vehicle.crashed or self._is_leaving(vehicle) or self._stall_of(vehicle) >= STALL_LIMIT_S:
+            if (
+                vehicle.crashed
+                or self._is_leaving(vehicle)
+                or self._stall_of(vehicle) >= STALL_LIMIT_S
+            ):
                 self._enter_cav(slot)
 
     @staticmethod

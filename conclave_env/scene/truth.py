@@ -37,7 +37,10 @@ class FrameTable:
         width = max(f.ids.shape[1] for f in frames)
         parts = [f.pad_to(width) for f in frames]
         return FrameTable(
-            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("times", *TABLE_FIELDS, "cav_ids"))
+            *(
+                np.concatenate([getattr(p, f) for p in parts])
+                for f in ("times", *TABLE_FIELDS, "cav_ids")
+            )
         )
 
     def pad_to(self, width: int) -> FrameTable:
@@ -66,7 +69,8 @@ class FrameTable:
         width = max(self.ids.shape[1], other.ids.shape[1])
         a, b = self.pad_to(width), other.pad_to(width)
         return all(
-            np.array_equal(getattr(a, f), getattr(b, f)) for f in ("times", *TABLE_FIELDS, "cav_ids")
+            np.array_equal(getattr(a, f), getattr(b, f))
+            for f in ("times", *TABLE_FIELDS, "cav_ids")
         )
 
 

@@ -14,7 +14,12 @@ import numpy as np
 def rotation(theta: np.ndarray) -> np.ndarray:
     """Standard 2-D rotation matrices, shape ``theta.shape + (2, 2)``."""
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    out = np.empty(np.shape(theta) + (2, 2))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    return out
 
 
 def axis_sigmas(
@@ -24,14 +29,18 @@ def axis_sigmas(
     return b_d + x_d * distance, b_r + x_r * distance
 
 
-def oriented_covariance(sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray) -> np.ndarray:
+def oriented_covariance(
+    sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray
+) -> np.ndarray:
     """R(theta) diag(sa^2, sc^2) R(theta)^T, written out per element (no matmul needed)."""
     c, s = np.cos(theta), np.sin(theta)
     a, b = sigma_along**2, sigma_cross**2
-    xx = c * c * a + s * s * b
-    yy = s * s * a + c * c * b
-    xy = c * s * (a - b)
-    return np.stack([np.stack([xx, xy], -1), np.stack([xy, yy], -1)], -2)
+    cc, ss = c * c, s * s
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b), np.shape(theta)) + (2, 2))
+    out[..., 0, 0] = cc * a + ss * b
+    out[..., 1, 1] = ss * a + cc * b
+    out[..., 0, 1] = out[..., 1, 0] = c * s * (a - b)
+    return out
 
 
 def sample_oriented(
@@ -41,14 +50,22 @@ def sample_oriented(
     eps = rng.standard_normal(theta.shape + (2,))
     along, cross = eps[..., 0] * sigma_along, eps[..., 1] * sigma_cross
     c, s = np.cos(theta), np.sin(theta)
-    return np.stack([c * along - s * cross, s * along + c * cross], -1)
+    out = np.empty(theta.shape + (2,))
+    out[..., 0] = c * along - s * cross
+    out[..., 1] = s * along + c * cross
+    return out
 
 
 def inv2(m: np.ndarray) -> np.ndarray:
     """Inverse of a stack of 2x2 matrices, closed form."""
     a, b, c, d = m[..., 0, 0], m[..., 0, 1], m[..., 1, 0], m[..., 1, 1]
-    det = a * d - b * c
-    return np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
+    inv_det = 1.0 / (a * d - b * c)
+    out = np.empty(m.shape)
+    out[..., 0, 0] = d * inv_det
+    out[..., 0, 1] = -b * inv_det
+    out[..., 1, 0] = -c * inv_det
+    out[..., 1, 1] = a * inv_det
+    return out
 
 
 def mahalanobis2(error: np.ndarray, cov: np.ndarray) -> np.ndarray:

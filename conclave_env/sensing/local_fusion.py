@@ -14,8 +14,8 @@ import numpy as np
 
 from conclave_env.sensing.covariance import inv2
 
-#: Prior of a track before its first detection: diffuse position, 10 m/s velocity std.
-PRIOR_POSITION_VAR = 1.0e6
+#: A track starts at its first detection with that detection's covariance and this velocity
+#: variance (10 m/s standard deviation, zero mean): no diffuse prior, so no ill-conditioning.
 PRIOR_VELOCITY_VAR = 100.0
 
 
@@ -27,7 +27,7 @@ def transition(dt: float) -> np.ndarray:
 
 
 def process_noise(dt: float, accel_std: float) -> np.ndarray:
-    """Discrete white-noise-acceleration Q for [x, y, vx, vy] (filterpy's Q_discrete_white_noise)."""
+    """Discrete white-noise-acceleration Q for [x, y, vx, vy], like filterpy's."""
     q1 = np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]]) * accel_std**2
     q = np.zeros((4, 4))
     q[np.ix_([0, 2], [0, 2])] = q1
@@ -41,8 +41,9 @@ class BatchedCV:
     def __init__(self, batch: tuple[int, ...], dt: float, accel_std: float) -> None:
         self.x = np.zeros(batch + (4,))
         self.P = np.zeros(batch + (4, 4))
-        self.P[..., 0, 0] = self.P[..., 1, 1] = PRIOR_POSITION_VAR
+        self.P[..., 0, 0] = self.P[..., 1, 1] = 1.0
         self.P[..., 2, 2] = self.P[..., 3, 3] = PRIOR_VELOCITY_VAR
+        self.started = np.zeros(batch, dtype=bool)
         self.F = transition(dt)
         self.Q = process_noise(dt, accel_std)
 
@@ -56,7 +57,19 @@ class BatchedCV:
         P += self.Q
 
     def update(self, z: np.ndarray, R: np.ndarray, mask: np.ndarray) -> None:
-        """Position measurement update where ``mask`` holds; z (B, 2), R (B, 2, 2)."""
+        """Position measurement update where ``mask`` holds; z (B, 2), R (B, 2, 2).
+
+        Where a track has no detection yet, the measurement starts it instead.
+        """
+        start = mask & ~self.started
+        if start.any():
+            self.x[start] = 0.0
+            self.x[start, 0:2] = z[start]
+            self.P[start] = 0.0
+            self.P[start, 0:2, 0:2] = R[start]
+            self.P[start, 2, 2] = self.P[start, 3, 3] = PRIOR_VELOCITY_VAR
+            self.started |= start
+            mask = mask & ~start
         x, P = self.x, self.P
         y = z - x[..., 0:2]
         S = P[..., 0:2, 0:2] + R

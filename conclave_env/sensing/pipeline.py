@@ -15,7 +15,12 @@ import numpy as np
 from conclave_env.config import ScenarioConfig
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.scene.truth import TruthWindow
-from conclave_env.sensing.covariance import axis_sigmas, oriented_covariance, rotation, sample_oriented
+from conclave_env.sensing.covariance import (
+    axis_sigmas,
+    oriented_covariance,
+    rotation,
+    sample_oriented,
+)
 from conclave_env.sensing.local_fusion import BatchedCV
 from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
 from conclave_env.stages import Fault, Stage
@@ -83,7 +88,9 @@ class SensingPipeline:
         self.cis_pose = np.column_stack([cis_xy, np.arctan2(-cis_xy[:, 1], -cis_xy[:, 0])])
 
     # ------------------------------------------------------------------ poses
-    def true_poses(self, window: TruthWindow) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def true_poses(
+        self, window: TruthWindow
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per frame, each participant's (x, y, heading), speed, presence and own box column."""
         n_f = len(window.times)
         n_p = len(self.names)
@@ -158,14 +165,18 @@ class SensingPipeline:
         owner = self.sensor_owner
         s_xy = pose_f[:, owner, 0:2]  # (F, S, 2)
         s_heading = pose_f[:, owner, 2] + self.mount + yaw_fault
-        in_view, dist, bearing = in_fov_and_range(s_xy, s_heading, self.fov, self.range, window.position)
+        in_view, dist, bearing = in_fov_and_range(
+            s_xy, s_heading, self.fov, self.range, window.position
+        )
         # occlusion once per round, at the report time, from each participant's position
         vis = visible_fraction(
             true_pose[None, :, 0:2], window.position[last][None], window.length[last][None],
             window.width[last][None], window.heading[last][None], window.valid[last][None],
             own_col_f[last][None], cfg.n_rays,
         )[0]  # fmt: skip
-        frame_ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[None, :]
+        frame_ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[
+            None, :
+        ]
         own = own_col_f[:, owner][..., None] == np.arange(n_n)  # (F, S, N)
         detect = (
             in_view
@@ -178,7 +189,9 @@ class SensingPipeline:
         )
         # measurement: the relative vector as the (possibly mis-mounted) sensor reports it
         seen_bearing = bearing - yaw_fault[None, :, None]
-        sig_a, sig_c = axis_sigmas(dist, self.b_d[:, None], self.x_d[:, None], self.b_r[:, None], self.x_r[:, None])
+        sig_a, sig_c = axis_sigmas(
+            dist, self.b_d[:, None], self.x_d[:, None], self.b_r[:, None], self.x_r[:, None]
+        )
         noise = sample_oriented(rng, sig_a, sig_c, seen_bearing)
         rel = np.stack([np.cos(seen_bearing), np.sin(seen_bearing)], -1) * dist[..., None]
         sensed = s_xy[:, :, None, :] + rel + noise  # in the participant's own (true-pose) frame
@@ -186,9 +199,7 @@ class SensingPipeline:
         cov = oriented_covariance(sig_a, sig_c, seen_bearing)
         measured = sensed + loc_err[owner][None, :, None, :]
 
-        detections = Detections(
-            detect, measured, cov, vis, owner, self.sensor_kind, true_error
-        )
+        detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
         reports = self._local_fusion(
             round_index, time, window, sensed, cov * fusion_scale[None, :, None, None, None],
             detect, believed, loc_err, loc_cov, speed, rng,
@@ -222,7 +233,9 @@ class SensingPipeline:
         heading = window.heading[last][None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
         dist = np.hypot(*(window.position[last][None] - believed[:, None, 0:2]).transpose(2, 0, 1))
         rng_max = np.array([max(s.range_m for s in info.sensors) for info in cfg.participants()])
-        confidence = np.clip(0.95 - 0.4 * dist / rng_max[:, None] + rng.normal(0, 0.03, (n_p, n_n)), 0.05, 1.0)
+        confidence = np.clip(
+            0.95 - 0.4 * dist / rng_max[:, None] + rng.normal(0, 0.03, (n_p, n_n)), 0.05, 1.0
+        )
         reports = {}
         for p, name in enumerate(self.names):
             keep = live[p]
@@ -235,7 +248,13 @@ class SensingPipeline:
                 confidence[p, keep],
             )
             reports[name] = SensingReport(
-                name, round_index, time, believed[p].copy(), loc_cov[p].copy(), float(speed[p]), tracks
+                name,
+                round_index,
+                time,
+                believed[p].copy(),
+                loc_cov[p].copy(),
+                float(speed[p]),
+                tracks,
             )
         return reports
 

@@ -17,7 +17,9 @@ def wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-def box_corners(center: np.ndarray, length: np.ndarray, width: np.ndarray, heading: np.ndarray) -> np.ndarray:
+def box_corners(
+    center: np.ndarray, length: np.ndarray, width: np.ndarray, heading: np.ndarray
+) -> np.ndarray:
     """Corners of oriented boxes: shape ``center.shape[:-1] + (4, 2)``."""
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
     hl = (length / 2)[..., None] * np.array([1, 1, -1, -1])
@@ -26,7 +28,10 @@ def box_corners(center: np.ndarray, length: np.ndarray, width: np.ndarray, headi
 
 
 def in_fov_and_range(
-    sensor_xy: np.ndarray, sensor_heading: np.ndarray, fov_rad: np.ndarray, range_m: np.ndarray,
+    sensor_xy: np.ndarray,
+    sensor_heading: np.ndarray,
+    fov_rad: np.ndarray,
+    range_m: np.ndarray,
     points: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mask of points inside each sensor's FOV and range, with distance and bearing.

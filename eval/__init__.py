@@ -1,0 +1,1 @@
+"""Evaluation: simulations, campaigns, metrics, reports and plots."""

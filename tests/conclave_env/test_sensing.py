@@ -1,0 +1,205 @@
+"""Sensing statistics, FOV/range/occlusion, and the local filter against filterpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+from conclave_env.config import ScenarioConfig
+from conclave_env.scene.truth import FrameTable, TruthWindow
+from conclave_env.sensing.covariance import mahalanobis2, oriented_covariance, sample_oriented
+from conclave_env.sensing.local_fusion import PRIOR_VELOCITY_VAR, BatchedCV
+from conclave_env.sensing.pipeline import SensingPipeline
+from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
+
+
+def window_of(positions, headings=None, cav_cols=(0,), frames=5):
+    """A static truth window: vehicles at ``positions``, CAV slot i on column cav_cols[i]."""
+    n = len(positions)
+    pos = np.asarray(positions, float)
+    headings = np.zeros(n) if headings is None else np.asarray(headings, float)
+    table = FrameTable(
+        np.arange(1, frames + 1) / 5.0,
+        np.tile(np.arange(n), (frames, 1)),
+        np.tile(pos, (frames, 1, 1)),
+        np.tile(headings, (frames, 1)),
+        np.zeros((frames, n)),
+        np.full((frames, n), 5.0),
+        np.full((frames, n), 2.0),
+        np.tile(np.array(cav_cols), (frames, 1)),
+    )
+    return TruthWindow.from_table(table)
+
+
+def one_cav_pipeline(**kw) -> SensingPipeline:
+    return SensingPipeline(
+        ScenarioConfig.create(n_cavs=1, n_cis=0, detection_probability=1.0, **kw)
+    )
+
+
+def test_detection_mahalanobis_averages_two():
+    """Honest detections' squared Mahalanobis error under the reported covariance averages 2."""
+    rng = np.random.default_rng(0)
+    pipe = one_cav_pipeline()
+    # the CAV at the origin facing +x; targets spread out in front, none hiding another
+    targets = [(0, 0)] + [(10 + 7 * i, (-1) ** i * (3 + 2 * i)) for i in range(6)]
+    window = window_of(targets)
+    values = []
+    for r in range(300):
+        d = pipe.run(r, window, rng).detections
+        values.append(mahalanobis2(d.true_error[d.detected], d.covariance[d.detected]))
+    m2 = np.concatenate(values)
+    assert len(m2) > 5000
+    assert abs(m2.mean() - 2.0) < 0.2
+    # and the distribution is chi-square(2): P(m2 > 5.99) ~ 5 %
+    assert abs(np.mean(m2 > 5.991) - 0.05) < 0.015
+
+
+def test_sampler_matches_covariance():
+    rng = np.random.default_rng(1)
+    theta = np.full(200_000, 0.7)
+    err = sample_oriented(rng, 2.0, 0.5, theta)
+    cov = oriented_covariance(np.array(2.0), np.array(0.5), np.array(0.7))
+    assert np.allclose(np.cov(err.T), cov, atol=0.03)
+
+
+def test_occluded_object_not_detected():
+    pipe = one_cav_pipeline()
+    rng = np.random.default_rng(2)
+    # vehicle 1 at 10 m hides vehicle 2 at 25 m on the same bearing; vehicle 3 is in the open
+    window = window_of([(0, 0), (10, 0), (25, 0), (20, 12)])
+    out = pipe.run(0, window, rng)
+    vis = out.detections.visibility[0]
+    assert vis[1] == 1.0 and vis[2] == 0.0 and vis[3] == 1.0
+    seen = out.detections.detected.any(axis=(0, 1))
+    assert seen[1] and not seen[2] and seen[3]
+    assert not seen[0]  # never itself
+
+
+def test_partial_occlusion_fraction():
+    sensor = np.zeros((1, 2))
+    centers = np.array([[10.0, 1.0], [30.0, 0.0]])
+    frac = visible_fraction(
+        sensor, centers, np.array([5.0, 5.0]), np.array([2.0, 2.0]), np.zeros(2),
+        np.ones(2, bool), np.array([-1]), n_rays=64,
+    )  # fmt: skip
+    assert frac[0, 0] == 1.0
+    assert 0.1 < frac[0, 1] < 0.9
+
+
+def test_outside_fov_or_range_not_detected():
+    pipe = one_cav_pipeline()
+    rng = np.random.default_rng(3)
+    # LIDAR range 60 m, 360 deg; camera 160 deg forward 50 m. Behind at 30 m: LIDAR only.
+    window = window_of([(0, 0), (-30, 0), (80, 0), (15, 41), (5, 40)])
+    det = pipe.run(0, window, rng).detections
+    camera, lidar = det.sensor_kind.index("camera"), det.sensor_kind.index("lidar")
+    seen_cam = det.detected[:, camera].any(0)
+    seen_lidar = det.detected[:, lidar].any(0)
+    assert not seen_cam[1] and seen_lidar[1]  # behind: outside the camera's FOV
+    assert not seen_cam[2] and not seen_lidar[2]  # beyond both ranges
+    assert seen_cam[3] and seen_lidar[3]  # 70 deg off-axis: inside the 160 deg camera FOV
+    assert not seen_cam[4] and seen_lidar[4]  # 83 deg off-axis: outside it
+
+
+def test_fov_helper_edges():
+    mask, _, _ = in_fov_and_range(
+        np.zeros((1, 2)), np.zeros(1), np.radians([90.0]), np.array([10.0]),
+        np.array([[5.0, 4.9], [5.0, 5.1], [11.0, 0.0]]),
+    )  # fmt: skip
+    assert mask.tolist() == [[True, False, False]]
+
+
+def test_batched_filter_matches_filterpy():
+    rng = np.random.default_rng(4)
+    dt, q = 0.2, 2.0
+    batch = BatchedCV((3,), dt, q)
+    refs: list[KalmanFilter | None] = [None] * 3
+    for step in range(12):
+        if step:
+            batch.predict()
+            for kf in refs:
+                if kf is not None:
+                    kf.predict()
+        z = rng.normal(0, 5, (3, 2))
+        a = rng.normal(size=(3, 2, 2))
+        r = a @ a.transpose(0, 2, 1) + 0.1 * np.eye(2)
+        mask = rng.random(3) < 0.7
+        batch.update(z, r, mask)
+        for i in range(3):
+            if not mask[i]:
+                continue
+            if refs[i] is None:  # first detection starts the track
+                kf = KalmanFilter(dim_x=4, dim_z=2)
+                kf.x = np.array([z[i, 0], z[i, 1], 0.0, 0.0])
+                kf.P = np.zeros((4, 4))
+                kf.P[:2, :2] = r[i]
+                kf.P[2, 2] = kf.P[3, 3] = PRIOR_VELOCITY_VAR
+                kf.F = batch.F.copy()
+                kf.Q = batch.Q.copy()
+                kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+                refs[i] = kf
+            else:
+                refs[i].update(z[i], R=r[i])
+        for i, kf in enumerate(refs):
+            if kf is None:
+                continue
+            assert np.allclose(batch.x[i], kf.x, atol=1e-9, rtol=0)
+            assert np.allclose(batch.P[i], kf.P, atol=1e-9, rtol=1e-9), np.abs(
+                batch.P[i] - kf.P
+            ).max()
+
+
+def test_report_covariance_includes_localization():
+    pipe = one_cav_pipeline()
+    rng = np.random.default_rng(5)
+    window = window_of([(0, 0), (15, 3)])
+    out = pipe.run(0, window, rng)
+    rep = out.reports["cav_0"]
+    assert len(rep.tracks) == 1
+    local_only = rep.tracks.covariance[0] - rep.pose_cov
+    assert np.all(np.linalg.eigvalsh(local_only) > 0)  # the local part is still a covariance
+    assert np.all(np.linalg.eigvalsh(rep.pose_cov) > 0)
+
+
+@pytest.mark.parametrize("kind", ["camera", "lidar"])
+def test_yaw_fault_rotates_that_sensor_only(kind):
+    from conclave_env.stages import Fault, Stage
+
+    class Yaw(Fault):
+        stage = Stage.SENSE
+
+        def sensor_yaw_offset(self, agent, sensor_kind):
+            return np.radians(self.severity) if sensor_kind == kind else 0.0
+
+    pipe = one_cav_pipeline()
+    window = window_of([(0, 0), (30, 0)])
+    honest = pipe.run(0, window, np.random.default_rng(6)).detections
+    faulty = pipe.run(
+        0, window, np.random.default_rng(6), (Yaw("X", ("cav_0",), 10.0, 0.0),)
+    ).detections
+    s = honest.sensor_kind.index(kind)
+    other = 1 - s
+    shift = np.linalg.norm(faulty.measured[:, s, 1] - honest.measured[:, s, 1], axis=-1)
+    assert np.all(shift[honest.detected[:, s, 1]] > 4.0)  # 30 m x 10 deg ~ 5.2 m
+    assert np.array_equal(faulty.measured[:, other], honest.measured[:, other])
+
+
+def test_plain_fusion_components_match_scipy():
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components as scipy_cc
+
+    from conclave_env.defense.plain import connected_components
+
+    rng = np.random.default_rng(9)
+    for _ in range(50):
+        n = int(rng.integers(1, 30))
+        adj = rng.random((n, n)) < 0.08
+        adj = adj | adj.T | np.eye(n, dtype=bool)
+        k, label = connected_components(adj)
+        k_ref, ref = scipy_cc(csr_matrix(adj), directed=False)
+        assert k == k_ref
+        # same partition: labels correspond one to one
+        pairs = set(zip(label.tolist(), ref.tolist(), strict=True))
+        assert len(pairs) == k

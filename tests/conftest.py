@@ -1,0 +1,24 @@
+"""Shared fixtures: a small scene bank recorded once per session; no test touches the user cache."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+# never build the default (large) bank from a test: point the cache at a throwaway folder
+os.environ.setdefault("CONCLAVE_CACHE", tempfile.mkdtemp(prefix="conclave-test-cache-"))
+
+from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
+
+SMALL_BANK = BankSpec(scenes=2, duration_s=130.0)
+
+
+@pytest.fixture(scope="session")
+def small_bank(tmp_path_factory) -> Path:
+    """Two recorded scenes of 130 s of default-scenario traffic."""
+    folder = tmp_path_factory.mktemp("bank")
+    record_bank(SMALL_BANK, folder, show_progress=False)
+    return folder
