@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--preset", choices=["full", "paper"], default="full",
                      help="sensor constants: full-scale defaults or the paper rig's")  # fmt: skip
     sim.add_argument("--bank", type=Path, default=None,
-                     help="scene bank folder (default: the cached bank, recorded on first use)")  # fmt: skip
+                     help="scene bank folder (default: the cached one)")  # fmt: skip
 
     rec = sub.add_parser(
         "record",

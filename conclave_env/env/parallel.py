@@ -84,7 +84,7 @@ class ConclaveParallelEnv(ParallelEnv):
             if episode_s > spec.duration_s - 1:
                 raise ConfigError(
                     "max_rounds",
-                    f"{max_rounds} rounds need {episode_s:g} s; the bank holds {spec.duration_s:g} s",
+                    f"{max_rounds} rounds need {episode_s:g} s; the bank has {spec.duration_s:g} s",
                 )
 
     # ------------------------------------------------------------------ spaces
