@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from conclave_env.defense.base import ParticipantInfo, SensorSpec
+from conclave_env.participants import ParticipantInfo, SensorSpec
 from conclave_env.errors import ConfigError
 
 PAPER_SCALE = 10.0

@@ -52,6 +52,16 @@ class Fault:
     def fusion_covariance_scale(self, agent: str, sensor_kind: str) -> float:
         return 1.0
 
+    # --- transmit, on a wire with no authentication (TruPercept, none) ----------------------
+    def tamper_unauthenticated(
+        self, report: SensingReport, previous: dict[str, SensingReport], round: int
+    ) -> SensingReport | None:
+        """What the target's report becomes on an unauthenticated wire (None: it never arrives).
+
+        ``previous`` holds every participant's report of the previous round, as sent.
+        """
+        return report
+
     # --- report: transform the outgoing report ----------------------------------------------
     def tamper_report(
         self, report: SensingReport, rng: np.random.Generator, context: ReportContext

@@ -11,10 +11,16 @@ from conclave_env.defense.base import (
     SensorSpec,
     Verdict,
 )
+from conclave_env.defense.compose import TRUST_STAGES, ComposedDefense, make_trust
 from conclave_env.defense.plain import PlainFusion
 from conclave_env.errors import ConfigError
 
-DEFENSES: dict[str, type[Defense]] = {"none": PlainFusion}
+DEFENSES = {
+    "conclave": lambda: ComposedDefense("conclave", "bosco", "conclave", name="conclave"),
+    "trupercept": lambda: ComposedDefense(None, None, "trupercept", name="trupercept"),
+    "none": lambda: ComposedDefense(None, None, "none", name="none"),
+    "plain": PlainFusion,
+}
 
 
 def make_defense(defense: str | Defense) -> Defense:
@@ -30,6 +36,6 @@ def make_defense(defense: str | Defense) -> Defense:
 
 
 __all__ = [
-    "DEFENSES", "Defense", "FusedTracks", "ParticipantInfo", "ParticipantVerdict", "PlainFusion",
+    "TRUST_STAGES", "ComposedDefense", "make_trust", "DEFENSES", "Defense", "FusedTracks", "ParticipantInfo", "ParticipantVerdict", "PlainFusion",
     "RoundInput", "SensorSpec", "Verdict", "make_defense",
 ]  # fmt: skip

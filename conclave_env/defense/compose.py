@@ -1,0 +1,129 @@
+"""Defenses as compositions of authentication, consensus and trust.
+
+``ComposedDefense(auth=..., consensus=..., trust=...)``:
+- ``auth="conclave", consensus="bosco"``: CONClave's protocol (three-party authentication and
+  single-shot Bosco consensus run as one protocol, so they come together); its rejections become
+  ``status="rejected"`` with the protocol's reason, and only the agreed reports reach trust.
+- ``auth=None, consensus=None``: the wire is trusted as it is. Transmit faults still act on what
+  crosses it, through ``Fault.tamper_unauthenticated`` (a replay is taken at face value, a
+  dropped packet is missing), but nothing checks credentials or agreement.
+- ``trust``: "conclave" (CONClave's SDS scoring), "trupercept" (the baseline) or "none" (the
+  same JPDA/UKF fusion of every report, no scores), or any TrustStage object.
+
+So an ablation (CONClave's protocol with TruPercept's trust) is one line:
+``ComposedDefense(auth="conclave", consensus="bosco", trust="trupercept")``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from conclave_env.defense.base import (
+    Defense,
+    ParticipantInfo,
+    ParticipantVerdict,
+    RoundInput,
+    Verdict,
+)
+from conclave_env.defense.trust_base import NoTrust, TrustStage
+from conclave_env.defense.trust_conclave import ConclaveTrust
+from conclave_env.defense.trust_trupercept import TruPerceptTrust
+from conclave_env.errors import ConfigError
+from conclave_env.protocol import ConclaveProtocol
+from conclave_env.report import SensingReport
+
+TRUST_STAGES: dict[str, type[TrustStage]] = {
+    "conclave": ConclaveTrust,
+    "trupercept": TruPerceptTrust,
+    "none": NoTrust,
+}
+
+
+def make_trust(trust: str | TrustStage) -> TrustStage:
+    """A trust stage from its name or the object itself."""
+    if isinstance(trust, TrustStage):
+        return trust
+    if trust not in TRUST_STAGES:
+        raise ConfigError("trust", f"unknown trust stage {trust!r} (known: {sorted(TRUST_STAGES)})")
+    return TRUST_STAGES[trust]()
+
+
+class ComposedDefense(Defense):
+    """Authentication + consensus (optional, together) followed by a trust stage."""
+
+    def __init__(
+        self,
+        auth: str | None = None,
+        consensus: str | None = None,
+        trust: str | TrustStage = "none",
+        name: str | None = None,
+        protocol: ConclaveProtocol | None = None,
+    ) -> None:
+        if auth not in (None, "conclave"):
+            raise ConfigError("auth", f"must be None or 'conclave', got {auth!r}")
+        if consensus not in (None, "bosco"):
+            raise ConfigError("consensus", f"must be None or 'bosco', got {consensus!r}")
+        if (auth is None) != (consensus is None):
+            raise ConfigError(
+                "consensus",
+                "CONClave's authentication and Bosco consensus run as one protocol: "
+                "set both (auth='conclave', consensus='bosco') or neither",
+            )
+        self.protocol = protocol or (ConclaveProtocol() if auth else None)
+        self.trust = make_trust(trust)
+        #: whether a rising score means less trust (CONClave's SDS) or a falling one (TruPercept)
+        self.higher_is_worse = bool(getattr(self.trust, "higher_is_worse", True))
+        self.name = name or "+".join(
+            [x for x in (auth, consensus) if x] + [getattr(self.trust, "name", "trust")]
+        )
+
+    def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:
+        self.participants = participants
+        protocol_rng, trust_rng = rng.spawn(2)
+        if self.protocol is not None:
+            self.protocol.reset(participants, protocol_rng)
+        self.trust.reset(participants, trust_rng)
+        self._previous: dict[str, SensingReport] = {}
+
+    def _unauthenticated_wire(self, round_input: RoundInput) -> dict[str, SensingReport]:
+        """What arrives when nothing is authenticated: transmit faults act at face value."""
+        delivered = dict(round_input.reports)
+        for fault in round_input.faults:
+            for name in fault.target:
+                if name in round_input.reports:
+                    out = fault.tamper_unauthenticated(
+                        round_input.reports[name], self._previous, round_input.round
+                    )
+                    if out is None:
+                        delivered.pop(name, None)
+                    else:
+                        delivered[name] = out
+        return delivered
+
+    def run_round(self, round_input: RoundInput) -> Verdict:
+        rejected: dict[str, str] = {}
+        transcript: list = []
+        if self.protocol is not None:
+            outcome = self.protocol.run_round(
+                round_input.round, round_input.time, round_input.reports, round_input.faults
+            )
+            agreed = {n: r for n, r in outcome.agreed.items() if n not in outcome.rejected}
+            rejected = dict(outcome.rejected)
+            transcript = outcome.transcript
+        else:
+            agreed = self._unauthenticated_wire(round_input)
+        self._previous = dict(round_input.reports)
+        result = self.trust.score(round_input.round, round_input.time, agreed)
+        verdicts = {}
+        for p in self.participants:
+            trust = float(result.trust.get(p.name, float("nan")))
+            if p.name in rejected:
+                verdicts[p.name] = ParticipantVerdict(trust, True, "rejected", rejected[p.name])
+                continue
+            reason = result.reasons.get(p.name)
+            flagged = bool(result.flagged.get(p.name, False))
+            if flagged or reason is not None:
+                verdicts[p.name] = ParticipantVerdict(trust, flagged, "distrusted", reason or "trust")
+            else:
+                verdicts[p.name] = ParticipantVerdict(trust, False)
+        return Verdict(verdicts, result.fused, list(transcript), agreed)
