@@ -65,7 +65,7 @@ def simulate(
         vehicles += int(sensing.window.valid[-1].sum())
         _, _, _, _, infos = env.step(zeros)
         pic = infos[names[0]]["picture"]
-        if pic["rmse_m"] == pic["rmse_m"]:
+        if pic["rmse_m"] is not None:
             n = env._last_error.matched
             sq_err += pic["rmse_m"] ** 2 * n
             matched += n

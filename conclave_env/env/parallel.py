@@ -25,6 +25,12 @@ from conclave_env.stages import Fault, ReportContext, Stage
 LIVE_SEED_SPACE = 2**31 - 1
 
 
+def _number(value: float) -> float | None:
+    """A float for infos; None where the defense has no value (JSON-safe, comparable)."""
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
 class ConclaveParallelEnv(ParallelEnv):
     """CAVs and CISs sense highway-env traffic, report, and face the configured defense.
 
@@ -238,7 +244,7 @@ class ConclaveParallelEnv(ParallelEnv):
         info = {
             "round": self.round,
             "time": time,
-            "trust": float(v.trust) if v else float("nan"),
+            "trust": _number(v.trust) if v else None,
             "flagged": bool(v.flagged) if v else False,
             "status": v.status if v else "trusted",
             "reason": v.reason if v else None,
@@ -251,7 +257,7 @@ class ConclaveParallelEnv(ParallelEnv):
         }
         if self._last_error is not None:
             info["picture"] = {
-                "rmse_m": self._last_error.rmse_m,
+                "rmse_m": _number(self._last_error.rmse_m),
                 "ghosts": self._last_error.ghosts,
                 "missed": self._last_error.missed,
             }
