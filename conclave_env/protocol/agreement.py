@@ -1,0 +1,58 @@
+"""Phase-king agreement for the senders in the RSU's directive, over the same MAC'd channel."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from conclave_env.protocol.messages import BaMessage, encode_link
+from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
+
+if TYPE_CHECKING:
+    from conclave_env.protocol.round import RoundRunner
+
+
+class AgreementPhase:
+    """Mixin of RoundRunner: the underlying Byzantine agreement Bosco falls back on."""
+
+    def agreement(self: RoundRunner) -> None:
+        names, n = self.names, self.n
+        self.view = {q: self.val[q].copy() for q in names}
+        s_names = self.ba_senders
+        if not s_names:
+            return
+        cols = [self.idx[s] for s in s_names]
+        inputs = np.stack([self.val[q][cols] for q in names])
+        pos = {s: j for j, s in enumerate(s_names)}
+
+        def exchange(phase: int, step: int, out: np.ndarray) -> np.ndarray:
+            delays = self.channel.draw(self.p.rng).tolist()
+            recv = np.full((n, n, len(cols)), NO_VALUE, np.int64)
+            sent: set[tuple[str, str]] = set()
+            speakers = [king_of(phase, n)] if step == 3 else range(n)
+            for ia in speakers:
+                a = names[ia]
+                recv[ia, ia] = out[ia]
+                entries = tuple((s, self.values[v]) for s, v in zip(s_names, out[ia].tolist(),
+                                                                    strict=True) if v >= 0)
+                others = [q for q in names if q != a]
+                frames = encode_link(BaMessage(self.round, a, "", phase, step, entries, b""),
+                                     others, self.tag_for(a))
+                for q, pkt in self.send_all(a, others, frames, sent):
+                    ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
+                    msg = self.link_frame(pkt, BaMessage, a, q, ok)
+                    if msg is None or msg.phase != phase or msg.step != step:
+                        continue
+                    row = recv[self.idx[q], ia]
+                    for s, v in msg.entries:
+                        j = pos.get(s)
+                        if j is not None:
+                            row[j] = self.intern(v)
+            self.witness_missing(sent, [names[i] for i in speakers], names, f"BA step {step}")
+            return recv
+
+        final = phase_king(self.cfg, inputs, exchange)
+        for iq, q in enumerate(names):
+            if self.ba_set[q]:
+                self.view[q][cols] = final[iq]

@@ -1,0 +1,121 @@
+"""Bosco one-step Byzantine consensus (Song & van Renesse, 2008), with integer thresholds.
+
+Values are small non-negative integers (ids of report digests; 0 = "nothing received").
+Vectorized over the senders being agreed on: one call handles every sender of a round.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from conclave_env.errors import ConfigError
+
+
+def default_t(n: int) -> int:
+    """Largest t with n > 5t (weakly one-step): floor((n - 1) / 5)."""
+    return max(0, (n - 1) // 5)
+
+
+@dataclass(frozen=True)
+class BoscoConfig:
+    """n processes, at most t Byzantine; n > 3t is required for safety."""
+
+    n: int
+    t: int
+
+    @staticmethod
+    def make(n: int, t: int | None = None) -> BoscoConfig:
+        if not isinstance(n, int) or n < 1:
+            raise ConfigError("n", f"need at least one participant, got {n!r}")
+        if t is None:
+            t = default_t(n)
+        if not isinstance(t, int) or isinstance(t, bool) or t < 0:
+            raise ConfigError("t", f"must be a non-negative integer, got {t!r}")
+        if n <= 3 * t:
+            raise ConfigError("t", f"Bosco needs n > 3t; n={n}, t={t}")
+        return BoscoConfig(n, t)
+
+    @property
+    def quorum(self) -> int:
+        """Votes to wait for: n - t."""
+        return self.n - self.t
+
+    @property
+    def decide_threshold(self) -> int:
+        return (self.n + 3 * self.t) // 2 + 1
+
+    @property
+    def adopt_threshold(self) -> int:
+        return (self.n - self.t) // 2 + 1
+
+    @property
+    def weakly_one_step(self) -> bool:
+        return self.n > 5 * self.t
+
+    @property
+    def strongly_one_step(self) -> bool:
+        return self.n > 7 * self.t
+
+
+def column_counts(votes: np.ndarray, k: int) -> np.ndarray:
+    """counts[s, v] = number of rows of ``votes`` (m, S) with value v in column s (v >= 0)."""
+    m, s = votes.shape
+    cols = np.broadcast_to(np.arange(s), (m, s))
+    ok = votes >= 0
+    keys = cols[ok] * k + votes[ok]
+    return np.bincount(keys, minlength=s * k).reshape(s, k)
+
+
+def bosco_step(first_votes: np.ndarray, own: np.ndarray,
+               cfg: BoscoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """One Bosco step for one process.
+
+    ``first_votes`` (m, S): the first votes received (own included), in arrival order; only
+    the first n - t count. Returns (new value per sender, decided per sender). With fewer than
+    n - t votes (timeout) the process keeps its own value and decides nothing.
+    """
+    own = np.asarray(own, dtype=np.int64)
+    s = own.shape[0]
+    if first_votes.shape[0] < cfg.quorum or s == 0:
+        return own.copy(), np.zeros(s, bool)
+    votes = np.asarray(first_votes[: cfg.quorum], dtype=np.int64)
+    k = int(max(votes.max(initial=0), own.max(initial=0))) + 1
+    counts = column_counts(votes, k)
+    best = counts.argmax(axis=1)
+    top = counts[np.arange(s), best]
+    decided = top >= cfg.decide_threshold
+    # adopt: more than (n - t)/2 votes for v and no other value that popular (unique with n-t)
+    second = np.sort(counts, axis=1)[:, -2] if k > 1 else np.zeros(s, np.int64)
+    adopt = (top >= cfg.adopt_threshold) & (second < cfg.adopt_threshold)
+    value = np.where(adopt | decided, best, own)
+    return value, decided
+
+
+def bosco_steps(first_votes: np.ndarray, own: np.ndarray,
+                cfg: BoscoConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``bosco_step`` for Q processes at once, each with a full quorum of votes.
+
+    ``first_votes`` (Q, n - t, S): each process's first n - t votes (non-negative ids, own
+    included); ``own`` (Q, S). Row q of the result equals ``bosco_step(first_votes[q], own[q],
+    cfg)``: a shared value range only adds zero counts, which never win and never rank second
+    above a real count.
+    """
+    votes = np.asarray(first_votes, dtype=np.int64)
+    own = np.asarray(own, dtype=np.int64)
+    q, m, s = votes.shape
+    if q == 0 or s == 0:
+        return own.copy(), np.zeros(own.shape, bool)
+    if m != cfg.quorum or (votes < 0).any():
+        raise ValueError("bosco_steps needs exactly n - t non-negative votes per process")
+    k = int(max(votes.max(initial=0), own.max(initial=0))) + 1
+    cell = (np.arange(q)[:, None, None] * s + np.arange(s)[None, None, :]) * k
+    counts = np.bincount((cell + votes).reshape(-1), minlength=q * s * k).reshape(q, s, k)
+    best = counts.argmax(axis=2)
+    top = np.take_along_axis(counts, best[..., None], axis=2)[..., 0]
+    decided = top >= cfg.decide_threshold
+    np.put_along_axis(counts, best[..., None], -1, axis=2)
+    second = counts.max(axis=2, initial=0)
+    adopt = (top >= cfg.adopt_threshold) & (second < cfg.adopt_threshold)
+    return np.where(adopt | decided, best, own), decided

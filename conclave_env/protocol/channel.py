@@ -1,0 +1,64 @@
+"""A simulated network between participants and the RSU: per-link delay and loss, phases.
+
+Semi-synchronous: each phase has a timeout; a packet counts only if it arrives before its
+phase's deadline. All draws come from the numpy Generator given, one vectorized draw per phase,
+so a run is reproducible from the seed. Defaults are loss-free with small delays, so an honest
+run never loses a message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from conclave_env.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class ChannelConfig:
+    """Link and phase timing (seconds). ``links`` overrides (delay, loss) per (sender, receiver)."""
+
+    delay_s: float = 0.002
+    jitter_s: float = 0.001
+    loss: float = 0.0
+    sensing_timeout_s: float = 0.05
+    echo_timeout_s: float = 0.05
+    vote_timeout_s: float = 0.05
+    ba_step_timeout_s: float = 0.02
+    links: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("delay_s", "jitter_s", "sensing_timeout_s", "echo_timeout_s",
+                     "vote_timeout_s", "ba_step_timeout_s"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ConfigError(f"channel_config.{name}", f"must be finite and >= 0, got {v!r}")
+        if not 0.0 <= self.loss <= 1.0:
+            raise ConfigError("channel_config.loss", f"must be in [0, 1], got {self.loss!r}")
+        for key, (d, p) in self.links.items():
+            if not (np.isfinite(d) and d >= 0 and 0.0 <= p <= 1.0):
+                raise ConfigError("channel_config.links", f"bad (delay, loss) for {key}")
+
+
+class Channel:
+    """Delivers packets along links; returns arrival times (inf = lost)."""
+
+    def __init__(self, config: ChannelConfig, nodes: tuple[str, ...]) -> None:
+        self.config = config
+        self.nodes = nodes
+        self.index = {n: i for i, n in enumerate(nodes)}
+        m = len(nodes)
+        self.base_delay = np.full((m, m), config.delay_s)
+        self.base_loss = np.full((m, m), config.loss)
+        for (a, b), (d, p) in config.links.items():
+            if a in self.index and b in self.index:
+                self.base_delay[self.index[a], self.index[b]] = d
+                self.base_loss[self.index[a], self.index[b]] = p
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray:
+        """Per-link delay for one phase ((m, m), inf where the packet is lost)."""
+        m = len(self.nodes)
+        u = rng.random((2, m, m))
+        delay = self.base_delay + self.config.jitter_s * u[0]
+        return np.where(u[1] < self.base_loss, np.inf, delay)

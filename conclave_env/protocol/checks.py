@@ -1,0 +1,100 @@
+"""Receiver-side checks of one frame, and the evidence they produce.
+
+Blame always goes to the link the frame came in on (links are point-to-point and known, as
+Bosco assumes): a stale or foreign message re-sent by p is p's replay, never its author's.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping
+
+from conclave_env.protocol.crypto import Verifier
+from conclave_env.protocol.messages import RoundToken, SensingMessage
+from conclave_env.protocol.rsu import token_digest
+
+REASONS = ("replay", "equivocation", "invalid-credential", "expired-token", "malformed", "missing")
+_PRIORITY = {r: i for i, r in enumerate(REASONS)}
+
+
+def worst(reasons: set[str]) -> str:
+    """The reason reported when several apply (most specific first)."""
+    return min(reasons, key=_PRIORITY.__getitem__)
+
+
+class SensingChecker:
+    """Validates sensing messages: freshness, identity binding, token window, signatures."""
+
+    def __init__(self, verifier: Verifier) -> None:
+        self.verifier = verifier
+        self._chal: dict[bytes, bytes] = {}
+        self._tok: dict[RoundToken, bytes] = {}
+        self._results: dict[tuple, str | None] = {}
+
+    def chal_digest(self, chal: bytes) -> bytes:
+        d = self._chal.get(chal)
+        if d is None:
+            if len(self._chal) > 10_000:
+                self._chal.clear()
+            d = self._chal[chal] = hashlib.sha256(chal).digest()
+        return d
+
+    def check(self, msg: SensingMessage, digest: bytes, link_sender: str, round: int,
+              epoch: int, round_pubs: Mapping[int, bytes]) -> str | None:
+        """None if acceptable, else the reason (blamed on ``link_sender``)."""
+        key = (digest, msg.signature, link_sender, round, epoch, round_pubs.get(msg.token.epoch))
+        hit = self._results.get(key, 0)
+        if hit != 0:
+            return hit
+        if len(self._results) > 100_000:
+            self._results.clear()
+        out = self._results[key] = self._check(msg, digest, link_sender, round, epoch,
+                                               round_pubs)
+        return out
+
+    def token_digest(self, tok: RoundToken) -> bytes:
+        d = self._tok.get(tok)
+        if d is None:
+            if len(self._tok) > 10_000:
+                self._tok.clear()
+            d = self._tok[tok] = token_digest(tok)
+        return d
+
+    def _check(self, msg: SensingMessage, digest: bytes, link_sender: str, round: int,
+               epoch: int, round_pubs: Mapping[int, bytes]) -> str | None:
+        rep, tok, cred = msg.report, msg.token, msg.credential
+        if msg.sender != link_sender or msg.round != round:
+            return "replay"  # someone else's message, or an old one, re-sent
+        if rep.sender != msg.sender or rep.round != msg.round:
+            return "replay"  # someone else's (or old) report re-wrapped under this identity
+        if (tok.name != msg.sender or tok.uuid != cred.uuid or tok.sign_pub != cred.sign_pub
+                or tok.kx_pub != cred.kx_pub or tok.chal_digest != self.chal_digest(cred.chal)):
+            return "invalid-credential"
+        if tok.epoch < epoch - 1:
+            return "expired-token"
+        pub = round_pubs.get(tok.epoch)
+        if tok.epoch > epoch or pub is None:
+            return "invalid-credential"
+        if not self.verifier.verify(pub, b"token", self.token_digest(tok), tok.signature):
+            return "invalid-credential"
+        if not self.verifier.verify(cred.sign_pub, b"sensing", digest, msg.signature):
+            return "invalid-credential"
+        return None
+
+
+class Evidence:
+    """Observations per accused participant; the RSU's own ones decide rejection."""
+
+    def __init__(self) -> None:
+        self.notes: dict[str, list[str]] = {}
+        self.rsu: dict[str, set[str]] = {}
+
+    def add(self, accused: str, reason: str, observer: str, detail: str) -> None:
+        self.notes.setdefault(accused, []).append(f"{reason}: {detail} (seen by {observer})")
+
+    def witness(self, accused: str, reason: str, detail: str, rsu: str) -> None:
+        self.rsu.setdefault(accused, set()).add(reason)
+        self.add(accused, reason, rsu, detail)
+
+    def verdict(self) -> dict[str, str]:
+        return {p: worst(r) for p, r in sorted(self.rsu.items())}

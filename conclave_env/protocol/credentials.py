@@ -1,0 +1,158 @@
+"""Three-party enrollment (Chal_c / Resp_c) and round signatures (Sig_r), paper Algorithm 1.
+
+Government and Manufacturer each hold a secret. From it each derives (one-way, HMAC) an
+enrollment key, a round key and an Ed25519 attestation key; the secret itself never leaves the
+stakeholder. Enrollment: each stakeholder computes its LtHash share of the participant's
+challenge and response from its enrollment key and the participant's UUID and public keys; the
+shares are added (LtHash is homomorphic, so the order of the interactive process does not
+matter and neither party learns the other's key). Chal_c = the sum of challenge shares;
+Resp_c = SHA-256 of the sum of response shares (kept secret by the participant). Sig_r of an
+epoch = the sum of both stakeholders' round shares; the epoch's Ed25519 round key is derived
+from it, so without both stakeholders there is no round key and no token.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from conclave_env.protocol import lthash
+from conclave_env.protocol.crypto import ed_pub, hkdf, prf, seal_to, sign
+from conclave_env.protocol.messages import (
+    DistributionPayload,
+    PublicCredential,
+    RoundDistribution,
+    encode,
+    seal,
+)
+
+MNF = "mnf"
+GOV = "gov"
+
+
+class Stakeholder:
+    """Manufacturer or Government: holds a secret, contributes shares, attests round keys."""
+
+    def __init__(self, name: str, secret: bytes) -> None:
+        if len(secret) != 32:
+            raise ValueError("stakeholder secret must be 32 bytes")
+        self.name = name
+        self.enroll_key = prf(secret, b"enroll-key")
+        self._round_key = prf(secret, b"round-key")
+        self._sign_key = Ed25519PrivateKey.from_private_bytes(prf(secret, b"attest-key"))
+        self.public_key = ed_pub(self._sign_key)
+        self.withdrawn = False
+
+    def chal_share(self, uuid: bytes, sign_pub: bytes, kx_pub: bytes) -> np.ndarray:
+        return enrollment_share(self.name, self.enroll_key, b"chal", uuid, sign_pub, kx_pub)
+
+    def resp_share(self, uuid: bytes, sign_pub: bytes, kx_pub: bytes) -> np.ndarray:
+        return enrollment_share(self.name, self.enroll_key, b"resp", uuid, sign_pub, kx_pub)
+
+    def round_share(self, epoch: int, uuid_r: bytes) -> np.ndarray:
+        return lthash.element(
+            b"round/" + self.name.encode(), prf(self._round_key, epoch.to_bytes(4, "little"),
+                                                uuid_r)
+        )
+
+    def attest(self, epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
+        return sign(self._sign_key, b"attest", attestation_digest(epoch, uuid_r, round_pub))
+
+    def sign_digest(self, domain: bytes, digest: bytes) -> bytes:
+        return sign(self._sign_key, domain, digest)
+
+
+def enrollment_share(
+    owner: str, enroll_key: bytes, kind: bytes, uuid: bytes, sign_pub: bytes, kx_pub: bytes
+) -> np.ndarray:
+    """One stakeholder's LtHash share, bound to its name, the share kind and the identity."""
+    return lthash.element(
+        kind + b"/" + owner.encode(), prf(enroll_key, kind, uuid, sign_pub, kx_pub)
+    )
+
+
+def attestation_digest(epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
+    return hashlib.sha256(epoch.to_bytes(4, "little") + uuid_r + round_pub).digest()
+
+
+@dataclass(frozen=True)
+class Credential:
+    """A participant's enrollment: the public part it shows, and Resp_c which it keeps."""
+
+    public: PublicCredential
+    resp: bytes
+
+
+def compose(shares: list[np.ndarray]) -> lthash.LtHash:
+    h = lthash.LtHash()
+    for s in shares:
+        h.add(s)
+    return h
+
+
+def enroll(uuid: bytes, sign_pub: bytes, kx_pub: bytes, mnf: Stakeholder,
+           gov: Stakeholder) -> Credential:
+    """The interactive enrollment: each stakeholder adds its own shares; secrets stay put."""
+    chal = compose([mnf.chal_share(uuid, sign_pub, kx_pub), gov.chal_share(uuid, sign_pub, kx_pub)])
+    resp = compose([mnf.resp_share(uuid, sign_pub, kx_pub), gov.resp_share(uuid, sign_pub, kx_pub)])
+    return Credential(
+        PublicCredential(uuid, sign_pub, kx_pub, chal.to_bytes()),
+        hashlib.sha256(b"conclave/v1/resp" + resp.to_bytes()).digest(),
+    )
+
+
+class Minter:
+    """Mints credentials with or without each real stakeholder (E10 and tests).
+
+    A stakeholder left out is replaced by an impostor with a secret derived from public data:
+    the result is a well-formed credential that verification must reject.
+    """
+
+    def __init__(self, mnf: Stakeholder, gov: Stakeholder) -> None:
+        self._mnf, self._gov = mnf, gov
+
+    def mint(self, public: PublicCredential, *, with_mnf: bool, with_gov: bool) -> Credential:
+        seed = hashlib.sha256(b"impostor" + public.uuid).digest()
+        mnf = self._mnf if with_mnf else Stakeholder(MNF, hkdf(seed, b"mnf"))
+        gov = self._gov if with_gov else Stakeholder(GOV, hkdf(seed, b"gov"))
+        return enroll(public.uuid, public.sign_pub, public.kx_pub, mnf, gov)
+
+
+def round_private_key(sig_r: bytes, epoch: int) -> Ed25519PrivateKey:
+    """The epoch's round signing key, derived from Sig_r (needs both stakeholders' shares)."""
+    return Ed25519PrivateKey.from_private_bytes(
+        hkdf(sig_r, b"conclave/v1/round-key/" + epoch.to_bytes(4, "little"))
+    )
+
+
+def issue_epoch(
+    mnf: Stakeholder, gov: Stakeholder, epoch: int, rsu_kx_pub: bytes, rng: np.random.Generator
+) -> list[tuple[str, bytes]]:
+    """Both stakeholders produce Sig_r for ``epoch`` and send their parts to the RSU, encrypted.
+
+    The stakeholders exchange their round shares with each other (PRF outputs, not secrets),
+    derive the round public key and each attest it. A withdrawn stakeholder takes no part:
+    no Sig_r, no distribution, no round key for that epoch.
+    """
+    uuid_r = rng.bytes(16)
+    if mnf.withdrawn or gov.withdrawn:
+        return []
+    shares = {s.name: s.round_share(epoch, uuid_r) for s in (mnf, gov)}
+    sig_r = compose(list(shares.values())).to_bytes()
+    round_pub = ed_pub(round_private_key(sig_r, epoch))
+    out = []
+    for s in (mnf, gov):
+        payload = DistributionPayload(
+            shares[s.name].astype("<u2").tobytes(), s.enroll_key, round_pub,
+            s.attest(epoch, uuid_r, round_pub),
+        )
+        info = b"dist/" + s.name.encode() + epoch.to_bytes(4, "little")
+        nonce = rng.bytes(12)
+        eph_pub, ct = seal_to(rsu_kx_pub, encode(payload), info, rng.bytes(32), nonce)
+        msg = RoundDistribution(s.name, epoch, uuid_r, eph_pub, nonce, ct, bytes(64))
+        data, _ = seal(msg, lambda d, s=s: s.sign_digest(b"dist", d))
+        out.append((s.name, data))
+    return out

@@ -1,0 +1,162 @@
+"""ConclaveProtocol: authentication + single-shot Bosco consensus, one call per round."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
+
+from conclave_env.defense.base import ParticipantInfo
+from conclave_env.errors import ConfigError
+from conclave_env.protocol.bosco import BoscoConfig
+from conclave_env.protocol.channel import ChannelConfig
+from conclave_env.protocol.checks import SensingChecker
+from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
+from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
+from conclave_env.protocol.hooks import TransmitHooks
+from conclave_env.protocol.messages import CachedDecoder, RoundToken
+from conclave_env.protocol.rsu import Member, RoadsideUnit
+from conclave_env.report import SensingReport
+from conclave_env.stages import Stage
+
+Transcript = list[tuple[int, str, str, bytes]]
+
+
+@dataclass
+class ProtocolOutcome:
+    """One round's result: the agreed reports, who is rejected and why, and the wire log."""
+
+    agreed: dict[str, SensingReport]
+    rejected: dict[str, str]
+    evidence: dict[str, list[str]]
+    transcript: Transcript
+    one_step: bool
+    n: int
+    t: int
+    weakly_one_step: bool
+    strongly_one_step: bool
+    ba_senders: tuple[str, ...] = field(default_factory=tuple)
+
+
+class ConclaveProtocol:
+    """CONClave's protocol layer: three-party authentication and single-shot consensus.
+
+    ``t`` is Bosco's fault bound (default floor((n - 1) / 5) for the round's n); tokens live
+    ``token_lifetime_s`` seconds per round-signature epoch and are renewed at 0.9 of it.
+    """
+
+    EPOCH_BASE = 2  # epochs issued before time 0, so an archive of old tokens exists
+    RENEW_AT = 0.9
+
+    def __init__(self, t: int | None = None, token_lifetime_s: float = 30.0,
+                 channel_config: ChannelConfig | None = None) -> None:
+        if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
+            raise ConfigError("t", f"must be a non-negative integer or None, got {t!r}")
+        if not (isinstance(token_lifetime_s, int | float) and math.isfinite(token_lifetime_s)
+                and token_lifetime_s > 0):
+            raise ConfigError("token_lifetime_s", f"must be > 0, got {token_lifetime_s!r}")
+        if channel_config is not None and not isinstance(channel_config, ChannelConfig):
+            raise ConfigError("channel_config", "must be a ChannelConfig")
+        self.t = t
+        self.lifetime = float(token_lifetime_s)
+        self.channel_config = channel_config or ChannelConfig()
+        self.verifier = Verifier()
+        self.checker = SensingChecker(self.verifier)
+        self.decoder = CachedDecoder()
+        self.link_keys = LinkKeys()
+        self._ready = False
+
+    # --- episode setup -------------------------------------------------------------------
+    def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:
+        """Enroll every participant with both stakeholders, set up the RSU, issue tokens."""
+        names = [p.name for p in participants]
+        if len(set(names)) != len(names):
+            raise ConfigError("participants", "duplicate participant names (Sybil identity)")
+        if self.t is not None and names:
+            BoscoConfig.make(len(names), self.t)
+        self.rng = rng
+        self.mnf = Stakeholder(MNF, rng.bytes(32))
+        self.gov = Stakeholder(GOV, rng.bytes(32))
+        self.stakeholder_pubs = {MNF: self.mnf.public_key, GOV: self.gov.public_key}
+        self.minter = Minter(self.mnf, self.gov)
+        self.rsu = RoadsideUnit(self.stakeholder_pubs, rng, self.verifier)
+        self.members: dict[str, Member] = {}
+        for name in sorted(names):
+            sk = Ed25519PrivateKey.from_private_bytes(rng.bytes(32))
+            xk = X25519PrivateKey.from_private_bytes(rng.bytes(32))
+            cred = enroll(rng.bytes(16), ed_pub(sk), x_pub(xk), self.mnf, self.gov)
+            self.members[name] = Member(name, sk, xk, cred)
+        self.peer_tokens: dict[str, dict[str, RoundToken]] = {n: {} for n in self.members}
+        self.last_transcript: tuple[tuple[int, str, str, bytes], ...] = ()
+        self.setup_transcript: Transcript = []
+        self._issued = -1
+        self._ensure_epochs(self.EPOCH_BASE + 1, 0, self.setup_transcript)
+        for e in range(self.EPOCH_BASE + 1):  # history: tokens of past epochs
+            when = (e - self.EPOCH_BASE) * self.lifetime
+            for name in self.members:
+                self._renew(name, e, when, 0, (), self.setup_transcript)
+        self._ready = True
+
+    def epoch(self, time: float) -> int:
+        """The round-signature epoch at simulated ``time``."""
+        return self.EPOCH_BASE + math.floor(time / self.lifetime)
+
+    def _ensure_epochs(self, upto: int, round: int, tx: Transcript) -> None:
+        while self._issued < upto:
+            self._issued += 1
+            for sender, data in issue_epoch(self.mnf, self.gov, self._issued, self.rsu.kx_pub,
+                                            self.rng):
+                tx.append((round, sender, self.rsu.name, data))
+                self.rsu.receive_distribution(data)
+
+    def _renew(self, name: str, epoch: int, time: float, round: int, hooks: tuple,
+               tx: Transcript) -> bool:
+        m = self.members[name]
+        cred = m.credential
+        for f in hooks:
+            cred = f.tamper_credential(name, cred, self.minter)
+        data, nonce = m.renewal_request(cred, epoch, time, self.rng)
+        tx.append((round, name, self.rsu.name, data))
+        resp = self.rsu.handle_renewal(data, time, epoch, self.rng)
+        if resp is None:
+            return False
+        tx.append((round, self.rsu.name, name, resp))
+        return m.accept_response(resp, nonce, self.stakeholder_pubs, self.verifier)
+
+    # --- one round -----------------------------------------------------------------------
+    def run_round(self, round: int, time: float, reports: dict[str, SensingReport],
+                  faults: tuple = ()) -> ProtocolOutcome:
+        """Authenticate and agree on this round's reports (participants absent from
+        ``reports`` sit the round out). Transmit-stage faults act through their hooks."""
+        from conclave_env.protocol.round import RoundRunner
+
+        if not self._ready:
+            raise ConfigError("reset", "call reset() before run_round()")
+        for name, rep in reports.items():
+            if name not in self.members:
+                raise ConfigError("reports", f"unknown participant {name!r}")
+            if rep.sender != name or rep.round != round:
+                raise ConfigError("reports", f"report of {name!r} has sender {rep.sender!r}, "
+                                  f"round {rep.round} (expected {name!r}, {round})")
+        names = tuple(sorted(reports))
+        t = self.t
+        cfg = BoscoConfig.make(max(1, len(names)), t)
+        hooks = {
+            n: tuple(f for f in faults if getattr(f, "stage", None) == Stage.TRANSMIT
+                     and isinstance(f, TransmitHooks) and f.active(n, time))
+            for n in names
+        }
+        tx: Transcript = []
+        epoch = self.epoch(time)
+        self._ensure_epochs(epoch + 1, round, tx)
+        for n in names:
+            tok = self.members[n].token
+            if tok is None or time - tok.issued_at >= self.RENEW_AT * self.lifetime:
+                self._renew(n, epoch, time, round, hooks[n], tx)
+        runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
+        outcome = runner.run()
+        self.last_transcript = tuple(tx)
+        return outcome

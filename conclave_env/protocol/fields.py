@@ -1,0 +1,223 @@
+"""Field groups shared by several message bodies: credential, token, report, value lists.
+
+Fixed-size runs of fields are read with one ``struct`` unpack and float blocks with one
+``numpy.frombuffer``; a report's tracks are one contiguous float64 block (no per-track loop).
+Credentials and tokens are immutable and reused round after round, so their encodings are
+memoized per object (by identity, the object kept alive with its bytes).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+
+from conclave_env.protocol.schema import (
+    CHAL_BYTES,
+    KEY,
+    SIG,
+    UUID,
+    EpochKey,
+    PublicCredential,
+    RoundToken,
+    Value,
+)
+from conclave_env.protocol.wire import MAX_ENTRIES, MAX_TRACKS, ProtocolError, Reader, Writer
+from conclave_env.report import SensingReport, TrackSet
+
+_CRED = struct.Struct(f"<{UUID}s{KEY}s{KEY}s{CHAL_BYTES}s")
+_TOKEN_TAIL = struct.Struct(f"<I{UUID}s{KEY}s{KEY}s32sd{SIG}s")
+_EPOCH_KEY = struct.Struct(f"<I{UUID}s{KEY}s{SIG}s{SIG}s")
+_U32 = struct.Struct("<I")
+_U32F64 = struct.Struct("<Id")
+_U16 = struct.Struct("<H")
+_MEMO_LIMIT = 4096
+_memo: dict[int, tuple[object, bytes]] = {}
+
+
+def _memoized(obj: object, write) -> bytes:
+    """``write(obj)``'s bytes, memoized by identity for objects whose fields are all
+    immutable (str/int/float/bytes), so the cached bytes can never go stale."""
+    hit = _memo.get(id(obj))
+    if hit is not None and hit[0] is obj:
+        return hit[1]
+    w = Writer()
+    write(w, obj)
+    enc = w.getvalue()
+    fields = getattr(obj, "__dict__", None)
+    if fields is not None and all(type(v) in (str, int, float, bytes) for v in fields.values()):
+        if len(_memo) >= _MEMO_LIMIT:
+            _memo.clear()
+        _memo[id(obj)] = (obj, enc)
+    return enc
+
+
+# --- credential and token -----------------------------------------------------------------
+def _write_cred(w: Writer, c: PublicCredential) -> None:
+    w.fixed(c.uuid, UUID)
+    w.fixed(c.sign_pub, KEY)
+    w.fixed(c.kx_pub, KEY)
+    w.fixed(c.chal, CHAL_BYTES)
+
+
+def w_cred(w: Writer, c: PublicCredential) -> None:
+    w.parts.append(_memoized(c, _write_cred))
+
+
+def r_cred(r: Reader) -> PublicCredential:
+    return PublicCredential(*r.unpack(_CRED))
+
+
+def _write_token(w: Writer, t: RoundToken) -> None:
+    w.name(t.name)
+    w.u32(t.epoch)
+    w.fixed(t.uuid, UUID)
+    w.fixed(t.sign_pub, KEY)
+    w.fixed(t.kx_pub, KEY)
+    w.fixed(t.chal_digest, 32)
+    w.f64(t.issued_at)
+    w.fixed(t.signature, SIG)
+
+
+def w_token(w: Writer, t: RoundToken) -> None:
+    w.parts.append(_memoized(t, _write_token))
+
+
+def r_token(r: Reader) -> RoundToken:
+    name = r.name()
+    epoch, uuid, sign_pub, kx_pub, chal_digest, issued_at, sig = r.unpack(_TOKEN_TAIL)
+    if not math.isfinite(issued_at):
+        raise ProtocolError("non-finite float")
+    return RoundToken(name, epoch, uuid, sign_pub, kx_pub, chal_digest, issued_at, sig)
+
+
+def w_epoch_key(w: Writer, k: EpochKey) -> None:
+    w.u32(k.epoch)
+    w.fixed(k.uuid_r, UUID)
+    w.fixed(k.round_pub, KEY)
+    w.fixed(k.att_mnf, SIG)
+    w.fixed(k.att_gov, SIG)
+
+
+def r_epoch_key(r: Reader) -> EpochKey:
+    return EpochKey(*r.unpack(_EPOCH_KEY))
+
+
+# --- sensing report -----------------------------------------------------------------------
+# name | round u32 | time, pose (3), pose_cov (2x2), speed: 9 f64 | k u32 | tracks: 12k f64,
+# column blocks position (k,2), covariance (k,2,2), velocity (k,2), size (k,2), heading (k,),
+# confidence (k,)
+_TRACK_COLS = (2, 4, 2, 2, 1, 1)
+_TRACK_SHAPES = ((2,), (2, 2), (2,), (2,), (), ())
+_PER_TRACK = sum(_TRACK_COLS)
+_HEAD_F64 = 9
+
+
+def _shaped(a, shape: tuple[int, ...]) -> np.ndarray:
+    arr = np.asarray(a)
+    if arr.shape != shape:
+        raise ProtocolError(f"array shape {arr.shape} != {shape}")
+    return arr.reshape(-1)
+
+
+def w_report(w: Writer, rep: SensingReport) -> None:
+    w.name(rep.sender)
+    w.u32(rep.round)
+    time, speed = float(rep.time), float(rep.speed)
+    if not (math.isfinite(time) and math.isfinite(speed)):
+        raise ProtocolError("non-finite float in report")
+    tr = rep.tracks
+    k = len(tr)
+    if k > MAX_TRACKS:
+        raise ProtocolError(f"{k} tracks over limit {MAX_TRACKS}")
+    flat = [np.array((time,)), _shaped(rep.pose, (3,)), _shaped(rep.pose_cov, (2, 2)),
+            np.array((speed,))]
+    for a, tail in zip((tr.position, tr.covariance, tr.velocity, tr.size, tr.heading,
+                        tr.confidence), _TRACK_SHAPES, strict=True):
+        arr = np.asarray(a)
+        if arr.shape != (k, *tail):
+            raise ProtocolError(f"track array shape {arr.shape} != {(k, *tail)}")
+        flat.append(arr.reshape(-1))
+    block = np.concatenate(flat).astype("<f8", copy=False)
+    if not np.isfinite(block).all():
+        raise ProtocolError("non-finite value in report")
+    if k and (block[-k:].min() < 0.0 or block[-k:].max() > 1.0):
+        raise ProtocolError("confidence outside [0, 1]")
+    raw = block.tobytes()
+    w.parts += (raw[: 8 * _HEAD_F64], _U32.pack(k), raw[8 * _HEAD_F64 :])
+
+
+def r_report(r: Reader) -> SensingReport:
+    sender = r.name()
+    (rnd,) = r.unpack(_U32)
+    head = r.f64s(_HEAD_F64)
+    (k,) = r.unpack(_U32)
+    if k > MAX_TRACKS:
+        raise ProtocolError(f"{k} tracks over limit {MAX_TRACKS}")
+    block = r.f64s(k * _PER_TRACK)
+    parts, pos = [], 0
+    for cols, tail in zip(_TRACK_COLS, _TRACK_SHAPES, strict=True):
+        parts.append(block[pos : pos + k * cols].reshape((k, *tail)))
+        pos += k * cols
+    conf = parts[-1]
+    if k and (conf.min() < 0.0 or conf.max() > 1.0):
+        raise ProtocolError("confidence outside [0, 1]")
+    return SensingReport(sender, rnd, float(head[0]), head[1:4].copy(),
+                         head[4:8].reshape(2, 2).copy(), float(head[8]), TrackSet(*parts))
+
+
+# --- Bosco value lists --------------------------------------------------------------------
+_ABSENT = b"\x00"
+_PRESENT = b"\x01"
+
+
+def _value_bytes(v: Value) -> bytes:
+    if v is None:
+        return _ABSENT
+    if type(v) is not bytes or len(v) != 32:
+        if not isinstance(v, bytes | bytearray) or len(v) != 32:
+            raise ProtocolError(f"expected 32 bytes, got {len(v) if v is not None else None}")
+        v = bytes(v)
+    return _PRESENT + v
+
+
+def _count(w: Writer, n: int) -> None:
+    if n > MAX_ENTRIES:
+        raise ProtocolError(f"{n} entries over limit {MAX_ENTRIES}")
+    w.parts.append(_U16.pack(n))
+
+
+def w_values(w: Writer, entries: tuple[tuple[str, Value], ...]) -> None:
+    """(name, value) entries: u16 count, then per entry name | tag u8 | digest (if tag 1)."""
+    _count(w, len(entries))
+    parts = w.parts
+    for name, v in entries:
+        w.name(name)
+        parts.append(_value_bytes(v))
+
+
+def w_flagged_values(w: Writer, entries: tuple[tuple[str, Value, bool], ...]) -> None:
+    """(name, value, decided) entries: like ``w_values`` with a boolean byte per entry."""
+    _count(w, len(entries))
+    parts = w.parts
+    for name, v, decided in entries:
+        w.name(name)
+        parts.append(_value_bytes(v))
+        parts.append(b"\x01" if decided else b"\x00")
+
+
+def r_values(r: Reader) -> tuple[tuple[str, Value], ...]:
+    out = []
+    name, value = r.name, r.value
+    for _ in range(r.count()):
+        out.append((name(), value()))
+    return tuple(out)
+
+
+def r_flagged_values(r: Reader) -> tuple[tuple[str, Value, bool], ...]:
+    out = []
+    name, value, flag = r.name, r.value, r.flag
+    for _ in range(r.count()):
+        out.append((name(), value(), flag()))
+    return tuple(out)

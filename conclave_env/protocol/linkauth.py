@@ -1,0 +1,122 @@
+"""Point-to-point authentication of link frames (echo, vote, BA), and one MAC'd send phase.
+
+Each link's MAC comes from static X25519 between keys bound to identities by RSU-signed tokens;
+it is derived once per pair of keys (protocol-wide) and looked up once per link per round.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
+from conclave_env.protocol.messages import Message, encode_link
+
+if TYPE_CHECKING:
+    from conclave_env.protocol.round import RoundRunner
+
+_TAG = len(NO_KEY_TAG)
+
+
+class LinkAuth:
+    """Mixin of RoundRunner: link MACs, the witness + receiver check of a frame, send phases."""
+
+    def link_mac(self: RoundRunner, own: str, peer: str) -> LinkMac | None:
+        """The own->peer MAC, if ``own`` has authenticated ``peer``'s X25519 key."""
+        ck = (own, peer)
+        hit = self._macs.get(ck, False)
+        if hit is False:
+            hit = self._macs[ck] = self._link_mac(own, peer)
+        return hit
+
+    def _link_mac(self: RoundRunner, own: str, peer: str) -> LinkMac | None:
+        keys = self.p.link_keys
+        if own == self.rsu.name:
+            pub = self.rsu.kx_pubs.get(peer)
+            if pub is None:
+                return None
+            return keys.mac_for(self.rsu.kx_key, self.rsu.kx_pub, own, pub, peer)
+        m = self.p.members[own]
+        if peer == self.rsu.name:
+            pub = m.rsu_kx_pub
+        else:
+            tok = self.p.peer_tokens[own].get(peer)
+            pub = tok.kx_pub if tok is not None else None
+        if pub is None:
+            return None
+        return keys.mac_for(m.kx_key, m.credential.public.kx_pub, own, pub, peer)
+
+    def tag_for(self: RoundRunner, sender: str):
+        def tag(receiver: str, frame: bytes) -> bytes:
+            k = self.link_mac(sender, receiver)
+            return NO_KEY_TAG if k is None else k.tag(frame)
+        return tag
+
+    def link_frame(self: RoundRunner, pkt: bytes, kind: type, p: str, q: str,
+                   delivered: bool) -> Message | None:
+        """Check a MAC'd frame on the p->q link: as the RSU witness sees it (format and
+        freshness; it cannot check a tag meant for someone else) and, if ``delivered``, as the
+        receiver sees it (tag included). Returns the message if the receiver accepts it.
+        Both share one parse and one set of format checks."""
+        msg = self.decode(pkt)
+        rsu = self.rsu.name
+        if msg is None or type(msg) is not kind:
+            self.note(p, "malformed", rsu, f"undecodable {kind.__name__} to {q}")
+            if delivered:
+                self.note(p, "malformed", q, f"undecodable {kind.__name__}")
+            return None
+        if msg.sender != p or msg.round != self.round or msg.receiver != q:
+            self.note(p, "replay", rsu, f"{kind.__name__} to {q} not fresh from {p}")
+            if delivered:
+                self.note(p, "replay", q, f"{kind.__name__} not fresh from {p}")
+            return None
+        if not delivered or msg.tag == NO_KEY_TAG:
+            return None  # a NO_KEY tag: the sender had not authenticated us yet; not blamed
+        key = self.link_mac(q, p)
+        if key is None:
+            return None
+        if not key.ok(pkt[:-_TAG], msg.tag):
+            self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
+            if q == rsu:
+                self.note(p, "invalid-credential", rsu, f"bad {kind.__name__} tag")
+            return None
+        return msg
+
+    def send_all(self: RoundRunner, a: str, receivers: list[str], frames: list[bytes],
+                 sent: set[tuple[str, str]]) -> list[tuple[str, bytes]]:
+        """Put a's frames on the air (through its transmit faults); (receiver, packet) pairs."""
+        if not self.hooks.get(a):
+            rnd, tx = self.round, self.tx
+            tx.extend([(rnd, a, q, fr) for q, fr in zip(receivers, frames, strict=True)])
+            sent.update([(a, q) for q in receivers])
+            return list(zip(receivers, frames, strict=True))
+        out = []
+        for q, fr in zip(receivers, frames, strict=True):
+            pkt = self.emit(a, q, fr)
+            if pkt is not None:
+                sent.add((a, q))
+                out.append((q, pkt))
+        return out
+
+    def link_phase(self: RoundRunner, kind: type, build, send_time: dict[str, float],
+                   deadline: float, to_rsu: bool) -> dict[str, list[tuple[float, int, Message]]]:
+        """Send one MAC'd frame per link from every participant; return what each receives."""
+        delays = self.channel.draw(self.p.rng).tolist()
+        rsu = self.rsu.name
+        names = self.names
+        got: dict[str, list] = {q: [] for q in (*names, rsu)}
+        sent: set[tuple[str, str]] = set()
+        index = self.channel.index
+        extra = [rsu] if to_rsu else []
+        for ia, a in enumerate(names):
+            receivers = [q for q in names if q != a] + extra
+            frames = encode_link(build(a), receivers, self.tag_for(a))
+            row, t0 = delays[ia], send_time[a]
+            for q, pkt in self.send_all(a, receivers, frames, sent):
+                arr = t0 + row[index[q]]
+                msg = self.link_frame(pkt, kind, a, q, arr <= deadline)
+                if msg is not None:
+                    got[q].append((arr, ia, msg))
+        receivers = names + ((rsu,) if to_rsu else ())
+        if len(sent) < len(names) * (len(receivers) - 1):
+            self.witness_missing(sent, names, receivers, kind.__name__)
+        return got

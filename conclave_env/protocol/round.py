@@ -1,0 +1,145 @@
+"""The phases of one consensus round over the simulated channel.
+
+sensing (signed broadcast) -> echo of the accumulated set (Bosco vote, MAC'd per link) ->
+Bosco decide/adopt -> vote (result, to peers and RSU) -> RSU's signed BA directive ->
+phase-king agreement for the senders not decided in one step. The RSU witnesses every
+transmission and alone decides rejections, from what was put on the air and what it can verify.
+
+The phases live in their own modules (sensing.py, voting.py, agreement.py; the per-link
+authentication in linkauth.py); this one holds the round's shared state and helpers.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from conclave_env.protocol.agreement import AgreementPhase
+from conclave_env.protocol.bosco import BoscoConfig
+from conclave_env.protocol.channel import Channel
+from conclave_env.protocol.checks import Evidence
+from conclave_env.protocol.crypto import sign
+from conclave_env.protocol.hooks import PacketHistory
+from conclave_env.protocol.linkauth import LinkAuth
+from conclave_env.protocol.messages import Message, seal
+from conclave_env.protocol.sensing import SensingPhase
+from conclave_env.protocol.voting import VotingPhases
+from conclave_env.protocol.wire import ProtocolError
+from conclave_env.report import SensingReport
+
+if TYPE_CHECKING:
+    from conclave_env.protocol.engine import ConclaveProtocol, ProtocolOutcome, Transcript
+
+
+class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
+    """State of one round; ``run()`` executes every phase and returns the outcome."""
+
+    def __init__(self, proto: ConclaveProtocol, round: int, time: float, epoch: int,
+                 names: tuple[str, ...], reports: dict[str, SensingReport], hooks: dict,
+                 cfg: BoscoConfig, tx: Transcript) -> None:
+        self.p = proto
+        self.round, self.time, self.epoch = round, time, epoch
+        self.names, self.reports, self.hooks, self.cfg, self.tx = names, reports, hooks, cfg, tx
+        self.n = len(names)
+        self.idx = {nm: i for i, nm in enumerate(names)}
+        self.rsu = proto.rsu
+        self.cc = proto.channel_config
+        self.channel = Channel(self.cc, (*names, self.rsu.name))
+        self.ev = Evidence()
+        self.values: list[bytes | None] = [None]
+        self.ids: dict[bytes, int] = {}
+        self.by_digest: dict[bytes, SensingReport] = {}
+        self._entry_cache: dict[int, tuple[tuple, np.ndarray | None]] = {}
+        self._hist: dict[str, PacketHistory] = {}
+        self._macs: dict[tuple[str, str], object] = {}
+        self._sensing_memo: dict[int, tuple] = {}
+        self.rsu_pubs = {e: k.round_pub for e, k in self.rsu.epoch_keys.items()}
+        self.ba_senders: tuple[str, ...] = ()
+
+    # --- helpers ---------------------------------------------------------------------------
+    def intern(self, v: bytes | None) -> int:
+        if v is None:
+            return 0
+        i = self.ids.get(v)
+        if i is None:
+            i = self.ids[v] = len(self.values)
+            self.values.append(v)
+        return i
+
+    def history(self, sender: str) -> PacketHistory:
+        h = self._hist.get(sender)
+        if h is None:
+            key = self.p.members[sender].sign_key
+
+            def reseal(msg: Message) -> bytes:
+                return seal(msg, lambda d: sign(key, b"sensing", d))[0]
+
+            h = self._hist[sender] = PacketHistory(self.round, self.time, self.p.last_transcript,
+                                                   self.names, reseal)
+        return h
+
+    def emit(self, p: str, q: str, pkt: bytes) -> bytes | None:
+        """Put a packet on the p->q link, through p's active transmit faults."""
+        for f in self.hooks.get(p, ()):
+            out = f.tamper_outgoing(p, q, pkt, self.history(p))
+            if out is None:
+                return None
+            pkt = out
+        self.tx.append((self.round, p, q, pkt))
+        return pkt
+
+    def decode(self, pkt: bytes) -> Message | None:
+        try:
+            return self.p.decoder(pkt)
+        except ProtocolError:
+            return None
+
+    def note(self, accused: str, reason: str, observer: str, detail: str) -> None:
+        if observer == self.rsu.name:
+            self.ev.witness(accused, reason, detail, observer)
+        else:
+            self.ev.add(accused, reason, observer, detail)
+
+    def entry_ids(self, entries: tuple, names: tuple[str, ...]) -> np.ndarray | None:
+        """Value ids of (name, value, ...) entries, None unless they list exactly ``names``."""
+        hit = self._entry_cache.get(id(entries))
+        if hit is not None and hit[0] is entries:
+            return hit[1]
+        ok = len(entries) == len(names) and all(e[0] == nm for e, nm in zip(entries, names,
+                                                                               strict=False))
+        ids = np.array([self.intern(e[1]) for e in entries], np.int64) if ok else None
+        self._entry_cache[id(entries)] = (entries, ids)
+        return ids
+
+    def witness_missing(self, sent: set[tuple[str, str]], senders, receivers, what: str) -> None:
+        for p in senders:
+            for q in receivers:
+                if q != p and (p, q) not in sent:
+                    self.note(p, "missing", self.rsu.name, f"no {what} frame to {q}")
+
+    # --- the round -------------------------------------------------------------------------
+    def run(self) -> ProtocolOutcome:
+        from conclave_env.protocol.engine import ProtocolOutcome
+
+        cfg = self.cfg
+        self.ba_senders = ()
+        if self.n:
+            self.sensing()
+            self.echo_and_vote()
+            self.agreement()
+        rejected = self.ev.verdict()
+        rows = [tuple(self.view[q].tolist()) for q in self.names if q not in rejected]
+        agreed: dict[str, SensingReport] = {}
+        if rows:
+            best = Counter(rows).most_common(1)[0][0]
+            for a, v in zip(self.names, best, strict=True):
+                if v and a not in rejected:
+                    agreed[a] = self.by_digest[self.values[v]]
+        return ProtocolOutcome(
+            agreed=agreed, rejected=rejected, evidence=self.ev.notes, transcript=self.tx,
+            one_step=not self.ba_senders, n=self.n, t=cfg.t,
+            weakly_one_step=cfg.weakly_one_step, strongly_one_step=cfg.strongly_one_step,
+            ba_senders=self.ba_senders,
+        )

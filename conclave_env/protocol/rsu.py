@@ -1,0 +1,254 @@
+"""The RSU and the participant's side of token renewal (paper Algorithm 1, lines 7-15).
+
+The RSU receives each epoch's Sig_r shares securely from both stakeholders, derives the round
+key, verifies renewal requests (signature, nonce, Chal_c and a proof of Resp_c recomputed from
+the stakeholders' enrollment keys, identity registry against Sybils) and answers with round
+tokens encrypted to the requester's X25519 key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+from dataclasses import dataclass, field
+
+import numpy as np
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
+
+from conclave_env.protocol.credentials import (
+    GOV,
+    MNF,
+    Credential,
+    attestation_digest,
+    compose,
+    enrollment_share,
+    round_private_key,
+)
+from conclave_env.protocol.crypto import Verifier, ed_pub, open_from, seal_to, sign, x_pub
+from conclave_env.protocol.messages import (
+    DistributionPayload,
+    EpochKey,
+    RenewalRequest,
+    RenewalResponse,
+    RoundDistribution,
+    RoundToken,
+    TokenBundle,
+    decode,
+    encode,
+    frame_digest,
+    seal,
+)
+from conclave_env.protocol.wire import ProtocolError, Writer
+
+
+def token_digest(t: RoundToken) -> bytes:
+    """What the round key signs in a token: every field but the signature."""
+    w = Writer()
+    w.name(t.name)
+    w.u32(t.epoch)
+    for b in (t.uuid, t.sign_pub, t.kx_pub, t.chal_digest):
+        w.parts.append(b)
+    w.f64(t.issued_at)
+    return hashlib.sha256(b"conclave/v1/token" + w.getvalue()).digest()
+
+
+def epoch_key_ok(k: EpochKey, stakeholder_pubs: dict[str, bytes], verifier: Verifier) -> bool:
+    """Both stakeholders attested this round public key."""
+    d = attestation_digest(k.epoch, k.uuid_r, k.round_pub)
+    return verifier.verify(stakeholder_pubs[MNF], b"attest", d, k.att_mnf) and verifier.verify(
+        stakeholder_pubs[GOV], b"attest", d, k.att_gov
+    )
+
+
+def proof_digest(req: RenewalRequest) -> bytes:
+    """The request digest that the Resp_c proof covers (the proof field zeroed)."""
+    from dataclasses import replace
+
+    return frame_digest(encode(replace(req, proof=bytes(32), signature=bytes(64))))
+
+
+class RoadsideUnit:
+    """The RSU at the intersection: issues round tokens, stores results."""
+
+    name = "rsu_0"
+
+    def __init__(self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator,
+                 verifier: Verifier) -> None:
+        self.kx_key = X25519PrivateKey.from_private_bytes(rng.bytes(32))
+        self.kx_pub = x_pub(self.kx_key)
+        self.stakeholder_pubs = stakeholder_pubs
+        self.verifier = verifier
+        self.round_keys: dict[int, Ed25519PrivateKey] = {}
+        self.epoch_keys: dict[int, EpochKey] = {}
+        self._pending: dict[int, dict[str, tuple[bytes, DistributionPayload]]] = {}
+        self.enroll_keys: dict[str, bytes] = {}
+        self.registry: dict[bytes, str] = {}  # uuid -> name: one identity per enrollment
+        self.names: dict[str, bytes] = {}  # name -> uuid
+        self.kx_pubs: dict[str, bytes] = {}
+        self._nonces: set[bytes] = set()
+
+    # --- round distribution ------------------------------------------------------------
+    def receive_distribution(self, data: bytes) -> bool:
+        """Verify, decrypt and store one stakeholder's part; derive the round key when whole."""
+        try:
+            msg = decode(data)
+        except ProtocolError:
+            return False
+        if not isinstance(msg, RoundDistribution) or msg.stakeholder not in self.stakeholder_pubs:
+            return False
+        if not self.verifier.verify(self.stakeholder_pubs[msg.stakeholder], b"dist",
+                                    frame_digest(data), msg.signature):
+            return False
+        info = b"dist/" + msg.stakeholder.encode() + msg.epoch.to_bytes(4, "little")
+        plain = open_from(self.kx_key, msg.eph_pub, msg.aead_nonce, msg.ciphertext, info)
+        if plain is None:
+            return False
+        try:
+            payload = decode(plain)
+        except ProtocolError:
+            return False
+        if not isinstance(payload, DistributionPayload):
+            return False
+        d = attestation_digest(msg.epoch, msg.uuid_r, payload.round_pub)
+        if not self.verifier.verify(self.stakeholder_pubs[msg.stakeholder], b"attest", d,
+                                    payload.attestation):
+            return False
+        parts = self._pending.setdefault(msg.epoch, {})
+        parts[msg.stakeholder] = (msg.uuid_r, payload)
+        if len(parts) == 2:
+            (u1, p1), (u2, p2) = parts[MNF], parts[GOV]
+            shares = [np.frombuffer(p.share, dtype="<u2") for p in (p1, p2)]
+            key = round_private_key(compose(shares).to_bytes(), msg.epoch)
+            if u1 != u2 or ed_pub(key) != p1.round_pub or p1.round_pub != p2.round_pub:
+                return False
+            self.round_keys[msg.epoch] = key
+            self.epoch_keys[msg.epoch] = EpochKey(msg.epoch, u1, p1.round_pub, p1.attestation,
+                                                  p2.attestation)
+            self.enroll_keys = {MNF: p1.enroll_key, GOV: p2.enroll_key}
+            del self._pending[msg.epoch]
+        return True
+
+    # --- renewal -------------------------------------------------------------------------
+    def credential_ok(self, req: RenewalRequest) -> bool:
+        """Recompute Chal_c and Resp_c from both stakeholders' enrollment keys and compare."""
+        if len(self.enroll_keys) != 2:
+            return False
+        c = req.credential
+        chal = compose([enrollment_share(s, self.enroll_keys[s], b"chal", c.uuid, c.sign_pub,
+                                         c.kx_pub) for s in (MNF, GOV)])
+        if not hmac.compare_digest(chal.to_bytes(), c.chal):
+            return False
+        resp = compose([enrollment_share(s, self.enroll_keys[s], b"resp", c.uuid, c.sign_pub,
+                                         c.kx_pub) for s in (MNF, GOV)])
+        resp_c = hashlib.sha256(b"conclave/v1/resp" + resp.to_bytes()).digest()
+        expect = hmac.digest(resp_c, proof_digest(req), "sha256")
+        return hmac.compare_digest(expect, req.proof)
+
+    def handle_renewal(self, data: bytes, time: float, epoch: int,
+                       rng: np.random.Generator) -> bytes | None:
+        """Answer a renewal request (granted or denied); None when no round key exists."""
+        key = self.round_keys.get(epoch)
+        if key is None:
+            return None
+        try:
+            req = decode(data)
+        except ProtocolError:
+            return None
+        if not isinstance(req, RenewalRequest):
+            return None
+        c = req.credential
+        granted = (
+            self.verifier.verify(c.sign_pub, b"renew-req", frame_digest(data), req.signature)
+            and req.nonce not in self._nonces
+            and req.epoch == epoch
+            and abs(req.time - time) <= 1.0
+            and self.registry.get(c.uuid, req.name) == req.name
+            and self.names.get(req.name, c.uuid) == c.uuid
+            and self.credential_ok(req)
+        )
+        self._nonces.add(req.nonce)
+        ct, eph_pub, nonce = b"", bytes(32), bytes(12)
+        if granted:
+            self.registry[c.uuid] = req.name
+            self.names[req.name] = c.uuid
+            self.kx_pubs[req.name] = c.kx_pub
+            tok = RoundToken(req.name, epoch, c.uuid, c.sign_pub, c.kx_pub,
+                             hashlib.sha256(c.chal).digest(), time, bytes(64))
+            tok = RoundToken(**{**tok.__dict__, "signature": sign(key, b"token",
+                                                                  token_digest(tok))})
+            keys = tuple(self.epoch_keys[e] for e in (epoch - 1, epoch, epoch + 1)
+                         if e in self.epoch_keys)
+            bundle = encode(TokenBundle(tok, keys, self.kx_pub))
+            nonce = rng.bytes(12)
+            eph_pub, ct = seal_to(c.kx_pub, bundle, _resp_info(req), rng.bytes(32), nonce)
+        resp = RenewalResponse(req.name, epoch, req.nonce, granted, eph_pub, nonce, ct, bytes(64))
+        out, _ = seal(resp, lambda d: sign(key, b"renew-resp", d))
+        return out
+
+
+def _resp_info(req: RenewalRequest) -> bytes:
+    return b"renew/" + req.name.encode() + req.nonce
+
+
+@dataclass
+class Member:
+    """A participant's own keys, credential and tokens (what it stores locally)."""
+
+    name: str
+    sign_key: Ed25519PrivateKey
+    kx_key: X25519PrivateKey
+    credential: Credential
+    token: RoundToken | None = None
+    archive: dict[int, RoundToken] = field(default_factory=dict)
+    round_pubs: dict[int, bytes] = field(default_factory=dict)  # Resp_t: attested epoch keys
+    rsu_kx_pub: bytes | None = None
+
+    @property
+    def sign_pub(self) -> bytes:
+        return ed_pub(self.sign_key)
+
+    def renewal_request(self, credential: Credential, epoch: int, time: float,
+                        rng: np.random.Generator) -> tuple[bytes, bytes]:
+        """A signed request with a fresh nonce and a proof of Resp_c: (bytes, nonce)."""
+        req = RenewalRequest(self.name, credential.public, epoch, rng.bytes(16), time,
+                             bytes(32), bytes(64))
+        proof = hmac.digest(credential.resp, proof_digest(req), "sha256")
+        req = RenewalRequest(**{**req.__dict__, "proof": proof})
+        data, _ = seal(req, lambda d: sign(self.sign_key, b"renew-req", d))
+        return data, req.nonce
+
+    def accept_response(self, data: bytes, nonce: bytes, stakeholder_pubs: dict[str, bytes],
+                        verifier: Verifier) -> bool:
+        """Decrypt and check a renewal response; store the token and the attested keys."""
+        try:
+            resp = decode(data)
+        except ProtocolError:
+            return False
+        if not isinstance(resp, RenewalResponse) or not resp.granted or resp.nonce != nonce:
+            return False
+        plain = open_from(self.kx_key, resp.eph_pub, resp.aead_nonce, resp.ciphertext,
+                          b"renew/" + self.name.encode() + nonce)
+        if plain is None:
+            return False
+        try:
+            bundle = decode(plain)
+        except ProtocolError:
+            return False
+        if not isinstance(bundle, TokenBundle):
+            return False
+        keys = {k.epoch: k for k in bundle.epoch_keys if epoch_key_ok(k, stakeholder_pubs,
+                                                                       verifier)}
+        ek = keys.get(resp.epoch)
+        tok = bundle.token
+        if ek is None or tok.epoch != resp.epoch or tok.name != self.name:
+            return False
+        if not verifier.verify(ek.round_pub, b"renew-resp", frame_digest(data), resp.signature):
+            return False
+        if not verifier.verify(ek.round_pub, b"token", token_digest(tok), tok.signature):
+            return False
+        self.round_pubs.update({e: k.round_pub for e, k in keys.items()})
+        self.token = tok
+        self.archive[tok.epoch] = tok
+        self.rsu_kx_pub = bundle.rsu_kx_pub
+        return True

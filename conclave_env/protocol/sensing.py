@@ -1,0 +1,92 @@
+"""The sensing phase: every participant broadcasts its signed report with credential and token.
+
+Each receiver checks what arrives before the deadline; the RSU witnesses every copy. A packet
+is parsed and hashed once however many observers check it, and each distinct (message,
+observer keys) pair is verified once (SensingChecker caches by digest).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+from conclave_env.protocol.crypto import sign
+from conclave_env.protocol.messages import RoundToken, SensingMessage, seal
+
+if TYPE_CHECKING:
+    from conclave_env.protocol.round import RoundRunner
+
+_ZERO_TOKEN = RoundToken("?", 0, bytes(16), bytes(32), bytes(32), bytes(32), 0.0, bytes(64))
+
+
+class SensingPhase:
+    """Mixin of RoundRunner: the signed broadcast of the round's reports."""
+
+    def sensing(self: RoundRunner) -> None:
+        p, names, n = self.p, self.names, self.n
+        delays = self.channel.draw(p.rng).tolist()
+        deadline = self.cc.sensing_timeout_s
+        rsu = self.rsu.name
+        self.acc = {q: {} for q in names}
+        arrive: dict[str, list[float]] = {q: [] for q in names}
+        sent: set[tuple[str, str]] = set()
+        rsu_valid: dict[str, set[bytes]] = {q: set() for q in names}
+        for ia, a in enumerate(names):
+            m = p.members[a]
+            cred, tok = m.credential, m.token or _ZERO_TOKEN
+            hooks = self.hooks.get(a, ())
+            for f in hooks:
+                cred = f.tamper_credential(a, cred, p.minter)
+                tok = f.tamper_token(a, tok, dict(m.archive))
+            msg = SensingMessage(self.round, a, cred.public, tok, self.reports[a], bytes(64))
+            data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
+            self.by_digest[digest] = self.reports[a]
+            self.acc[a][a] = self.intern(digest)
+            row = delays[ia]
+            for iq, q in enumerate(names):
+                if q == a:
+                    continue
+                pkt = self.emit(a, q, data) if hooks else data
+                if pkt is None:
+                    continue
+                if not hooks:
+                    self.tx.append((self.round, a, q, pkt))
+                sent.add((a, q))
+                got = self.sensing_check(pkt, a, rsu, self.rsu_pubs)
+                if got is not None:
+                    rsu_valid[a].add(got[1])
+                if row[iq] <= deadline:
+                    got = self.sensing_check(pkt, a, q, p.members[q].round_pubs)
+                    if got is not None:
+                        self.acc[q][a] = self.intern(got[1])
+                        p.peer_tokens[q][a] = got[0].token
+                        arrive[q].append(row[iq])
+        if len(sent) < n * (n - 1):
+            self.witness_missing(sent, names, names, "sensing")
+        for a, ds in rsu_valid.items():
+            if len(ds) > 1:
+                self.note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")
+        self.echo_send = {q: (max(arrive[q], default=0.0) if len(self.acc[q]) == n else deadline)
+                          for q in names}
+
+    def sensing_check(self: RoundRunner, pkt: bytes, p: str, observer: str,
+                      pubs: Mapping[int, bytes]) -> tuple | None:
+        """Would ``observer`` (holding round keys ``pubs``) accept ``pkt`` from the link of
+        ``p``? (message, digest) if so; otherwise the rejection is noted and None returned."""
+        memo = self._sensing_memo.get(id(pkt))
+        if memo is None or memo[0] is not pkt:
+            msg = self.decode(pkt)
+            ok = type(msg) is SensingMessage
+            memo = (pkt, msg if ok else None, hashlib.sha256(pkt[:-64]).digest() if ok else b"")
+            self._sensing_memo[id(pkt)] = memo
+        _, msg, digest = memo
+        if msg is None:
+            self.note(p, "malformed", observer, "undecodable sensing message")
+            return None
+        reason = self.p.checker.check(msg, digest, p, self.round, self.epoch, pubs)
+        if reason is not None:
+            self.note(p, reason, observer, f"sensing message (claims {msg.sender!r})")
+            return None
+        self.by_digest.setdefault(digest, msg.report)
+        return msg, digest

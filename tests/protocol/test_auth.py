@@ -1,0 +1,252 @@
+"""Three-party authentication: every forged, stolen, stale or tampered credential is rejected."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conclave_env.errors import ConfigError
+from conclave_env.protocol import ConclaveProtocol, SensingMessage, TransmitHooks, decode, lthash
+from conclave_env.protocol.credentials import Stakeholder, issue_epoch
+from conclave_env.protocol.crypto import open_from
+from conclave_env.protocol.messages import frame_digest
+from conclave_env.stages import Fault, Stage
+from tests.protocol.conftest import Scenario, roster
+
+
+def accepted(sc: Scenario, pkt: bytes, link: str, rnd: int, observer: str = "cav_0") -> bool:
+    """Would ``observer`` accept this sensing frame arriving on the link from ``link``?"""
+    try:
+        msg = decode(pkt)
+    except Exception:  # noqa: BLE001 - decode must only raise ProtocolError; tested elsewhere
+        return False
+    if not isinstance(msg, SensingMessage):
+        return False
+    p = sc.proto
+    return p.checker.check(msg, frame_digest(pkt), link, rnd, p.epoch(float(rnd)),
+                           p.members[observer].round_pubs) is None
+
+
+def sensing_frames(sc: Scenario, rnd: int) -> dict[str, bytes]:
+    return {s: d for r, s, q, d in sc.proto.last_transcript if d[3] == 1 and s != "rsu_0"}
+
+
+@pytest.mark.parametrize("with_mnf,with_gov", [(True, False), (False, True), (False, False)])
+def test_credential_minted_without_a_stakeholder_is_rejected(with_mnf, with_gov):
+    sc = Scenario()
+    m = sc.proto.members["cav_2"]
+    forged = sc.proto.minter.mint(m.credential.public, with_mnf=with_mnf, with_gov=with_gov)
+    assert forged.public.chal != m.credential.public.chal
+    data, _ = m.renewal_request(forged, sc.proto.epoch(0.0), 0.0, np.random.default_rng(5))
+    req = decode(data)
+    assert not sc.proto.rsu.credential_ok(req)
+    genuine, _ = m.renewal_request(m.credential, sc.proto.epoch(0.0), 0.0,
+                                   np.random.default_rng(6))
+    assert sc.proto.rsu.credential_ok(decode(genuine))
+
+    @dataclass
+    class Forge(Fault, TransmitHooks):
+        stage = Stage.TRANSMIT
+
+        def tamper_credential(self, agent, credential, minter):
+            return forged
+
+    for r in range(3):
+        out = sc.step(r, (Forge("x", ("cav_2",), 0.0, 0.0),))
+        assert out.rejected == {"cav_2": "invalid-credential"}
+
+
+def test_lthash_is_homomorphic_and_domain_bound():
+    a, b = lthash.element(b"x", b"1"), lthash.element(b"x", b"2")
+    h1 = lthash.LtHash().add(a).add(b)
+    h2 = lthash.LtHash().add(b).add(a)
+    assert h1 == h2 and h1.to_bytes() == h2.to_bytes()
+    assert h1.remove(b) == lthash.LtHash().add(a)
+    assert not np.array_equal(lthash.element(b"x", b"1"), lthash.element(b"y", b"1"))
+    assert lthash.element(b"x", b"1").dtype == np.uint16
+    assert len(lthash.LtHash().add(a).to_bytes()) == 2048
+
+
+def test_stakeholder_withdrawal_means_no_round_key():
+    sc = Scenario()
+    sc.proto.gov.withdrawn = True
+    assert issue_epoch(sc.proto.mnf, sc.proto.gov, 99, sc.proto.rsu.kx_pub,
+                       np.random.default_rng(0)) == []
+    # without new epochs, tokens age out: nobody is accepted once the slack epoch is over
+    out = sc.proto.run_round(200, 200.0, {})
+    assert out.n == 0
+    assert 99 not in sc.proto.rsu.round_keys
+
+
+def test_eavesdropper_cannot_open_renewal_response():
+    sc = Scenario()
+    resp = next(d for r, s, q, d in sc.proto.setup_transcript if d[3] == 7)
+    msg = decode(resp)
+    other = sc.proto.members["cav_3"] if msg.name != "cav_3" else sc.proto.members["cav_0"]
+    info = b"renew/" + msg.name.encode() + msg.nonce
+    assert open_from(other.kx_key, msg.eph_pub, msg.aead_nonce, msg.ciphertext, info) is None
+    owner = sc.proto.members[msg.name]
+    assert open_from(owner.kx_key, msg.eph_pub, msg.aead_nonce, msg.ciphertext, info)
+
+
+def test_renewal_request_replay_is_denied():
+    sc = Scenario()
+    req = next(d for r, s, q, d in sc.proto.setup_transcript if d[3] == 6)
+    e = decode(req).epoch
+    when = decode(req).time
+    resp = decode(sc.proto.rsu.handle_renewal(req, when, e, np.random.default_rng(0)))
+    assert not resp.granted
+
+
+def _swap(sc: Scenario, rnd: int, fn) -> bytes:
+    sc.step(rnd)
+    return fn(sensing_frames(sc, rnd))
+
+
+def test_another_participants_token_is_rejected():
+    sc = Scenario()
+    sc.step(0)
+    frames = sensing_frames(sc, 0)
+    mine, theirs = decode(frames["cav_1"]), decode(frames["cav_2"])
+    stolen = replace(mine, token=theirs.token)
+    pkt = sc.proto.members and _resign(sc, "cav_1", stolen)
+    assert accepted(sc, frames["cav_1"], "cav_1", 0)
+    assert not accepted(sc, pkt, "cav_1", 0)
+    # the thief also takes the victim's credential: the signature no longer matches the token
+    pkt2 = _resign(sc, "cav_1", replace(stolen, credential=theirs.credential))
+    assert not accepted(sc, pkt2, "cav_1", 0)
+
+
+def _resign(sc: Scenario, signer: str, msg) -> bytes:
+    from conclave_env.protocol.crypto import sign
+    from conclave_env.protocol.messages import seal
+
+    key = sc.proto.members[signer].sign_key
+    return seal(msg, lambda d: sign(key, b"sensing", d))[0]
+
+
+def test_wrong_key_is_rejected():
+    sc = Scenario()
+    sc.step(0)
+    frames = sensing_frames(sc, 0)
+    msg = decode(frames["cav_1"])
+    assert not accepted(sc, _resign(sc, "cav_3", msg), "cav_1", 0)
+
+
+def test_expired_token_rejected_previous_epoch_accepted():
+    sc = Scenario()
+    sc.step(0)
+    m = sc.proto.members["cav_1"]
+    msg = decode(sensing_frames(sc, 0)["cav_1"])
+    cur = sc.proto.epoch(0.0)
+    prev = replace(msg, token=m.archive[cur - 1])
+    old = replace(msg, token=m.archive[cur - 2])
+    assert accepted(sc, _resign(sc, "cav_1", prev), "cav_1", 0)
+    assert not accepted(sc, _resign(sc, "cav_1", old), "cav_1", 0)
+    assert sc.proto.checker.check(decode(_resign(sc, "cav_1", old)),
+                                  frame_digest(_resign(sc, "cav_1", old)), "cav_1", 0, cur,
+                                  m.round_pubs) == "expired-token"
+
+
+def test_replayed_and_reidentified_messages_rejected():
+    sc = Scenario()
+    sc.step(0)
+    old = sensing_frames(sc, 0)
+    sc.step(1)
+    assert not accepted(sc, old["cav_2"], "cav_2", 1)  # replay of own earlier round
+    assert not accepted(sc, old["cav_2"], "cav_1", 1)  # a peer's old message, other identity
+    new = sensing_frames(sc, 1)
+    assert not accepted(sc, new["cav_2"], "cav_1", 1)  # a peer's current message, re-sent
+    mine = decode(new["cav_1"])
+    rewrapped = replace(mine, report=decode(old["cav_2"]).report)
+    assert not accepted(sc, _resign(sc, "cav_1", rewrapped), "cav_1", 1)
+
+
+def test_sybil_duplicate_identity():
+    proto = ConclaveProtocol()
+    dup = roster(2, 1) + roster(1, 0)
+    with pytest.raises(ConfigError) as exc:
+        proto.reset(dup, np.random.default_rng(0))
+    assert exc.value.field == "participants"
+    sc = Scenario()
+    m = sc.proto.members["cav_0"]
+    sybil = replace(m, name="cav_9")  # same enrollment (UUID, keys), second name
+    data, _ = sybil.renewal_request(m.credential, sc.proto.epoch(0.0), 0.0,
+                                    np.random.default_rng(1))
+    resp = decode(sc.proto.rsu.handle_renewal(data, 0.0, sc.proto.epoch(0.0),
+                                              np.random.default_rng(2)))
+    assert not resp.granted
+
+
+def test_stakeholder_secrets_are_not_exported():
+    s = Stakeholder("gov", bytes(range(32)))
+    assert all(bytes(range(32)) != v for v in vars(s).values() if isinstance(v, bytes))
+
+
+_FLIP_SC = Scenario(seed=11)
+_FLIP_SC.step(0)
+_FLIP_SC.step(1)
+_FRAMES = [(s, q, d) for r, s, q, d in _FLIP_SC.proto.last_transcript if r == 1]
+_SENSING = next(d for s, q, d in _FRAMES if d[3] == 1)
+_LINKS = [(s, q, d) for s, q, d in _FRAMES if d[3] in (2, 3) and q != "rsu_0"]
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(0, len(_SENSING) * 8 - 1))
+def test_any_bit_flip_in_sensing_message_is_rejected(bit):
+    sender = decode(_SENSING).sender
+    assert accepted(_FLIP_SC, _SENSING, sender, 1)
+    b = bytearray(_SENSING)
+    b[bit // 8] ^= 1 << (bit % 8)
+    assert not accepted(_FLIP_SC, bytes(b), sender, 1)
+
+
+def link_accepted(pkt: bytes, sender: str, receiver: str) -> bool:
+    from conclave_env.protocol.round import RoundRunner
+
+    sc = _FLIP_SC
+    runner = RoundRunner(sc.proto, 1, 1.0, sc.proto.epoch(1.0), tuple(sc.names), {}, {},
+                         None, [])
+    kind = type(decode(_LINKS[0][2]))
+    try:
+        kind = type(decode(pkt))
+    except Exception:  # noqa: BLE001
+        return False
+    return runner.link_frame(pkt, kind, sender, receiver, True) is not None
+
+
+@settings(max_examples=600, deadline=None)
+@given(st.integers(0, len(_LINKS) - 1), st.integers(0, 1 << 30))
+def test_any_bit_flip_in_echo_or_vote_is_rejected(i, bit):
+    s, q, d = _LINKS[i]
+    assert link_accepted(d, s, q)
+    b = bytearray(d)
+    pos = bit % (len(d) * 8)
+    b[pos // 8] ^= 1 << (pos % 8)
+    assert not link_accepted(bytes(b), s, q)
+
+
+@pytest.mark.parametrize("kind", [6, 7, 9])
+def test_bit_flips_in_renewal_and_distribution_rejected(kind):
+    sc = Scenario(seed=4)
+    frames = [(s, q, d) for r, s, q, d in sc.proto.setup_transcript if d[3] == kind]
+    s, q, d = frames[-1]
+    rng = np.random.default_rng(0)
+    for bit in rng.choice(len(d) * 8, size=60, replace=False):
+        b = bytearray(d)
+        b[bit // 8] ^= 1 << (bit % 8)
+        bad = bytes(b)
+        if kind == 6:
+            msg = decode(d)
+            assert sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng) in (None,) or \
+                not decode(sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng)).granted
+        elif kind == 7:
+            m = sc.proto.members[q]
+            assert not m.accept_response(bad, decode(d).nonce, sc.proto.stakeholder_pubs,
+                                         sc.proto.verifier)
+        else:
+            assert not sc.proto.rsu.receive_distribution(bad)

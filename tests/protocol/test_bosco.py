@@ -1,0 +1,112 @@
+"""Bosco + phase king: thresholds, and agreement/validity under Byzantine behaviour."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conclave_env.errors import ConfigError
+from conclave_env.protocol import BoscoConfig, ConclaveProtocol, bosco_step, default_t, phase_king
+from conclave_env.protocol.phase_king import reliable_exchange
+from tests.protocol.conftest import roster
+
+
+def test_thresholds_and_config():
+    c = BoscoConfig.make(6, 1)
+    assert (c.quorum, c.decide_threshold, c.adopt_threshold) == (5, 5, 3)
+    assert c.weakly_one_step and not c.strongly_one_step
+    assert BoscoConfig.make(8, 1).strongly_one_step
+    assert default_t(6) == 1 and default_t(5) == 0 and default_t(11) == 2
+    for n, t in ((3, 1), (6, 2), (9, 3)):
+        with pytest.raises(ConfigError) as exc:
+            BoscoConfig.make(n, t)
+        assert exc.value.field == "t"
+    with pytest.raises(ConfigError):
+        ConclaveProtocol(t=-1)
+    with pytest.raises(ConfigError) as exc:
+        ConclaveProtocol(t=2).reset(roster(4, 2), np.random.default_rng(0))  # n = 6 <= 3t
+    assert exc.value.field == "t"
+
+
+@st.composite
+def system(draw):
+    n = draw(st.integers(1, 11))
+    t = draw(st.integers(0, (n - 1) // 3))
+    byz = draw(st.sets(st.integers(0, n - 1), max_size=t))
+    k = draw(st.integers(1, 3))  # distinct candidate values
+    common = draw(st.booleans())
+    v0 = draw(st.integers(0, k - 1))
+    inputs = [v0 if common else draw(st.integers(0, k - 1)) for _ in range(n)]
+    seed = draw(st.integers(0, 2**32 - 1))
+    return n, t, sorted(byz), k, inputs, seed
+
+
+def run(n, t, byz, k, inputs, seed, senders=3):
+    """Bosco step then phase king; Byzantine processes send random values to each receiver."""
+    cfg = BoscoConfig.make(n, t)
+    rng = np.random.default_rng(seed)
+    honest = [i for i in range(n) if i not in byz]
+    own = np.tile(np.array(inputs, np.int64)[:, None], (1, senders))
+    # per sender column, honest inputs may differ by column: shift some columns
+    own = (own + np.arange(senders)[None, :] * (rng.random(senders) < 0.3)) % k
+    val = own.copy()
+    dec = np.zeros_like(own, bool)
+    for q in honest:
+        order = rng.permutation(n)[: n - t]  # any n - t senders, in any order
+        rows = []
+        for p in order:
+            rows.append(rng.integers(0, k + 1, senders) if p in byz else own[p])
+        val[q], dec[q] = bosco_step(np.stack(rows), own[q], cfg)
+
+    def exchange(phase, step, out):
+        recv = np.broadcast_to(out[None], (n, *out.shape)).copy()
+        for p in byz:
+            recv[:, p, :] = rng.integers(-1, k + 1, (n, out.shape[1]))
+        return recv
+
+    final = phase_king(cfg, val, exchange)
+    return cfg, honest, own, val, dec, final
+
+
+@settings(max_examples=400, deadline=None)
+@given(system())
+def test_bosco_agreement_and_validity(sysm):
+    n, t, byz, k, inputs, seed = sysm
+    cfg, honest, own, val, dec, final = run(n, t, byz, k, inputs, seed)
+    if not honest:
+        return
+    h = final[honest]
+    assert (h == h[0]).all(), "agreement"
+    for s in range(own.shape[1]):
+        decided = [q for q in honest if dec[q, s]]
+        if decided:
+            assert (val[decided, s] == val[decided[0], s]).all()
+            assert h[0, s] == val[decided[0], s], "a one-step decision is final"
+        if (own[honest, s] == own[honest[0], s]).all():
+            assert h[0, s] == own[honest[0], s], "validity"
+            if cfg.strongly_one_step:
+                assert dec[honest, s].all(), "strongly one-step"
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 16), st.integers(0, 5), st.integers(0, 2**32 - 1))
+def test_one_step_when_all_honest(n, v, seed):
+    t = default_t(n)
+    cfg = BoscoConfig.make(n, t)
+    assert cfg.weakly_one_step
+    rng = np.random.default_rng(seed)
+    votes = np.full((n, 4), v)
+    for q in range(n):
+        value, decided = bosco_step(votes[rng.permutation(n)[: n - t]], votes[q], cfg)
+        assert decided.all() and (value == v).all()
+
+
+def test_phase_king_reliable_keeps_unanimous_value():
+    cfg = BoscoConfig.make(7, 2)
+    x = np.tile(np.array([[3, 0, 5]]), (7, 1))
+    assert (phase_king(cfg, x, reliable_exchange) == x).all()
+    y = np.arange(21).reshape(7, 3) % 4
+    out = phase_king(cfg, y, reliable_exchange)
+    assert (out == out[0]).all()
