@@ -12,7 +12,11 @@ class ConfigError(ConclaveError, ValueError):
 
     def __init__(self, field: str, message: str) -> None:
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}")
+
+    def __reduce__(self):  # picklable across worker processes
+        return (type(self), (self.field, self.message))
 
 
 class ActionError(ConclaveError, ValueError):
@@ -20,7 +24,11 @@ class ActionError(ConclaveError, ValueError):
 
     def __init__(self, agent: str, message: str) -> None:
         self.agent = agent
+        self.message = message
         super().__init__(f"action for {agent!r}: {message}")
+
+    def __reduce__(self):
+        return (type(self), (self.agent, self.message))
 
 
 class SceneError(ConclaveError, RuntimeError):

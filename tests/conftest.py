@@ -13,12 +13,12 @@ os.environ.setdefault("CONCLAVE_CACHE", tempfile.mkdtemp(prefix="conclave-test-c
 
 from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 
-SMALL_BANK = BankSpec(scenes=2, duration_s=130.0)
+SMALL_BANK = BankSpec(scenes=2, duration_s=215.0)
 
 
 @pytest.fixture(scope="session")
 def small_bank(tmp_path_factory) -> Path:
-    """Two recorded scenes of 130 s of default-scenario traffic."""
+    """Two recorded scenes of 215 s of default-scenario traffic."""
     folder = tmp_path_factory.mktemp("bank")
     record_bank(SMALL_BANK, folder, show_progress=False)
     return folder

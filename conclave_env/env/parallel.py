@@ -264,6 +264,10 @@ class ConclaveParallelEnv(ParallelEnv):
         return info
 
     # ------------------------------------------------------------------ extras
+    def set_faults(self, faults: list[Fault] | tuple[Fault, ...]) -> None:
+        """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up)."""
+        self.faults = tuple(self._check_faults(faults))
+
     def transcript(self) -> list[tuple[int, str, str, bytes]]:
         """The last round's wire log: (round, sender, receiver, bytes) tuples."""
         return list(self._last_verdict.transcript) if self._last_verdict else []

@@ -1,0 +1,118 @@
+"""Running a campaign: groups of tests on a local process pool or on Ray, appended as they end.
+
+A group is every unfinished test of one (defense, run): they share the warm-up. Results do not
+depend on the number of workers or the backend: each group's computation depends only on the
+spec, and rows are written in the order groups finish but identified by test id.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from tqdm import tqdm
+
+from conclave_env.errors import ConfigError
+from eval.report import build_report, console_table
+from eval.runner import run_group
+from eval.spec import CampaignSpec, TestSpec
+from eval.store import Appender, open_folder
+
+#: tests per unit of work: they share one warm-up; smaller units report progress sooner and
+#: lose less to a kill, larger ones simulate fewer warm-ups
+CHUNK = 30
+
+
+def groups_of(tests: list[TestSpec], chunk: int = CHUNK) -> list[list[TestSpec]]:
+    """Tests grouped by (defense, run), split into chunks of at most ``chunk`` tests."""
+    by_run: dict[tuple[str, int], list[TestSpec]] = {}
+    for t in tests:
+        by_run.setdefault((t.defense, t.run), []).append(t)
+    out = []
+    for group in by_run.values():
+        n = -(-len(group) // chunk)
+        size = -(-len(group) // n)
+        out += [group[i : i + size] for i in range(0, len(group), size)]
+    return out
+
+
+def _run_local(spec, groups, bank, workers) -> Iterator[list]:
+    if workers == 1:
+        for g in groups:
+            yield run_group(spec, g, bank)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        futures = [pool.submit(run_group, spec, g, bank) for g in groups]
+        for fut in as_completed(futures):
+            yield fut.result()
+
+
+def _run_ray(spec, groups, bank, address) -> Iterator[list]:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "backend", "Ray is not installed: pip install 'conclave-env[ray]'"
+        ) from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    remote = ray.remote(run_group)
+    pending = [remote.remote(spec, g, bank) for g in groups]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        yield ray.get(done[0])
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    out: Path,
+    workers: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    resume: bool = False,
+    bank: Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run every unfinished test of ``spec`` into folder ``out``; returns summary.json's content."""
+    if backend not in ("local", "ray"):
+        raise ConfigError("backend", f"must be 'local' or 'ray', got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ConfigError("address", "--address goes with --backend ray")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ConfigError("workers", "must be at least 1")
+    out = Path(out)
+    from conclave_env.scene.bank import SceneBank
+
+    if bank is None:
+        bank = SceneBank.default(show_progress=progress).folder  # record it once, up front
+    needed = spec.start_range[1] - 1.0 + spec.window_s + 1.0
+    held = SceneBank(bank).spec.duration_s
+    if held < needed + 1.0:
+        raise ConfigError(
+            "bank", f"the campaign needs {needed:g} s of traffic per run; the bank holds {held:g} s"
+        )
+    done = open_folder(out, spec, resume)
+    todo = [t for t in spec.tests() if t.test_id not in done]
+    groups = groups_of(todo)
+    appender = Appender(out)
+    try:
+        with tqdm(total=len(todo), desc="campaign", unit="test", disable=not progress) as bar:
+            source = (
+                _run_ray(spec, groups, bank, address)
+                if backend == "ray"
+                else _run_local(spec, groups, bank, min(workers, max(1, len(groups))))
+            )
+            for result in source:
+                for row, trace in result:
+                    appender.add(row, trace)
+                    bar.update(1)
+    finally:
+        appender.close()
+    return build_report(out)
+
+
+__all__ = ["console_table", "run_campaign"]

@@ -1,0 +1,79 @@
+"""The paper's detection rule on trust traces, and the threshold sweep beyond it.
+
+Detected: within ``window_s`` after the fault starts, the target's score crosses ``ratio`` x its
+own score at fault start (rises for CONClave, whose score grows with error; falls to 1/ratio
+for TruPercept, whose score shrinks), or the protocol rejects it. The baseline is the last
+score the defense had at or before the fault start. A fault with start S acts on the round that
+ends at S (the round covering (S - 1, S]); time to detection counts from the start of that
+round to the end of the detecting round, so a first-round detection takes one round.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PAPER_RATIO = 1.2
+PAPER_WINDOW_S = 60.0
+
+
+@dataclass(frozen=True)
+class DetectionResult:
+    detected: bool
+    ttd_s: float | None
+    by: str | None  # "protocol" | "trust" | None
+    #: the largest deviation reached in the window, as a ratio >= 1 in the direction of
+    #: distrust (score/baseline for rising scores, baseline/score for falling ones); NaN if
+    #: there was no baseline. Rejection counts as infinity. Used for the threshold sweep.
+    peak_ratio: float
+
+
+def deviation(scores: np.ndarray, baseline: float, higher_is_worse: bool) -> np.ndarray:
+    """Each score's ratio to the baseline in the direction of distrust."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return scores / baseline if higher_is_worse else baseline / scores
+
+
+def detect(
+    times: np.ndarray,
+    scores: np.ndarray,
+    rejected: np.ndarray,
+    start: float,
+    higher_is_worse: bool,
+    round_s: float = 1.0,
+    ratio: float = PAPER_RATIO,
+    window_s: float = PAPER_WINDOW_S,
+) -> DetectionResult:
+    """Apply the paper's rule to one participant's trace (times are round end times)."""
+    times = np.asarray(times, float)
+    scores = np.asarray(scores, float)
+    rejected = np.asarray(rejected, bool)
+    origin = start - round_s
+    before = (times < start) & np.isfinite(scores)
+    window = (times >= start) & (times <= origin + window_s)
+    baseline = scores[before][-1] if before.any() else np.nan
+    dev = np.full(times.shape, np.nan)
+    if np.isfinite(baseline) and baseline > 0:
+        dev = deviation(scores, baseline, higher_is_worse)
+    dev = np.where(np.isfinite(dev), dev, np.nan)
+    crossed = window & (dev >= ratio)
+    rej = window & rejected
+    hits = crossed | rej
+    in_window = dev[window]
+    peak = float(np.nanmax(in_window)) if np.isfinite(in_window).any() else float("nan")
+    if rej.any():
+        peak = float("inf")
+    if not hits.any():
+        return DetectionResult(False, None, None, peak)
+    first = int(np.flatnonzero(hits)[0])
+    by = "protocol" if rej[first] else "trust"
+    return DetectionResult(True, float(times[first] - origin), by, peak)
+
+
+def rate_at(peaks: np.ndarray, threshold: float) -> float:
+    """Share of traces whose peak deviation reaches ``threshold`` (NaN peaks never do)."""
+    peaks = np.asarray(peaks, float)
+    if peaks.size == 0:
+        return float("nan")
+    return float(np.mean(np.nan_to_num(peaks, nan=-np.inf) >= threshold))

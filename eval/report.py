@@ -1,0 +1,151 @@
+"""report.md and the per-class table, rebuilt from results.csv alone."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from attacks.catalogue import CATALOGUE, FAULT_CLASSES
+from eval.plots import plot_detection_vs_severity, plot_sweep, plot_traces, plot_ttd
+from eval.store import SPEC, load_rows, load_traces
+from eval.summary import PAPER_RATES, summarize
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.1f} %"
+
+
+def _s(x) -> str:
+    return "-" if x is None else f"{x:.1f}"
+
+
+def _m(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
+def class_table(summary: dict) -> str:
+    """The per-class table: detection rate, MTTD, RMSE per defense, the paper's rates beside."""
+    defenses = list(summary["defenses"])
+    head = (
+        "| class | "
+        + " | ".join(f"{d} rate | {d} MTTD s | {d} RMSE m" for d in defenses)
+        + " | paper CONClave | paper TruPercept |"
+    )
+    sep = "|---" * (1 + 3 * len(defenses) + 2) + "|"
+    lines = [head, sep]
+    for c in FAULT_CLASSES:
+        cells = []
+        present = False
+        for d in defenses:
+            b = summary["defenses"][d]["classes"].get(c)
+            present |= b is not None
+            b = b or {}
+            cells += [
+                f"{_pct(b.get('detection_rate'))} ({b.get('detected', 0)}/{b.get('tests', 0)})",
+                _s(b.get("mttd_s")),
+                _m(b.get("rmse_m")),
+            ]
+        if not present:
+            continue
+        paper = [_pct(PAPER_RATES["conclave"][c]), _pct(PAPER_RATES["trupercept"][c])]
+        lines.append(f"| {c} | " + " | ".join(cells + paper) + " |")
+    fa = [f"{d}: {_pct(summary['defenses'][d]['false_alarm_rate'])}" for d in defenses]
+    lines.append("")
+    lines.append("False-alarm rate (honest participants, same rule): " + ", ".join(fa))
+    return "\n".join(lines)
+
+
+def console_table(summary: dict) -> str:
+    """The per-class detection table for the terminal."""
+    defenses = list(summary["defenses"])
+    width = 22
+    out = [f"{'fault class':<20}" + "".join(f"{d:>{width}}" for d in defenses)]
+    for c in FAULT_CLASSES:
+        row = f"{c:<20}"
+        present = False
+        for d in defenses:
+            b = summary["defenses"][d]["classes"].get(c)
+            if b:
+                present = True
+                mttd = "" if b["mttd_s"] is None else f" {b['mttd_s']:.0f}s"
+                cell = f"{_pct(b['detection_rate'])} {b['detected']}/{b['tests']}{mttd}"
+                row += f"{cell:>{width}}"
+            else:
+                row += f"{'-':>{width}}"
+        if present:
+            out.append(row)
+    out.append(
+        f"{'false alarms':<20}"
+        + "".join(f"{_pct(summary['defenses'][d]['false_alarm_rate']):>{width}}" for d in defenses)
+    )
+    return "\n".join(out)
+
+
+def fault_table(summary: dict) -> str:
+    defenses = list(summary["defenses"])
+    head = "| fault | name | " + " | ".join(f"{d} rate | {d} MTTD s" for d in defenses) + " |"
+    lines = [head, "|---" * (2 + 2 * len(defenses)) + "|"]
+    faults = list(dict.fromkeys(f for d in defenses for f in summary["defenses"][d]["faults"]))
+    for f in sorted(faults, key=lambda x: int(x[1:])):
+        cells = []
+        for d in defenses:
+            b = summary["defenses"][d]["faults"].get(f, {})
+            rate = f"{_pct(b.get('detection_rate'))} ({b.get('detected', 0)}/{b.get('tests', 0)})"
+            cells += [rate, _s(b.get("mttd_s"))]
+        lines.append(f"| {f} | {CATALOGUE[f].name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def build_report(folder: Path) -> dict:
+    """Rebuild summary.json, report.md and the plots from the folder's results.csv."""
+    folder = Path(folder)
+    rows = load_rows(folder)
+    if not rows:
+        raise FileNotFoundError(f"{folder / 'results.csv'}: no results to report")
+    spec_path = folder / SPEC
+    config = json.loads(spec_path.read_text())["spec"] if spec_path.exists() else {}
+    summary = summarize(rows, config)
+    plot_ttd(rows, folder / "ttd_per_fault.png")
+    plot_detection_vs_severity(rows, folder / "detection_vs_severity.png")
+    plot_traces(load_traces(folder), folder / "trust_traces.png")
+    sweep = plot_sweep(rows, folder / "threshold_sweep.png")
+    summary["threshold_sweep"] = sweep
+    _write(folder / "summary.json", json.dumps(summary, indent=1))
+    wall = sum(float(r.get("wall_s") or 0) for r in rows)
+    n_fault = sum(r["fault"] != "none" for r in rows)
+    n_free = len(rows) - n_fault
+    names = ", ".join(summary["defenses"])
+    report = f"""# conclave-env evaluation campaign
+
+Protocol: **{config.get("protocol", "?")}**, {len(rows)} tests ({n_fault} with a fault,
+{n_free} fault-free), defenses: {names}, seed {config.get("seed", "?")}.
+Detection (the paper's rule): the target's trust score crosses 1.2x its value at fault start
+(CONClave's rises, TruPercept's falls to 1/1.2) within 60 s, or the protocol rejects it. With
+several targets, every target must be detected. False alarm: the same rule on an honest
+participant. RMSE: fused position error after the fault start, over matched tracks.
+Test compute time: {wall:.0f} s.
+
+## Per fault class
+
+{class_table(summary)}
+
+## Per fault
+
+{fault_table(summary)}
+
+## Plots
+
+- Time to detection per fault and severity (the paper's Figure 3): ![ttd](ttd_per_fault.png)
+- Detection rate against severity: ![severity](detection_vs_severity.png)
+- Trust traces around a fault (run 0, highest severity): ![traces](trust_traces.png)
+- Detection rate against false-alarm rate as the threshold moves: ![sweep](threshold_sweep.png)
+"""
+    _write(folder / "report.md", report)
+    return summary

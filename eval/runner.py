@@ -1,0 +1,167 @@
+"""Running tests: one warm-up per (defense, run), shared by every test of that run.
+
+Tests of one run differ only after the fault starts, so the fault-free warm-up up to the fault
+start is simulated once and the environment is copied (``copy.deepcopy``) for each test; where a
+defense cannot be copied, the warm-up is simulated again (same seed, same result).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import attacks
+import conclave_env
+from eval.detection import detect
+from eval.spec import NO_FAULT, CampaignSpec, TestSpec
+
+CLASS_OF = {e.fault_id: e.fault_class for e in attacks.catalogue()}
+
+
+@dataclass
+class Trace:
+    """Per-round records of one episode."""
+
+    times: list[float]
+    scores: dict[str, list[float]]
+    rejected: dict[str, list[bool]]
+    rmse: list[float]
+    ghosts: list[int]
+    missed: list[int]
+
+    @staticmethod
+    def empty(agents: list[str]) -> Trace:
+        return Trace([], {a: [] for a in agents}, {a: [] for a in agents}, [], [], [])
+
+    def record(self, infos: dict) -> None:
+        first = next(iter(infos.values()))
+        self.times.append(first["time"])
+        for a, info in infos.items():
+            self.scores[a].append(np.nan if info["trust"] is None else info["trust"])
+            self.rejected[a].append(info["status"] == "rejected")
+        pic = first.get("picture", {})
+        self.rmse.append(np.nan if pic.get("rmse_m") is None else pic["rmse_m"])
+        self.ghosts.append(pic.get("ghosts", 0))
+        self.missed.append(pic.get("missed", 0))
+
+    def copy(self) -> Trace:
+        return copy.deepcopy(self)
+
+
+def _step(env, trace: Trace, zeros: dict) -> None:
+    _, _, _, _, infos = env.step(zeros)
+    trace.record(infos)
+
+
+def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, max_rounds: int):
+    env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=max_rounds)
+    env.reset(seed=seed)
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    trace = Trace.empty(env.possible_agents)
+    round_s = env.config.round_s
+    # rounds ending before the fault start are fault-free for every test of the run
+    while (env.round + 1) * round_s < start:
+        _step(env, trace, zeros)
+    return env, trace, zeros
+
+
+def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_worse: bool) -> dict:
+    times = np.array(trace.times)
+    round_s = env.config.round_s
+    results = {}
+    for a in env.possible_agents:
+        results[a] = detect(
+            times, np.array(trace.scores[a]), np.array(trace.rejected[a]), test.start,
+            higher_is_worse, round_s, spec.ratio, spec.window_s,
+        )  # fmt: skip
+    targets = test.targets
+    honest = [a for a in env.possible_agents if a not in targets]
+    post = times >= test.start
+    rmse = np.array(trace.rmse)[post]
+    if targets:
+        hit = [results[t] for t in targets]
+        detected = all(r.detected for r in hit)
+        ttd = max(r.ttd_s for r in hit) if detected else None
+        by = ",".join(sorted({r.by for r in hit if r.by})) if detected else ""
+        peak = min(r.peak_ratio for r in hit)
+    else:
+        detected, ttd, by, peak = False, None, "", float("nan")
+    honest_peaks = [results[a].peak_ratio for a in honest]
+    finite = [p for p in honest_peaks if p == p]
+    return {
+        "test_id": test.test_id,
+        "defense": test.defense,
+        "fault": test.fault,
+        "fault_class": CLASS_OF.get(test.fault, "none"),
+        "severity": test.severity,
+        "run": test.run,
+        "seed": test.seed,
+        "start_s": test.start,
+        "targets": " ".join(targets),
+        "detected": int(detected),
+        "ttd_s": "" if ttd is None else round(ttd, 6),
+        "detected_by": by,
+        "peak_ratio": peak,
+        "rmse_m": float(np.nanmean(rmse)) if np.isfinite(rmse).any() else "",
+        "ghosts": float(np.mean(np.array(trace.ghosts)[post])) if post.any() else "",
+        "missed": float(np.mean(np.array(trace.missed)[post])) if post.any() else "",
+        "honest": len(honest),
+        "false_alarms": sum(results[a].detected for a in honest),
+        "honest_peak_ratio": max(finite) if finite else float("nan"),
+    }
+
+
+def run_group(
+    spec: CampaignSpec, tests: list[TestSpec], bank=None
+) -> list[tuple[dict, dict | None]]:
+    """Run tests that share (defense, run); returns (row, trace-or-None) per test, in order."""
+    first = tests[0]
+    assert all((t.defense, t.run) == (first.defense, first.run) for t in tests)
+    end = first.start - 1.0 + spec.window_s
+    max_rounds = int(np.ceil(end)) + 1
+    base_env, base_trace, zeros = _warm_up(
+        spec, first.defense, first.seed, first.start, bank, max_rounds
+    )
+    higher_is_worse = bool(getattr(base_env.defense, "higher_is_worse", True))
+    can_copy = True
+    out = []
+    for test in tests:
+        t0 = time.perf_counter()
+        env = trace = None
+        if can_copy:
+            try:
+                env, trace = copy.deepcopy(base_env), base_trace.copy()
+            except TypeError:
+                can_copy = False
+        if env is None:
+            env, trace, _ = _warm_up(spec, test.defense, test.seed, test.start, bank, max_rounds)
+        if test.fault != NO_FAULT:
+            env.set_faults(
+                [attacks.make(test.fault, list(test.targets), test.severity, test.start)]
+            )
+        while env.agents and trace.times[-1] < end if trace.times else True:
+            _step(env, trace, zeros)
+        row = _evaluate(spec, test, env, trace, higher_is_worse)
+        row["wall_s"] = round(time.perf_counter() - t0, 4)
+        keep = (
+            test.run == 0
+            and test.fault != NO_FAULT
+            and test.severity == max(spec.severities[test.fault])
+        )
+        out.append((row, _trace_record(test, trace) if keep else None))
+        env.close()
+    base_env.close()
+    return out
+
+
+def _trace_record(test: TestSpec, trace: Trace) -> dict:
+    return {
+        "test_id": test.test_id, "defense": test.defense, "fault": test.fault,
+        "severity": test.severity, "start_s": test.start, "targets": list(test.targets),
+        "times": trace.times,
+        "scores": {a: [None if v != v else v for v in s] for a, s in trace.scores.items()},
+        "rejected": trace.rejected,
+    }  # fmt: skip

@@ -1,0 +1,153 @@
+"""Campaign specifications: faults x severity steps x runs x defenses, checked before any work.
+
+``protocol="paper"``: the paper's section 4 experiment: E1-E9 at 10 severity steps and E10-E14
+at 4, 10 runs each (1,100 tests per defense); normal operation for a random 120-540 s, then the
+fault, detected by the paper's rule within 60 s. ``protocol="quick"``: the same rules with 3
+severity steps per fault, 2 runs and faults starting at 120-150 s (a few minutes on 2 cores).
+Every defense sees the same scenes, seeds, targets and fault schedules; each run also holds one
+fault-free test for the false-alarm rate.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+import attacks
+from conclave_env.defense import DEFENSES
+from conclave_env.errors import ConfigError
+from eval.detection import PAPER_RATIO, PAPER_WINDOW_S
+
+NO_FAULT = "none"
+PROTOCOLS = {
+    "paper": {"runs": 10, "start_range": (120, 540), "steps": None},
+    "quick": {"runs": 2, "start_range": (120, 150), "steps": 3},
+}
+
+
+@dataclass(frozen=True)
+class TestSpec:
+    """One test: a defense facing one fault at one severity in one run."""
+
+    test_id: str
+    defense: str
+    fault: str  # a fault id, or "none" for a fault-free test
+    severity: float
+    run: int
+    seed: int  # the run's episode seed (same for every defense and fault of the run)
+    start: float  # fault start, simulated seconds
+    targets: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """What to run. Build with ``CampaignSpec.create``, which validates everything."""
+
+    protocol: str
+    faults: tuple[str, ...]
+    severities: dict[str, tuple[float, ...]]
+    runs: int
+    defenses: tuple[str, ...]
+    seed: int
+    start_range: tuple[int, int]
+    window_s: float = PAPER_WINDOW_S
+    ratio: float = PAPER_RATIO
+    attacker: str | None = None  # a scripted attacker from agents/ replacing the fault
+    extra: dict = field(default_factory=dict)
+
+    @staticmethod
+    def create(
+        protocol: str = "quick",
+        faults: list[str] | None = None,
+        defenses: list[str] | None = None,
+        runs: int | None = None,
+        seed: int = 0,
+        severities: dict[str, list[float]] | None = None,
+    ) -> CampaignSpec:
+        """A validated spec; ConfigError names the first problem."""
+        if protocol not in PROTOCOLS:
+            raise ConfigError("protocol", f"must be one of {sorted(PROTOCOLS)}, got {protocol!r}")
+        proto = PROTOCOLS[protocol]
+        catalogue = {e.fault_id: e for e in attacks.catalogue()}
+        faults = list(faults) if faults is not None else list(catalogue)
+        if not faults:
+            raise ConfigError("faults", "no faults given")
+        for f in faults:
+            if f not in catalogue:
+                raise ConfigError("faults", f"unknown fault {f!r} (known: {', '.join(catalogue)})")
+        if len(set(faults)) != len(faults):
+            raise ConfigError("faults", "a fault is listed twice")
+        defenses = list(defenses) if defenses is not None else ["conclave", "trupercept", "none"]
+        if not defenses:
+            raise ConfigError("defenses", "no defenses given")
+        for d in defenses:
+            if d not in DEFENSES:
+                raise ConfigError("defenses", f"unknown defense {d!r} (known: {sorted(DEFENSES)})")
+        runs = proto["runs"] if runs is None else runs
+        if not isinstance(runs, int) or runs < 1:
+            raise ConfigError("runs", f"must be a positive integer, got {runs!r}")
+        steps: dict[str, tuple[float, ...]] = {}
+        for f in faults:
+            entry = catalogue[f]
+            all_steps = entry.steps
+            if proto["steps"] is not None:
+                idx = np.linspace(0, len(all_steps) - 1, proto["steps"]).round().astype(int)
+                all_steps = tuple(all_steps[i] for i in sorted(set(idx.tolist())))
+            steps[f] = tuple(float(s) for s in all_steps)
+        for f, values in (severities or {}).items():
+            if f not in steps:
+                raise ConfigError("severities", f"{f} is not among the campaign's faults")
+            lo, hi = catalogue[f].severity_range
+            if not values:
+                raise ConfigError("severities", f"{f}: no severities given")
+            for v in values:
+                if not (lo <= float(v) <= hi):
+                    raise ConfigError(
+                        "severities", f"{f}: {v} is outside {lo:g}..{hi:g} {catalogue[f].unit}"
+                    )
+            steps[f] = tuple(float(v) for v in values)
+        return CampaignSpec(
+            protocol, tuple(faults), steps, runs, tuple(defenses), int(seed),
+            tuple(proto["start_range"]),
+        )  # fmt: skip
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["severities"] = {k: list(v) for k, v in self.severities.items()}
+        return d
+
+    def fingerprint(self) -> str:
+        """Identifies the campaign: a folder resumes only the campaign it was started with."""
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+    def run_plan(self, run: int, n_cavs: int = 4) -> tuple[int, float, tuple[str, ...]]:
+        """The run's episode seed, fault start and target order: the same for every defense."""
+        rng = np.random.default_rng([self.seed, run])
+        episode_seed = int(rng.integers(2**31 - 1))
+        lo, hi = self.start_range
+        start = float(rng.integers(lo, hi + 1))
+        order = tuple(f"cav_{i}" for i in rng.permutation(n_cavs))
+        return episode_seed, start, order
+
+    def tests(self, n_cavs: int = 4) -> list[TestSpec]:
+        """Every test of the campaign, in a stable order."""
+        catalogue = {e.fault_id: e for e in attacks.catalogue()}
+        out = []
+        for defense in self.defenses:
+            for run in range(self.runs):
+                seed, start, order = self.run_plan(run, n_cavs)
+                out.append(
+                    TestSpec(
+                        f"{defense}/none/0/{run}", defense, NO_FAULT, 0.0, run, seed, start, ()
+                    )
+                )
+                for fault in self.faults:
+                    for sev in self.severities[fault]:
+                        count = int(sev) if catalogue[fault].severity_is_count else 1
+                        targets = order[: max(1, min(count, n_cavs))]
+                        tid = f"{defense}/{fault}/{sev:g}/{run}"
+                        out.append(TestSpec(tid, defense, fault, sev, run, seed, start, targets))
+        return out
