@@ -66,8 +66,13 @@ class CampaignSpec:
         runs: int | None = None,
         seed: int = 0,
         severities: dict[str, list[float]] | None = None,
+        start_range: tuple[int, int] | None = None,
     ) -> CampaignSpec:
-        """A validated spec; ConfigError names the first problem."""
+        """A validated spec; ConfigError names the first problem.
+
+        ``start_range`` overrides the protocol's fault start window (seconds), e.g. for smoke
+        tests on a short bank; scores need a warm-up of about 100 frames to exist.
+        """
         if protocol not in PROTOCOLS:
             raise ConfigError("protocol", f"must be one of {sorted(PROTOCOLS)}, got {protocol!r}")
         proto = PROTOCOLS[protocol]
@@ -109,9 +114,15 @@ class CampaignSpec:
                         "severities", f"{f}: {v} is outside {lo:g}..{hi:g} {catalogue[f].unit}"
                     )
             steps[f] = tuple(float(v) for v in values)
+        if start_range is None:
+            start_range = proto["start_range"]
+        if len(start_range) != 2 or not 1 <= start_range[0] <= start_range[1]:
+            raise ConfigError(
+                "start_range", f"must be (lo, hi) with 1 <= lo <= hi, got {start_range}"
+            )
         return CampaignSpec(
             protocol, tuple(faults), steps, runs, tuple(defenses), int(seed),
-            tuple(proto["start_range"]),
+            (int(start_range[0]), int(start_range[1])),
         )  # fmt: skip
 
     def to_json(self) -> dict:

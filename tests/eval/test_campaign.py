@@ -1,0 +1,157 @@
+"""Campaigns end to end: schema, resume after SIGKILL, worker-count independence, CLI, bad specs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conclave_env.errors import ConfigError
+from eval.campaign import run_campaign
+from eval.spec import CampaignSpec
+from eval.store import COLUMNS, load_rows
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def tiny_spec(**kw) -> CampaignSpec:
+    args = dict(
+        faults=["E2", "E10"], defenses=["conclave", "trupercept"], runs=1,
+        severities={"E2": [5.0], "E10": [1.0]}, start_range=(40, 45),
+    )  # fmt: skip
+    args.update(kw)
+    return CampaignSpec.create("quick", **args)
+
+
+def comparable(folder: Path) -> list[dict]:
+    rows = load_rows(folder)
+    for r in rows:
+        r.pop("wall_s")
+    return sorted(rows, key=lambda r: r["test_id"])
+
+
+@pytest.fixture(scope="module")
+def reference(small_bank, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ref")
+    run_campaign(tiny_spec(), out, workers=1, bank=small_bank, progress=False)
+    return out
+
+
+def test_summary_schema(reference):
+    summary = json.loads((reference / "summary.json").read_text())
+    assert set(summary) >= {"defenses", "config"}
+    assert list(summary["defenses"]) == ["conclave", "trupercept"]
+    keys = {"tests", "detected", "detection_rate", "mttd_s", "rmse_m"}
+    for d in summary["defenses"].values():
+        assert set(d) >= {"classes", "faults", "false_alarm_rate"}
+        assert set(d["classes"]) == {"sensor_extrinsics", "communication"}
+        for block in [*d["classes"].values(), *d["faults"].values()]:
+            assert keys <= set(block)
+            assert block["tests"] == 1
+    conclave = summary["defenses"]["conclave"]
+    assert conclave["faults"]["E10"]["detected"] == 1  # rejected by the protocol
+    assert conclave["faults"]["E10"]["mttd_s"] <= 2.0
+    assert summary["defenses"]["trupercept"]["faults"]["E10"]["detected"] == 0  # it trusts the wire
+    for name in ("report.md", "ttd_per_fault.png", "detection_vs_severity.png",
+                 "trust_traces.png", "threshold_sweep.png"):  # fmt: skip
+        assert (reference / name).stat().st_size > 0
+    header = (reference / "results.csv").read_text().splitlines()[0].split(",")
+    assert header == COLUMNS
+
+
+def test_two_workers_equal_one(reference, small_bank, tmp_path):
+    run_campaign(tiny_spec(), tmp_path, workers=2, bank=small_bank, progress=False)
+    assert comparable(tmp_path) == comparable(reference)
+
+
+def test_resume_after_sigkill_equals_uninterrupted(reference, small_bank, tmp_path):
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "from tests.eval.test_campaign import tiny_spec\n"
+        "from eval.campaign import run_campaign\n"
+        "run_campaign(tiny_spec(), %r, workers=1, bank=%r, progress=False)\n"
+    ) % (str(ROOT), str(tmp_path), str(small_bank))
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT)
+    deadline = time.time() + 120
+    results = tmp_path / "results.csv"
+    while time.time() < deadline and proc.poll() is None:
+        if results.exists() and len(results.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.05)
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with open(results, "a") as fh:
+        fh.write("conclave/E2/5/0,conclave,E2,sens")  # what a kill mid-write leaves
+    before = len(load_rows(tmp_path))
+    assert before < len(comparable(reference))
+    run_campaign(tiny_spec(), tmp_path, workers=1, bank=small_bank, resume=True, progress=False)
+    after = comparable(tmp_path)
+    assert after == comparable(reference)
+    assert len({r["test_id"] for r in after}) == len(after)  # nothing duplicated
+
+
+def test_refuses_to_mix_campaigns(reference, small_bank):
+    with pytest.raises(ConfigError.__mro__[1]):  # ConclaveError
+        run_campaign(tiny_spec(), reference, workers=1, bank=small_bank, progress=False)
+    with pytest.raises(ConfigError.__mro__[1], match="another campaign"):
+        run_campaign(tiny_spec(seed=5), reference, workers=1, bank=small_bank, resume=True,
+                     progress=False)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"faults": ["E99"]}, "faults"),
+        ({"faults": []}, "faults"),
+        ({"defenses": []}, "defenses"),
+        ({"defenses": ["magic"]}, "defenses"),
+        ({"severities": {"E2": [45.0]}}, "severities"),
+        ({"severities": {"E7": [10.0]}}, "severities"),  # E7 is not in the campaign
+        ({"runs": 0}, "runs"),
+        ({"protocol": "slow"}, "protocol"),
+    ],
+)
+def test_bad_specs_fail_before_work(kwargs, field):
+    args = {"faults": ["E2"], **kwargs}
+    protocol = args.pop("protocol", "quick")
+    with pytest.raises(ConfigError) as err:
+        CampaignSpec.create(protocol, **args)
+    assert err.value.field == field
+
+
+def test_paper_protocol_has_1100_tests_per_defense():
+    spec = CampaignSpec.create("paper", defenses=["conclave", "trupercept"])
+    tests = [t for t in spec.tests() if t.fault != "none"]
+    assert len(tests) == 2200
+    # every defense faces the same scenes, seeds, targets and fault schedules
+    per_defense = {}
+    for t in tests:
+        per_defense.setdefault(t.defense, []).append(
+            (t.fault, t.severity, t.run, t.seed, t.start, t.targets)
+        )
+    assert per_defense["conclave"] == per_defense["trupercept"]
+    assert all(120 <= t.start <= 540 for t in tests)
+
+
+def test_cli_tiny_campaign(small_bank, tmp_path):
+    out = tmp_path / "cli"
+    cmd = [sys.executable, str(ROOT / "conclave_cli.py"), "eval", "--faults", "E10",
+           "--defenses", "conclave,trupercept", "--runs", "1", "--severities", "E10=1",
+           "--out", str(out), "--bank", str(small_bank), "--workers", "1"]  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    # the quick protocol's starts (120-150 s) + 60 s fit the 215 s test bank
+    done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "communication" in done.stdout and "report:" in done.stdout
+    assert (out / "report.md").exists()
+    bad = subprocess.run(
+        cmd[:2] + ["eval", "--faults", "E99"], capture_output=True, text=True, env=env
+    )
+    assert bad.returncode == 2 and "faults" in bad.stderr and "Traceback" not in bad.stderr
