@@ -62,6 +62,10 @@ class ByzantineDrop(Fault, TransmitHooks):
                         history: PacketHistory) -> bytes | None:
         return None if receiver in self.dropped(sender, history.peers) else packet
 
+    def tamper_unauthenticated(self, report, previous, round):
+        """No consensus to notice: the fusion centre is among the peers the packet never reaches."""
+        return None
+
 
 @dataclass
 class Replay(Fault, TransmitHooks):
@@ -91,6 +95,14 @@ class Replay(Fault, TransmitHooks):
         theirs = history.decode(old)
         assert isinstance(theirs, SensingMessage)
         return history.reseal(replace(own, report=theirs.report))
+
+    def tamper_unauthenticated(self, report, previous, round):
+        """Nothing authenticates the data: the peer's old report is taken as the target's own."""
+        victims = [n for n in sorted(previous) if n != report.sender and n == (self.victim or n)]
+        if not victims:
+            return report
+        old = previous[victims[0]]
+        return replace(old, sender=report.sender, round=report.round, time=report.time)
 
     def _victim_packet(self, sender: str, receiver: str, history: PacketHistory) -> bytes | None:
         for rnd, src, dst, pkt in history.previous:

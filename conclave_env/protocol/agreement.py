@@ -6,7 +6,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from conclave_env.protocol.messages import BaMessage, encode_link
+from conclave_env.protocol.linkauth import Sent
+from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
 
 if TYPE_CHECKING:
@@ -29,7 +30,7 @@ class AgreementPhase:
         def exchange(phase: int, step: int, out: np.ndarray) -> np.ndarray:
             delays = self.channel.draw(self.p.rng).tolist()
             recv = np.full((n, n, len(cols)), NO_VALUE, np.int64)
-            sent: set[tuple[str, str]] = set()
+            sent = Sent()
             speakers = [king_of(phase, n)] if step == 3 else range(n)
             for ia in speakers:
                 a = names[ia]
@@ -37,8 +38,8 @@ class AgreementPhase:
                 entries = tuple((s, self.values[v]) for s, v in zip(s_names, out[ia].tolist(),
                                                                     strict=True) if v >= 0)
                 others = [q for q in names if q != a]
-                frames = encode_link(BaMessage(self.round, a, "", phase, step, entries, b""),
-                                     others, self.tag_for(a))
+                frames = self.link_frames(BaMessage(self.round, a, "", phase, step, entries, b""),
+                                          others)
                 for q, pkt in self.send_all(a, others, frames, sent):
                     ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
                     msg = self.link_frame(pkt, BaMessage, a, q, ok)

@@ -23,7 +23,14 @@ from conclave_env.protocol.schema import (
     RoundToken,
     Value,
 )
-from conclave_env.protocol.wire import MAX_ENTRIES, MAX_TRACKS, ProtocolError, Reader, Writer
+from conclave_env.protocol.wire import (
+    _NAME_IN,
+    MAX_ENTRIES,
+    MAX_TRACKS,
+    ProtocolError,
+    Reader,
+    Writer,
+)
 from conclave_env.report import SensingReport, TrackSet
 
 _CRED = struct.Struct(f"<{UUID}s{KEY}s{KEY}s{CHAL_BYTES}s")
@@ -114,32 +121,30 @@ _PER_TRACK = sum(_TRACK_COLS)
 _HEAD_F64 = 9
 
 
-def _shaped(a, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(a)
+_F8 = np.dtype("<f8")
+_NATIVE = _F8 == np.dtype(np.float64) and _F8.isnative
+
+
+def _flat(a, shape: tuple[int, ...]) -> np.ndarray:
+    arr = a if type(a) is np.ndarray else np.asarray(a)
     if arr.shape != shape:
         raise ProtocolError(f"array shape {arr.shape} != {shape}")
-    return arr.reshape(-1)
+    return arr.ravel()
 
 
 def w_report(w: Writer, rep: SensingReport) -> None:
     w.name(rep.sender)
     w.u32(rep.round)
     time, speed = float(rep.time), float(rep.speed)
-    if not (math.isfinite(time) and math.isfinite(speed)):
-        raise ProtocolError("non-finite float in report")
     tr = rep.tracks
     k = len(tr)
     if k > MAX_TRACKS:
         raise ProtocolError(f"{k} tracks over limit {MAX_TRACKS}")
-    flat = [np.array((time,)), _shaped(rep.pose, (3,)), _shaped(rep.pose_cov, (2, 2)),
-            np.array((speed,))]
-    for a, tail in zip((tr.position, tr.covariance, tr.velocity, tr.size, tr.heading,
-                        tr.confidence), _TRACK_SHAPES, strict=True):
-        arr = np.asarray(a)
-        if arr.shape != (k, *tail):
-            raise ProtocolError(f"track array shape {arr.shape} != {(k, *tail)}")
-        flat.append(arr.reshape(-1))
-    block = np.concatenate(flat).astype("<f8", copy=False)
+    block = np.concatenate((
+        (time,), _flat(rep.pose, (3,)), _flat(rep.pose_cov, (2, 2)), (speed,),
+        _flat(tr.position, (k, 2)), _flat(tr.covariance, (k, 2, 2)), _flat(tr.velocity, (k, 2)),
+        _flat(tr.size, (k, 2)), _flat(tr.heading, (k,)), _flat(tr.confidence, (k,)),
+    )).astype(_F8, copy=False)
     if not np.isfinite(block).all():
         raise ProtocolError("non-finite value in report")
     if k and (block[-k:].min() < 0.0 or block[-k:].max() > 1.0):
@@ -151,20 +156,33 @@ def w_report(w: Writer, rep: SensingReport) -> None:
 def r_report(r: Reader) -> SensingReport:
     sender = r.name()
     (rnd,) = r.unpack(_U32)
-    head = r.f64s(_HEAD_F64)
-    (k,) = r.unpack(_U32)
+    data, pos = r.data, r.pos
+    if pos + 8 * _HEAD_F64 + 4 > r.end:
+        raise ProtocolError(f"truncated report at offset {pos}")
+    tail = pos + 8 * _HEAD_F64
+    (k,) = _U32.unpack_from(data, tail)
     if k > MAX_TRACKS:
         raise ProtocolError(f"{k} tracks over limit {MAX_TRACKS}")
-    block = r.f64s(k * _PER_TRACK)
-    parts, pos = [], 0
-    for cols, tail in zip(_TRACK_COLS, _TRACK_SHAPES, strict=True):
-        parts.append(block[pos : pos + k * cols].reshape((k, *tail)))
-        pos += k * cols
+    stop = tail + 4 + 8 * _PER_TRACK * k
+    if stop > r.end:  # bounds-checked before allocating
+        raise ProtocolError(f"truncated: need {stop - tail - 4} bytes at offset {tail + 4}")
+    r.pos = stop
+    # one writable float64 copy of head and tracks, viewed as the report's arrays
+    vals = np.frombuffer(bytearray(data[pos:tail] + data[tail + 4 : stop]), _F8)
+    if not _NATIVE:
+        vals = vals.astype(np.float64)
+    if not np.isfinite(vals).all():
+        raise ProtocolError("non-finite value in array")
+    parts, at = [], _HEAD_F64
+    for cols, tail_shape in zip(_TRACK_COLS, _TRACK_SHAPES, strict=True):
+        parts.append(vals[at : at + k * cols].reshape((k, *tail_shape)))
+        at += k * cols
     conf = parts[-1]
     if k and (conf.min() < 0.0 or conf.max() > 1.0):
         raise ProtocolError("confidence outside [0, 1]")
-    return SensingReport(sender, rnd, float(head[0]), head[1:4].copy(),
-                         head[4:8].reshape(2, 2).copy(), float(head[8]), TrackSet(*parts))
+    head = vals[:_HEAD_F64].tolist()
+    return SensingReport(sender, rnd, head[0], vals[1:4], vals[4:8].reshape(2, 2), head[8],
+                         TrackSet(*parts))
 
 
 # --- Bosco value lists --------------------------------------------------------------------
@@ -207,17 +225,49 @@ def w_flagged_values(w: Writer, entries: tuple[tuple[str, Value, bool], ...]) ->
         parts.append(b"\x01" if decided else b"\x00")
 
 
-def r_values(r: Reader) -> tuple[tuple[str, Value], ...]:
+def _r_entries(r: Reader, flagged: bool) -> tuple:
+    """Parse (name, value[, flag]) entries inline: one pass over the bytes, few calls."""
+    n = r.count()
+    data, pos, end = r.data, r.pos, r.end
+    names = _NAME_IN
     out = []
-    name, value = r.name, r.value
-    for _ in range(r.count()):
-        out.append((name(), value()))
+    for _ in range(n):
+        if pos >= end:
+            raise ProtocolError(f"truncated: need 1 bytes at offset {pos}")
+        at = pos + 1 + data[pos]
+        name = names.get(data[pos + 1 : at])
+        if name is None:
+            r.pos = pos
+            name = r.name()  # validates, or raises the precise error
+        if at >= end:
+            raise ProtocolError(f"truncated: need 1 bytes at offset {at}")
+        tag = data[at]
+        if tag == 0:
+            v, pos = None, at + 1
+        elif tag == 1:
+            pos = at + 33
+            if pos > end:
+                raise ProtocolError(f"truncated: need 32 bytes at offset {at + 1}")
+            v = data[at + 1 : pos]
+        else:
+            raise ProtocolError(f"bad value tag {tag}")
+        if flagged:
+            if pos >= end:
+                raise ProtocolError(f"truncated: need 1 bytes at offset {pos}")
+            b = data[pos]
+            if b > 1:
+                raise ProtocolError(f"bad boolean byte {b}")
+            pos += 1
+            out.append((name, v, b == 1))
+        else:
+            out.append((name, v))
+    r.pos = pos
     return tuple(out)
+
+
+def r_values(r: Reader) -> tuple[tuple[str, Value], ...]:
+    return _r_entries(r, False)
 
 
 def r_flagged_values(r: Reader) -> tuple[tuple[str, Value, bool], ...]:
-    out = []
-    name, value, flag = r.name, r.value, r.flag
-    for _ in range(r.count()):
-        out.append((name(), value(), flag()))
-    return tuple(out)
+    return _r_entries(r, True)

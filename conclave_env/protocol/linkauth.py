@@ -6,10 +6,12 @@ it is derived once per pair of keys (protocol-wide) and looked up once per link 
 
 from __future__ import annotations
 
+from itertools import repeat
 from typing import TYPE_CHECKING
 
 from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
-from conclave_env.protocol.messages import Message, encode_link
+from conclave_env.protocol.linkframes import link_heads
+from conclave_env.protocol.messages import Message
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner
@@ -51,49 +53,65 @@ class LinkAuth:
             return NO_KEY_TAG if k is None else k.tag(frame)
         return tag
 
+    def link_frames(self: RoundRunner, template: Message, receivers: list[str]) -> list[bytes]:
+        """``encode_link(template, receivers, self.tag_for(sender))``."""
+        sender = template.sender
+        out = []
+        for q, head in zip(receivers, link_heads(template, receivers), strict=True):
+            k = self.link_mac(sender, q)
+            out.append(head + (NO_KEY_TAG if k is None else k.tag(head)))
+        return out
+
     def link_frame(self: RoundRunner, pkt: bytes, kind: type, p: str, q: str,
                    delivered: bool) -> Message | None:
         """Check a MAC'd frame on the p->q link: as the RSU witness sees it (format and
         freshness; it cannot check a tag meant for someone else) and, if ``delivered``, as the
         receiver sees it (tag included). Returns the message if the receiver accepts it.
         Both share one parse and one set of format checks."""
-        msg = self.decode(pkt)
-        rsu = self.rsu.name
-        if msg is None or type(msg) is not kind:
-            self.note(p, "malformed", rsu, f"undecodable {kind.__name__} to {q}")
-            if delivered:
-                self.note(p, "malformed", q, f"undecodable {kind.__name__}")
-            return None
-        if msg.sender != p or msg.round != self.round or msg.receiver != q:
-            self.note(p, "replay", rsu, f"{kind.__name__} to {q} not fresh from {p}")
-            if delivered:
-                self.note(p, "replay", q, f"{kind.__name__} not fresh from {p}")
+        msg = self.p.decoder.lookup(pkt)
+        if (type(msg) is not kind or msg.sender != p or msg.round != self.round
+                or msg.receiver != q):
+            self._blame_frame(msg, kind, p, q, delivered)
             return None
         if not delivered or msg.tag == NO_KEY_TAG:
             return None  # a NO_KEY tag: the sender had not authenticated us yet; not blamed
-        key = self.link_mac(q, p)
+        key = self._macs.get((q, p), False)
+        if key is False:
+            key = self.link_mac(q, p)
         if key is None:
             return None
         if not key.ok(pkt[:-_TAG], msg.tag):
             self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
-            if q == rsu:
-                self.note(p, "invalid-credential", rsu, f"bad {kind.__name__} tag")
+            if q == self.rsu.name:  # the RSU is the receiver: its own observation
+                self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
             return None
         return msg
 
+    def _blame_frame(self: RoundRunner, msg, kind: type, p: str, q: str,
+                     delivered: bool) -> None:
+        """Evidence for a frame that is undecodable, of the wrong type, or not fresh from p."""
+        rsu = self.rsu.name
+        if type(msg) is not kind:
+            self.note(p, "malformed", rsu, f"undecodable {kind.__name__} to {q}")
+            if delivered:
+                self.note(p, "malformed", q, f"undecodable {kind.__name__}")
+        else:
+            self.note(p, "replay", rsu, f"{kind.__name__} to {q} not fresh from {p}")
+            if delivered:
+                self.note(p, "replay", q, f"{kind.__name__} not fresh from {p}")
+
     def send_all(self: RoundRunner, a: str, receivers: list[str], frames: list[bytes],
-                 sent: set[tuple[str, str]]) -> list[tuple[str, bytes]]:
+                 sent: Sent) -> list[tuple[str, bytes]] | zip:
         """Put a's frames on the air (through its transmit faults); (receiver, packet) pairs."""
         if not self.hooks.get(a):
-            rnd, tx = self.round, self.tx
-            tx.extend([(rnd, a, q, fr) for q, fr in zip(receivers, frames, strict=True)])
-            sent.update([(a, q) for q in receivers])
-            return list(zip(receivers, frames, strict=True))
+            self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
+            sent.complete.add(a)
+            return zip(receivers, frames)
         out = []
         for q, fr in zip(receivers, frames, strict=True):
             pkt = self.emit(a, q, fr)
             if pkt is not None:
-                sent.add((a, q))
+                sent.pairs.add((a, q))
                 out.append((q, pkt))
         return out
 
@@ -104,19 +122,31 @@ class LinkAuth:
         rsu = self.rsu.name
         names = self.names
         got: dict[str, list] = {q: [] for q in (*names, rsu)}
-        sent: set[tuple[str, str]] = set()
+        sent = Sent()
         index = self.channel.index
         extra = [rsu] if to_rsu else []
+        check = self.link_frame
         for ia, a in enumerate(names):
             receivers = [q for q in names if q != a] + extra
-            frames = encode_link(build(a), receivers, self.tag_for(a))
+            frames = self.link_frames(build(a), receivers)
             row, t0 = delays[ia], send_time[a]
             for q, pkt in self.send_all(a, receivers, frames, sent):
                 arr = t0 + row[index[q]]
-                msg = self.link_frame(pkt, kind, a, q, arr <= deadline)
+                msg = check(pkt, kind, a, q, arr <= deadline)
                 if msg is not None:
                     got[q].append((arr, ia, msg))
-        receivers = names + ((rsu,) if to_rsu else ())
-        if len(sent) < len(names) * (len(receivers) - 1):
-            self.witness_missing(sent, names, receivers, kind.__name__)
+        self.witness_missing(sent, names, names + ((rsu,) if to_rsu else ()), kind.__name__)
         return got
+
+
+class Sent:
+    """Which links a phase put a frame on: whole senders (no faults) and single pairs."""
+
+    __slots__ = ("complete", "pairs")
+
+    def __init__(self) -> None:
+        self.complete: set[str] = set()
+        self.pairs: set[tuple[str, str]] = set()
+
+    def __contains__(self, link: tuple[str, str]) -> bool:
+        return link[0] in self.complete or link in self.pairs

@@ -5,6 +5,7 @@ They differ between receivers only in the receiver name (first field) and the ta
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable
 
 from conclave_env.protocol.bodies import (
@@ -25,6 +26,8 @@ from conclave_env.protocol.wire import (
     MAGIC,
     MAX_MESSAGE,
     VERSION,
+    _NAME_IN,
+    _NAME_OUT,
     ProtocolError,
     Reader,
     Writer,
@@ -39,18 +42,21 @@ _LINK_BY_CODE = {_KINDS[c].code: v for c, v in _LINK.items()}
 _HEAD = HEADER.size
 _MIN_LINK = _HEAD + 1 + TAG
 _PREFIX = MAGIC + bytes([VERSION])
+_U32 = struct.Struct("<I")
 
 
 def _name_bytes(name: str) -> bytes:
-    w = Writer()
-    w.name(name)  # validated, and memoized in wire.py
-    return w.parts[0]
+    enc = _NAME_OUT.get(name)
+    if enc is None:
+        w = Writer()
+        w.name(name)  # validates (and memoizes)
+        enc = w.parts[0]
+    return enc
 
 
-def encode_link(template: EchoMessage | VoteMessage | BaMessage, receivers: list[str],
-                tag_for: Callable[[str, bytes], bytes]) -> list[bytes]:
-    """``encode(replace(template, receiver=r, tag=tag_for(r, frame)))`` for each receiver r,
-    where ``frame`` is the encoded frame without its tag (what the tag authenticates)."""
+def link_heads(template: EchoMessage | VoteMessage | BaMessage,
+               receivers: list[str]) -> list[bytes]:
+    """The frame of ``template`` to each receiver without its tag (what the tag covers)."""
     code = _KINDS[type(template)].code
     w = Writer()
     _LINK[type(template)][0](w, template)
@@ -62,7 +68,16 @@ def encode_link(template: EchoMessage | VoteMessage | BaMessage, receivers: list
         length = len(name) + len(common) + TAG
         if length + _HEAD > MAX_MESSAGE:
             raise ProtocolError(f"message of {length} bytes over limit {MAX_MESSAGE}")
-        head = pack(MAGIC, VERSION, code, length) + name + common
+        out.append(pack(MAGIC, VERSION, code, length) + name + common)
+    return out
+
+
+def encode_link(template: EchoMessage | VoteMessage | BaMessage, receivers: list[str],
+                tag_for: Callable[[str, bytes], bytes]) -> list[bytes]:
+    """``encode(replace(template, receiver=r, tag=tag_for(r, frame)))`` for each receiver r,
+    where ``frame`` is the encoded frame without its tag (what the tag authenticates)."""
+    out = []
+    for r, head in zip(receivers, link_heads(template, receivers), strict=True):
         tag = tag_for(r, head)
         if len(tag) != TAG:
             raise ProtocolError("bad tag length")
@@ -84,17 +99,23 @@ class CachedDecoder:
         self._limit = limit
 
     def __call__(self, data: bytes) -> Message:
-        if type(data) is bytes and len(data) >= _MIN_LINK and data[3] in _LINK_BY_CODE:
-            hit = self._link(data)
-        else:
-            hit = self._frames.get(data)
-            if hit is None:
-                hit = self._decode(data)
-                if len(self._frames) > self._limit:
-                    self._frames.clear()
-                self._frames[data] = hit
+        hit = self.lookup(data)
         if isinstance(hit, ProtocolError):
             raise hit
+        return hit
+
+    def lookup(self, data: bytes) -> Message | ProtocolError:
+        """``decode(data)``, or the ProtocolError it raises (returned, not raised)."""
+        if type(data) is bytes and len(data) >= _MIN_LINK:
+            link = _LINK_BY_CODE.get(data[3])
+            if link is not None:
+                return self._link(data, link)
+        hit = self._frames.get(data)
+        if hit is None:
+            hit = self._decode(data)
+            if len(self._frames) > self._limit:
+                self._frames.clear()
+            self._frames[data] = hit
         return hit
 
     @staticmethod
@@ -104,27 +125,27 @@ class CachedDecoder:
         except ProtocolError as exc:
             return exc
 
-    def _link(self, data: bytes) -> Message | ProtocolError:
+    def _link(self, data: bytes, link: tuple) -> Message | ProtocolError:
         n = len(data)
-        if (n > MAX_MESSAGE or data[:3] != _PREFIX
-                or int.from_bytes(data[4:8], "little") != n - _HEAD):
+        if n > MAX_MESSAGE or data[:3] != _PREFIX or _U32.unpack_from(data, 4)[0] != n - _HEAD:
             return self._decode(data)  # the precise error
         end = n - TAG
-        rlen = data[_HEAD]
-        start = _HEAD + 1 + rlen
+        start = _HEAD + 1 + data[_HEAD]
         if start > end:
             return self._decode(data)
-        try:
-            receiver = Reader(data, _HEAD, start).name()
-        except ProtocolError as exc:
-            return exc
+        receiver = _NAME_IN.get(data[_HEAD + 1 : start])
+        if receiver is None:
+            try:
+                receiver = Reader(data, _HEAD, start).name()
+            except ProtocolError as exc:
+                return exc
         key = (data[3], data[start:end])
         common = self._commons.get(key)
         if common is None:
             common = self._common(key)
         if isinstance(common, ProtocolError):
             return common
-        return _LINK_BY_CODE[key[0]][2](receiver, common, data[end:])
+        return link[2](receiver, common, data[end:])
 
     def _common(self, key: tuple[int, bytes]) -> tuple | ProtocolError:
         rc = Reader(key[1])

@@ -22,7 +22,7 @@ from conclave_env.protocol.channel import Channel
 from conclave_env.protocol.checks import Evidence
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.hooks import PacketHistory
-from conclave_env.protocol.linkauth import LinkAuth
+from conclave_env.protocol.linkauth import LinkAuth, Sent
 from conclave_env.protocol.messages import Message, seal
 from conclave_env.protocol.sensing import SensingPhase
 from conclave_env.protocol.voting import VotingPhases
@@ -113,8 +113,11 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self._entry_cache[id(entries)] = (entries, ids)
         return ids
 
-    def witness_missing(self, sent: set[tuple[str, str]], senders, receivers, what: str) -> None:
+    def witness_missing(self, sent: Sent, senders, receivers, what: str) -> None:
+        """The RSU notes every link of ``senders`` to ``receivers`` with nothing sent."""
         for p in senders:
+            if p in sent.complete:
+                continue
             for q in receivers:
                 if q != p and (p, q) not in sent:
                     self.note(p, "missing", self.rsu.name, f"no {what} frame to {q}")

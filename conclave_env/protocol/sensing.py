@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 from conclave_env.protocol.crypto import sign
+from conclave_env.protocol.linkauth import Sent
 from conclave_env.protocol.messages import RoundToken, SensingMessage, seal
 
 if TYPE_CHECKING:
@@ -30,7 +31,7 @@ class SensingPhase:
         rsu = self.rsu.name
         self.acc = {q: {} for q in names}
         arrive: dict[str, list[float]] = {q: [] for q in names}
-        sent: set[tuple[str, str]] = set()
+        sent = Sent()
         rsu_valid: dict[str, set[bytes]] = {q: set() for q in names}
         for ia, a in enumerate(names):
             m = p.members[a]
@@ -44,15 +45,19 @@ class SensingPhase:
             self.by_digest[digest] = self.reports[a]
             self.acc[a][a] = self.intern(digest)
             row = delays[ia]
+            if not hooks:
+                sent.complete.add(a)
             for iq, q in enumerate(names):
                 if q == a:
                     continue
-                pkt = self.emit(a, q, data) if hooks else data
-                if pkt is None:
-                    continue
-                if not hooks:
+                if hooks:
+                    pkt = self.emit(a, q, data)
+                    if pkt is None:
+                        continue
+                    sent.pairs.add((a, q))
+                else:
+                    pkt = data
                     self.tx.append((self.round, a, q, pkt))
-                sent.add((a, q))
                 got = self.sensing_check(pkt, a, rsu, self.rsu_pubs)
                 if got is not None:
                     rsu_valid[a].add(got[1])
@@ -62,8 +67,7 @@ class SensingPhase:
                         self.acc[q][a] = self.intern(got[1])
                         p.peer_tokens[q][a] = got[0].token
                         arrive[q].append(row[iq])
-        if len(sent) < n * (n - 1):
-            self.witness_missing(sent, names, names, "sensing")
+        self.witness_missing(sent, names, names, "sensing")
         for a, ds in rsu_valid.items():
             if len(ds) > 1:
                 self.note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")

@@ -72,11 +72,12 @@ def test_two_workers_equal_one(reference, small_bank, tmp_path):
 
 def test_resume_after_sigkill_equals_uninterrupted(reference, small_bank, tmp_path):
     code = (
-        "import sys; sys.path.insert(0, %r)\n"
+        f"import sys; sys.path.insert(0, {str(ROOT)!r})\n"
         "from tests.eval.test_campaign import tiny_spec\n"
         "from eval.campaign import run_campaign\n"
-        "run_campaign(tiny_spec(), %r, workers=1, bank=%r, progress=False)\n"
-    ) % (str(ROOT), str(tmp_path), str(small_bank))
+        f"run_campaign(tiny_spec(), {str(tmp_path)!r}, workers=1, bank={str(small_bank)!r}, "
+        "progress=False)\n"
+    )
     proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT)
     deadline = time.time() + 120
     results = tmp_path / "results.csv"
