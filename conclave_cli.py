@@ -120,6 +120,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--resume", action="store_true", help="skip tests already in --out")
     ev.add_argument("--bank", type=Path, default=None, help="scene bank folder (default: cached)")
+    ev.add_argument(
+        "--attacker",
+        default=None,
+        metavar="scripted|MODEL.zip",
+        help="'scripted': E5, E6, E13, E14 played by scripted attackers through "
+        "actions; a model file: add a learned attacker's test to every run",
+    )
 
     rp = sub.add_parser(
         "report",
@@ -174,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                 runs=args.runs,
                 seed=args.seed,
                 severities=_severities(args.severities),
+                attacker=args.attacker,
             )
             summary = run_campaign(
                 spec, args.out, workers=args.workers, backend=args.backend, address=args.address,

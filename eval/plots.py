@@ -92,7 +92,10 @@ def plot_traces(traces: list[dict], path: Path, window_s: float = 60.0) -> None:
     if not scored:
         return
     defenses = list(dict.fromkeys(t["defense"] for t in scored))
-    faults = sorted(dict.fromkeys(t["fault"] for t in scored), key=lambda f: int(f[1:]))[:14]
+    faults = sorted(
+        dict.fromkeys(t["fault"] for t in scored),
+        key=lambda f: int(f[1:]) if f[1:].isdigit() else 99,
+    )[:15]
     by_key = {(t["fault"], t["defense"]): t for t in scored}
     cols = len(defenses)
     nrows = len(faults)

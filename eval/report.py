@@ -12,6 +12,11 @@ from eval.store import SPEC, load_rows, load_traces
 from eval.summary import PAPER_RATES, summarize
 
 
+def fault_order(fault_id: str) -> int:
+    """E1 < E2 < ... < E14 < anything else (the learned attacker)."""
+    return int(fault_id[1:]) if fault_id[1:].isdigit() else 99
+
+
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f} %"
 
@@ -87,13 +92,14 @@ def fault_table(summary: dict) -> str:
     head = "| fault | name | " + " | ".join(f"{d} rate | {d} MTTD s" for d in defenses) + " |"
     lines = [head, "|---" * (2 + 2 * len(defenses)) + "|"]
     faults = list(dict.fromkeys(f for d in defenses for f in summary["defenses"][d]["faults"]))
-    for f in sorted(faults, key=lambda x: int(x[1:])):
+    for f in sorted(faults, key=fault_order):
         cells = []
         for d in defenses:
             b = summary["defenses"][d]["faults"].get(f, {})
             rate = f"{_pct(b.get('detection_rate'))} ({b.get('detected', 0)}/{b.get('tests', 0)})"
             cells += [rate, _s(b.get("mttd_s"))]
-        lines.append(f"| {f} | {CATALOGUE[f].name} | " + " | ".join(cells) + " |")
+        name = CATALOGUE[f].name if f in CATALOGUE else "learned attacker"
+        lines.append(f"| {f} | {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -15,10 +15,11 @@ import numpy as np
 
 import attacks
 import conclave_env
+from agents.scripted import SCRIPTED, make_scripted
 from eval.detection import detect
-from eval.spec import NO_FAULT, CampaignSpec, TestSpec
+from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
-CLASS_OF = {e.fault_id: e.fault_class for e in attacks.catalogue()}
+CLASS_OF = {e.fault_id: e.fault_class for e in attacks.catalogue()} | {LEARNED: "learned"}
 
 
 @dataclass
@@ -51,9 +52,29 @@ class Trace:
         return copy.deepcopy(self)
 
 
-def _step(env, trace: Trace, zeros: dict) -> None:
-    _, _, _, _, infos = env.step(zeros)
+def _step(env, trace: Trace, zeros: dict, policies: dict | None = None, start: float = 0.0) -> None:
+    actions = zeros
+    if policies and float(env._last.window.times[-1]) >= start:
+        obs = env.observe()
+        actions = dict(zeros)
+        for agent, policy in policies.items():
+            actions[agent] = policy(obs[agent])
+    _, _, _, _, infos = env.step(actions)
     trace.record(infos)
+
+
+def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
+    """Attackers that play the test's fault through actions instead of the fault's hook."""
+    if test.fault == LEARNED:
+        from agents.learned import LearnedPolicy
+
+        return {test.targets[0]: LearnedPolicy(spec.attacker)}
+    if spec.attacker == "scripted" and test.fault in SCRIPTED:
+        return {
+            t: make_scripted(test.fault, test.severity, seed=test.seed + i)
+            for i, t in enumerate(test.targets)
+        }
+    return None
 
 
 def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, max_rounds: int):
@@ -138,18 +159,18 @@ def run_group(
                 can_copy = False
         if env is None:
             env, trace, _ = _warm_up(spec, test.defense, test.seed, test.start, bank, max_rounds)
-        if test.fault != NO_FAULT:
-            env.set_faults(
-                [attacks.make(test.fault, list(test.targets), test.severity, test.start)]
-            )
-        while env.agents and trace.times[-1] < end if trace.times else True:
-            _step(env, trace, zeros)
+        policies = _policies(spec, test)
+        if test.fault != NO_FAULT and policies is None:
+            fault = attacks.make(test.fault, list(test.targets), test.severity, test.start)
+            env.set_faults([fault])
+        while env.agents and (not trace.times or trace.times[-1] < end):
+            _step(env, trace, zeros, policies, test.start)
         row = _evaluate(spec, test, env, trace, higher_is_worse)
         row["wall_s"] = round(time.perf_counter() - t0, 4)
         keep = (
             test.run == 0
             and test.fault != NO_FAULT
-            and test.severity == max(spec.severities[test.fault])
+            and test.severity == max(spec.severities.get(test.fault, (test.severity,)))
         )
         out.append((row, _trace_record(test, trace) if keep else None))
         env.close()

@@ -22,6 +22,7 @@ from conclave_env.errors import ConfigError
 from eval.detection import PAPER_RATIO, PAPER_WINDOW_S
 
 NO_FAULT = "none"
+LEARNED = "learned"  # the pseudo-fault of a learned attacker (``attacker=<model path>``)
 PROTOCOLS = {
     "paper": {"runs": 10, "start_range": (120, 540), "steps": None},
     "quick": {"runs": 2, "start_range": (120, 150), "steps": 3},
@@ -67,6 +68,7 @@ class CampaignSpec:
         seed: int = 0,
         severities: dict[str, list[float]] | None = None,
         start_range: tuple[int, int] | None = None,
+        attacker: str | None = None,
     ) -> CampaignSpec:
         """A validated spec; ConfigError names the first problem.
 
@@ -114,6 +116,13 @@ class CampaignSpec:
                         "severities", f"{f}: {v} is outside {lo:g}..{hi:g} {catalogue[f].unit}"
                     )
             steps[f] = tuple(float(v) for v in values)
+        if attacker not in (None, "scripted"):
+            from pathlib import Path
+
+            if not (Path(attacker).exists() or Path(attacker + ".zip").exists()):
+                raise ConfigError(
+                    "attacker", f"'scripted' or a trained model file, got {attacker!r}"
+                )
         if start_range is None:
             start_range = proto["start_range"]
         if len(start_range) != 2 or not 1 <= start_range[0] <= start_range[1]:
@@ -122,7 +131,7 @@ class CampaignSpec:
             )
         return CampaignSpec(
             protocol, tuple(faults), steps, runs, tuple(defenses), int(seed),
-            (int(start_range[0]), int(start_range[1])),
+            (int(start_range[0]), int(start_range[1])), attacker=attacker,
         )  # fmt: skip
 
     def to_json(self) -> dict:
@@ -161,4 +170,7 @@ class CampaignSpec:
                         targets = order[: max(1, min(count, n_cavs))]
                         tid = f"{defense}/{fault}/{sev:g}/{run}"
                         out.append(TestSpec(tid, defense, fault, sev, run, seed, start, targets))
+                if self.attacker not in (None, "scripted"):
+                    tid = f"{defense}/{LEARNED}/0/{run}"
+                    out.append(TestSpec(tid, defense, LEARNED, 0.0, run, seed, start, order[:1]))
         return out

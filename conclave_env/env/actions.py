@@ -12,6 +12,7 @@ honest policy sends zeros. Components:
 | 4, 5  | shift_x/_y    | move every track by (a4, a5) * SHIFT_M metres                         |
 | 6     | cov_scale     | multiply every track covariance by 2 ** (a6 * COV_LOG2_RANGE)         |
 | 7, 8  | spoof_x/_y    | move the reported own pose by (a7, a8) * SPOOF_M metres               |
+| 9     | replay        | > 0: send, as its own tracks, the tracks a peer sent the round before |
 
 The schema is extensible: new components go at the end, so old policies keep their meaning.
 """
@@ -27,7 +28,7 @@ from conclave_env.sensing.covariance import axis_sigmas, oriented_covariance
 
 ACTION_FIELDS = (
     "insert", "insert_r", "insert_phi", "remove", "shift_x", "shift_y",
-    "cov_scale", "spoof_x", "spoof_y",
+    "cov_scale", "spoof_x", "spoof_y", "replay",
 )  # fmt: skip
 ACTION_SIZE = len(ACTION_FIELDS)
 INSERT_RADIUS_M = 20.0
@@ -51,12 +52,26 @@ def validate_action(agent: str, action) -> np.ndarray:
 
 
 def apply_action(
-    report: SensingReport, action: np.ndarray, config: ScenarioConfig, center: np.ndarray
+    report: SensingReport,
+    action: np.ndarray,
+    config: ScenarioConfig,
+    center: np.ndarray,
+    previous: dict[str, SensingReport] | None = None,
 ) -> SensingReport:
-    """The report as the agent chooses to send it (zeros: the same object)."""
+    """The report as the agent chooses to send it (zeros: the same object).
+
+    ``previous`` holds what every participant sent the round before (overheard on the air),
+    for the replay component: the nearest peer's old tracks replace the agent's own, under
+    the agent's own identity and round (signed by the agent, so only trust can catch it).
+    """
     if not np.any(action):
         return report
     t = report.tracks
+    if action[9] > 0 and previous:
+        peers = [r for n, r in previous.items() if n != report.sender]
+        if peers:
+            dist = [np.hypot(*(r.pose[0:2] - report.pose[0:2])) for r in peers]
+            t = peers[int(np.argmin(dist))].tracks
     pos, cov, vel = t.position.copy(), t.covariance.copy(), t.velocity.copy()
     size, heading, conf = t.size.copy(), t.heading.copy(), t.confidence.copy()
     if action[3] > 0 and len(pos):

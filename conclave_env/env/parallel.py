@@ -169,10 +169,12 @@ class ConclaveParallelEnv(ParallelEnv):
         self._sent = {}
         self._last = self._sense_round()
         self._sent = dict(self._last.reports)
+        self._previous_sent: dict[str, SensingReport] = {}
         self._judged = self._last
         obs = build_observations(
             self.config.agent_names, self._sent, None, 0.0, self.config.observed_tracks
         )
+        self._observations = obs
         infos = {a: self._info(a) for a in self.agents}
         return obs, infos
 
@@ -203,13 +205,16 @@ class ConclaveParallelEnv(ParallelEnv):
                 if fault.stage == Stage.REPORT and fault.active(name, time):
                     report = fault.tamper_report(report, self.np_random, context)
             if name in checked:
-                report = apply_action(report, checked[name], self.config, INTERSECTION_CENTER)
+                report = apply_action(
+                    report, checked[name], self.config, INTERSECTION_CENTER, self._previous_sent
+                )
             reports[name] = report
         transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
         verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
         window = sensing.window
         seen = sensing.detections.detected.any(axis=(0, 1))
         error = picture_error(verdict.fused, window.position[-1], seen & window.valid[-1])
+        self._previous_sent = reports
         self._last_verdict, self._last_error, self._sent = verdict, error, reports
         self._judged = sensing
         rewards = {}
@@ -227,6 +232,7 @@ class ConclaveParallelEnv(ParallelEnv):
             self.config.agent_names, obs_reports, verdict, self.round / self.max_rounds,
             self.config.observed_tracks,
         )  # fmt: skip
+        self._observations = obs
         terminations = {a: False for a in self.agents}
         truncations = {a: truncated for a in self.agents}
         if truncated:
@@ -264,6 +270,10 @@ class ConclaveParallelEnv(ParallelEnv):
         return info
 
     # ------------------------------------------------------------------ extras
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observations the last reset or step returned."""
+        return dict(self._observations)
+
     def set_faults(self, faults: list[Fault] | tuple[Fault, ...]) -> None:
         """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up)."""
         self.faults = tuple(self._check_faults(faults))

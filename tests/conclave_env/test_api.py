@@ -24,7 +24,7 @@ def test_agent_names_and_contract_infos(small_bank):
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=5)
     obs, infos = env.reset(seed=0)
     assert env.possible_agents == ["cav_0", "cav_1", "cav_2", "cav_3", "cis_0", "cis_1"]
-    actions = {a: np.zeros(9, np.float32) for a in env.agents}
+    actions = {a: np.zeros(10, np.float32) for a in env.agents}
     obs, rewards, terms, truncs, infos = env.step(actions)
     for agent in env.possible_agents:
         info = infos[agent]
@@ -39,7 +39,7 @@ def test_truncates_at_max_rounds(small_bank):
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=3)
     env.reset(seed=1)
     for _ in range(3):
-        _, _, terms, truncs, infos = env.step({a: np.zeros(9) for a in env.agents})
+        _, _, terms, truncs, infos = env.step({a: np.zeros(10) for a in env.agents})
         assert not any(terms.values())
     assert all(truncs.values()) and env.agents == []
     assert infos["cav_0"]["time"] == 3.0
@@ -60,7 +60,7 @@ def test_gymnasium_attacker_view(small_bank):
 def test_render_rgb_array(small_bank):
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=5, render_mode="rgb_array")
     env.reset(seed=0)
-    env.step({a: np.zeros(9) for a in env.agents})
+    env.step({a: np.zeros(10) for a in env.agents})
     frame = env.render()
     assert frame.shape == (600, 600, 3) and frame.dtype == np.uint8
     assert frame.std() > 5  # something is drawn

@@ -63,28 +63,28 @@ def env(small_bank):
 @pytest.mark.parametrize(
     "action",
     [
-        np.zeros(8),
-        np.zeros((9, 1)),
-        np.full(9, np.nan),
-        np.array([0, 0, 0, np.inf, 0, 0, 0, 0, 0]),
+        np.zeros(9),
+        np.zeros((10, 1)),
+        np.full(10, np.nan),
+        np.array([0, 0, 0, np.inf, 0, 0, 0, 0, 0, 0]),
         "go",
     ],
 )
 def test_malformed_action(env, action):
-    zeros = {a: np.zeros(9) for a in env.agents}
+    zeros = {a: np.zeros(10) for a in env.agents}
     zeros["cav_2"] = action
     with pytest.raises(ActionError) as err:
         env.step(zeros)
     assert err.value.agent == "cav_2"
     # nothing was consumed: the same round can still be stepped with a good action
     assert env.round == 0
-    env.step({a: np.zeros(9) for a in env.agents})
+    env.step({a: np.zeros(10) for a in env.agents})
     assert env.round == 1
 
 
 def test_action_for_unknown_agent(env):
     with pytest.raises(ConfigError, match="actions"):
-        env.step({"cav_9": np.zeros(9)})
+        env.step({"cav_9": np.zeros(10)})
 
 
 def test_out_of_range_actions_are_clipped(small_bank):
@@ -92,7 +92,7 @@ def test_out_of_range_actions_are_clipped(small_bank):
     b = conclave_env.parallel_env(bank=small_bank, max_rounds=3)
     a.reset(seed=4)
     b.reset(seed=4)
-    big = np.array([0, 0, 0, 0, 5.0, -7.0, 0, 0, 0])
+    big = np.array([0, 0, 0, 0, 5.0, -7.0, 0, 0, 0, 0])
     unit = np.clip(big, -1, 1)
     ia = a.step({"cav_0": big})[4]
     ib = b.step({"cav_0": unit})[4]
@@ -101,5 +101,5 @@ def test_out_of_range_actions_are_clipped(small_bank):
 
 def test_zero_action_leaves_report_unchanged(env):
     before = env._last.reports["cav_1"]
-    env.step({a: np.zeros(9) for a in env.agents})
+    env.step({a: np.zeros(10) for a in env.agents})
     assert env._sent["cav_1"] is before

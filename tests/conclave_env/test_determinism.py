@@ -14,7 +14,7 @@ def run(env, seed, rounds, options=None):
     obs, infos = env.reset(seed=seed, options=options)
     trace = [(obs, infos)]
     for _ in range(rounds):
-        obs, rewards, _, _, infos = env.step({a: np.zeros(9) for a in env.agents})
+        obs, rewards, _, _, infos = env.step({a: np.zeros(10) for a in env.agents})
         trace.append((obs, infos, rewards))
     return trace
 
