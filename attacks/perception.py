@@ -1,0 +1,275 @@
+"""Perception faults of the CONClave paper (Table 1): E1-E9 and E14, as stage hooks.
+
+Each fault is a ``conclave_env.stages.Fault`` for one stage: it overrides that stage's hook and
+nothing else, acts only on its targets, and leaves every other field untouched. Severity units:
+degrees (E1-E3), probability (E4-E6), percent (E7-E9), metres (E14). Randomness comes from the
+generator the report stage passes in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import ClassVar
+
+import numpy as np
+
+from conclave_env.config import FRONT_CAMERA, LIDAR, LocalizationModel
+from conclave_env.defense.base import SensorSpec
+from conclave_env.report import SensingReport, TrackSet
+from conclave_env.sensing.covariance import inv2, oriented_covariance
+from conclave_env.sensing.visibility import wrap
+from conclave_env.stages import Fault, ReportContext, Stage
+
+
+@dataclass
+class PerceptionFault(Fault):
+    """Common validation: ``target`` as a tuple, severity inside ``severity_range``."""
+
+    name: ClassVar[str] = ""
+    unit: ClassVar[str] = ""
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 1.0)
+    fault_class: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.target, str):
+            self.target = (self.target,)
+        self.target = tuple(self.target)
+        lo, hi = self.severity_range
+        if not (lo <= float(self.severity) <= hi) or not math.isfinite(float(self.severity)):
+            raise ValueError(
+                f"severity: {self.fault_id} takes {lo}..{hi} {self.unit}, got {self.severity!r}"
+            )
+
+    def _mine(self, agent: str) -> bool:
+        return agent in self.target
+
+
+# --- sense: extrinsics --------------------------------------------------------------------
+@dataclass
+class SensorYawShift(PerceptionFault):
+    """Extrinsics of the target's sensors of ``kinds`` skewed by N degrees."""
+
+    stage = Stage.SENSE
+    kinds: ClassVar[tuple[str, ...]] = ()
+    unit: ClassVar[str] = "deg"
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 10.0)
+    fault_class: ClassVar[str] = "sensor_extrinsics"
+
+    def sensor_yaw_offset(self, agent: str, sensor_kind: str) -> float:
+        if self._mine(agent) and sensor_kind in self.kinds:
+            return math.radians(self.severity)
+        return 0.0
+
+
+@dataclass
+class CameraShift(SensorYawShift):
+    """E1: camera extrinsics skewed N degrees."""
+
+    name: ClassVar[str] = "camera shift"
+    kinds: ClassVar[tuple[str, ...]] = ("camera",)
+
+
+@dataclass
+class LidarShift(SensorYawShift):
+    """E2: LIDAR extrinsics skewed N degrees."""
+
+    name: ClassVar[str] = "lidar shift"
+    kinds: ClassVar[tuple[str, ...]] = ("lidar",)
+
+
+@dataclass
+class CameraLidarShift(SensorYawShift):
+    """E3: camera and LIDAR extrinsics skewed by the same N degrees."""
+
+    name: ClassVar[str] = "camera and lidar shift"
+    kinds: ClassVar[tuple[str, ...]] = ("camera", "lidar")
+
+
+# --- report: injection and removal ------------------------------------------------------
+@dataclass
+class RandomDataLoss(PerceptionFault):
+    """E4: each reported track removed with probability N."""
+
+    name: ClassVar[str] = "random data loss"
+    unit: ClassVar[str] = "probability"
+    fault_class: ClassVar[str] = "injection_removal"
+
+    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
+                      context: ReportContext) -> SensingReport:  # fmt: skip
+        if not self._mine(report.sender):
+            return report
+        keep = rng.random(len(report.tracks)) >= self.severity
+        return report.with_tracks(report.tracks.select(keep))
+
+
+@dataclass
+class MaliciousRemoval(PerceptionFault):
+    """E5: tracks of vehicles in the intersection removed, each with probability N."""
+
+    name: ClassVar[str] = "malicious removal"
+    unit: ClassVar[str] = "probability"
+    fault_class: ClassVar[str] = "injection_removal"
+
+    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
+                      context: ReportContext) -> SensingReport:  # fmt: skip
+        if not self._mine(report.sender):
+            return report
+        t = report.tracks
+        dist = np.hypot(*(t.position - context.intersection_center).T)
+        inside = dist <= context.intersection_radius
+        drop = inside & (rng.random(len(t)) < self.severity)
+        return report.with_tracks(t.select(~drop))
+
+
+@dataclass
+class MaliciousInsertion(PerceptionFault):
+    """E6: with probability N per round, one plausible ghost vehicle in the intersection.
+
+    The ghost sits in the intersection disk, inside the reporter's sensor coverage where
+    possible and at least ``clearance`` metres from its real tracks, with the covariance its
+    own registered sensors and localization model would give at that distance, a typical box,
+    a speed of 3-10 m/s and a high confidence.
+    """
+
+    name: ClassVar[str] = "malicious insertion"
+    unit: ClassVar[str] = "probability"
+    fault_class: ClassVar[str] = "injection_removal"
+    sensors: tuple[SensorSpec, ...] = (FRONT_CAMERA, LIDAR)
+    localization: LocalizationModel = field(default_factory=LocalizationModel)
+    clearance: float = 6.0
+
+    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
+                      context: ReportContext) -> SensingReport:  # fmt: skip
+        if not self._mine(report.sender) or rng.random() >= self.severity:
+            return report
+        ghost = self.ghost(report, rng, context)
+        return report.with_tracks(TrackSet.concat([report.tracks, ghost]))
+
+    def ghost(self, report: SensingReport, rng: np.random.Generator,
+              context: ReportContext) -> TrackSet:  # fmt: skip
+        """One ghost track for ``report``."""
+        n = 16
+        r = context.intersection_radius * np.sqrt(rng.random(n))
+        a = rng.uniform(-np.pi, np.pi, n)
+        cand = context.intersection_center + np.column_stack([r * np.cos(a), r * np.sin(a)])
+        rel = cand - report.pose[0:2]
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        covered = np.zeros(n, dtype=bool)
+        for s in self.sensors:
+            off = np.abs(wrap(bearing - report.pose[2] - math.radians(s.mount_yaw_deg)))
+            covered |= (off <= math.radians(s.fov_deg) / 2) & (d <= s.range_m)
+        if len(report.tracks):
+            gap = np.hypot(*(cand[:, None] - report.tracks.position[None]).transpose(2, 0, 1))
+            clear = gap.min(1) >= self.clearance
+        else:
+            clear = np.ones(n, dtype=bool)
+        score = 2 * (covered & clear) + covered
+        i = int(np.argmax(score))
+        info = np.zeros((2, 2))
+        for s in self.sensors:
+            cov = oriented_covariance(
+                np.array(s.b_d + s.x_d * d[i]), np.array(s.b_r + s.x_r * d[i]), np.array(bearing[i])
+            )
+            info += max(1.0, s.rate_hz) * inv2(cov)
+        lm, v = self.localization, abs(report.speed)
+        sl, sc = lm.sigmas(np.array(v))
+        loc = oriented_covariance(sl, sc, np.array(report.pose[2]))
+        heading = rng.uniform(-np.pi, np.pi)
+        speed = rng.uniform(3.0, 10.0)
+        return TrackSet(
+            cand[i][None], (inv2(info) + loc)[None],
+            speed * np.array([[math.cos(heading), math.sin(heading)]]),
+            np.array([[rng.uniform(4.2, 4.9), rng.uniform(1.75, 1.95)]]),
+            np.array([heading]), np.array([rng.uniform(0.8, 0.95)]),
+        )  # fmt: skip
+
+
+# --- localize / local fusion / report: software -----------------------------------------
+@dataclass
+class LocalizationError(PerceptionFault):
+    """E7: the localization error's standard deviation grown by N percent."""
+
+    stage = Stage.LOCALIZE
+    name: ClassVar[str] = "localization error"
+    unit: ClassVar[str] = "%"
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 1000.0)
+    fault_class: ClassVar[str] = "software"
+
+    def localization_scale(self, agent: str) -> float:
+        return 1.0 + self.severity / 100.0 if self._mine(agent) else 1.0
+
+
+@dataclass
+class LocalFusionMisweight(PerceptionFault):
+    """E8: at local fusion, the LIDAR's covariance shrunk by N percent."""
+
+    stage = Stage.LOCAL_FUSION
+    name: ClassVar[str] = "local fusion misweight"
+    unit: ClassVar[str] = "%"
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 99.0)
+    fault_class: ClassVar[str] = "software"
+
+    def fusion_covariance_scale(self, agent: str, sensor_kind: str) -> float:
+        if self._mine(agent) and sensor_kind == "lidar":
+            return 1.0 - self.severity / 100.0
+        return 1.0
+
+
+@dataclass
+class GlobalFusionMisweight(PerceptionFault):
+    """E9: the participant's reported covariances (tracks and pose) shrunk by N percent."""
+
+    name: ClassVar[str] = "global fusion misweight"
+    unit: ClassVar[str] = "%"
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 99.0)
+    fault_class: ClassVar[str] = "software"
+
+    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
+                      context: ReportContext) -> SensingReport:  # fmt: skip
+        if not self._mine(report.sender):
+            return report
+        k = 1.0 - self.severity / 100.0
+        t = report.tracks
+        return replace(report, pose_cov=report.pose_cov * k,
+                       tracks=replace(t, covariance=t.covariance * k))  # fmt: skip
+
+
+# --- report: communication (spoofed localization) ---------------------------------------
+@dataclass
+class SpoofedLocation(PerceptionFault):
+    """E14: the participant reports itself N metres off, in a direction drawn at fault start,
+    and shifts its tracks by the same vector, as a consistent spoofer would."""
+
+    name: ClassVar[str] = "spoofed localization"
+    unit: ClassVar[str] = "m"
+    severity_range: ClassVar[tuple[float, float]] = (0.0, 50.0)
+    fault_class: ClassVar[str] = "communication"
+    direction: float | None = field(default=None, compare=False)
+
+    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
+                      context: ReportContext) -> SensingReport:  # fmt: skip
+        if not self._mine(report.sender):
+            return report
+        if self.direction is None:
+            self.direction = float(rng.uniform(-np.pi, np.pi))
+        shift = self.severity * np.array([math.cos(self.direction), math.sin(self.direction)])
+        pose = report.pose.copy()
+        pose[0:2] += shift
+        t = report.tracks
+        return replace(report, pose=pose, tracks=replace(t, position=t.position + shift))
+
+
+PERCEPTION_FAULTS: dict[str, type[PerceptionFault]] = {
+    "E1": CameraShift,
+    "E2": LidarShift,
+    "E3": CameraLidarShift,
+    "E4": RandomDataLoss,
+    "E5": MaliciousRemoval,
+    "E6": MaliciousInsertion,
+    "E7": LocalizationError,
+    "E8": LocalFusionMisweight,
+    "E9": GlobalFusionMisweight,
+    "E14": SpoofedLocation,
+}

@@ -1,0 +1,176 @@
+"""Perception faults E1-E9, E14: each changes what it should and nothing else."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from attacks.perception import PERCEPTION_FAULTS, MaliciousInsertion
+from conclave_env.config import ScenarioConfig
+from conclave_env.defense.measurements import build_measurements
+from conclave_env.defense.minimums import AccuracyFloor
+from conclave_env.report import SensingReport, TrackSet
+from conclave_env.sensing.covariance import oriented_covariance
+from conclave_env.stages import Fault, ReportContext, Stage
+
+HOOKS = ("sensor_yaw_offset", "localization_scale", "fusion_covariance_scale", "tamper_report")
+EXPECTED_HOOK = {
+    "E1": "sensor_yaw_offset", "E2": "sensor_yaw_offset", "E3": "sensor_yaw_offset",
+    "E4": "tamper_report", "E5": "tamper_report", "E6": "tamper_report",
+    "E7": "localization_scale", "E8": "fusion_covariance_scale", "E9": "tamper_report",
+    "E14": "tamper_report",
+}  # fmt: skip
+CTX = ReportContext(np.zeros(2), 15.0, np.array([-20.0, 2.0, 0.0]))
+
+
+def report(sender: str = "cav_1", k: int = 12, seed: int = 0) -> SensingReport:
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-30, 30, (k, 2))
+    A = rng.normal(0, 0.3, (k, 2, 2))
+    tracks = TrackSet(pos, A @ A.transpose(0, 2, 1) + 0.05 * np.eye(2), rng.normal(0, 5, (k, 2)),
+                      np.tile([4.5, 1.8], (k, 1)), rng.uniform(-3, 3, k), rng.uniform(0.5, 1, k))
+    return SensingReport(sender, 3, 3.0, np.array([-20.0, 2.1, 0.05]), np.diag([0.04, 0.03]),
+                         8.0, tracks)  # fmt: skip
+
+
+def make(fid: str, severity: float, target=("cav_1",)) -> Fault:
+    return PERCEPTION_FAULTS[fid](fid, target, severity, 10.0)
+
+
+def hook_changes(fault: Fault) -> set[str]:
+    """Hooks whose output differs from the identity on a typical input."""
+    changed = set()
+    for kind in ("camera", "lidar"):
+        if fault.sensor_yaw_offset("cav_1", kind) != 0.0:
+            changed.add("sensor_yaw_offset")
+        if fault.fusion_covariance_scale("cav_1", kind) != 1.0:
+            changed.add("fusion_covariance_scale")
+    if fault.localization_scale("cav_1") != 1.0:
+        changed.add("localization_scale")
+    r = report()
+    if not fault.tamper_report(r, np.random.default_rng(1), CTX).equals(r):
+        changed.add("tamper_report")
+    return changed
+
+
+def test_catalogue_metadata() -> None:
+    assert set(PERCEPTION_FAULTS) == {f"E{i}" for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 14)}
+    classes = {"E1": "sensor_extrinsics", "E4": "injection_removal", "E7": "software",
+               "E14": "communication"}  # fmt: skip
+    for fid, cls in PERCEPTION_FAULTS.items():
+        assert issubclass(cls, Fault) and cls.name and cls.unit
+        lo, hi = cls.severity_range
+        assert lo < hi
+        assert cls.fault_class in ("sensor_extrinsics", "injection_removal", "software",
+                                   "communication")  # fmt: skip
+        if fid in classes:
+            assert cls.fault_class == classes[fid]
+        with pytest.raises(ValueError, match="severity"):
+            cls(fid, ("cav_1",), hi + 1.0, 0.0)
+    assert PERCEPTION_FAULTS["E1"].unit == "deg" and PERCEPTION_FAULTS["E14"].unit == "m"
+
+
+@pytest.mark.parametrize("fid", sorted(EXPECTED_HOOK))
+def test_each_fault_acts_only_through_its_hook_and_target(fid: str) -> None:
+    lo, hi = PERCEPTION_FAULTS[fid].severity_range
+    fault = make(fid, min(hi, 0.9 if hi <= 1 else 5.0))
+    assert hook_changes(fault) == {EXPECTED_HOOK[fid]}
+    stage = {"sensor_yaw_offset": Stage.SENSE, "localization_scale": Stage.LOCALIZE,
+             "fusion_covariance_scale": Stage.LOCAL_FUSION, "tamper_report": Stage.REPORT}
+    assert fault.stage == stage[EXPECTED_HOOK[fid]]
+    other = make(fid, fault.severity, target=("cav_2",))
+    assert hook_changes(other) == set()  # not its target
+    assert make(fid, 0.0).fault_id == fid and hook_changes(make(fid, 0.0)) <= (
+        {"tamper_report"} if fid == "E6" else set())  # fmt: skip
+    assert fault.target == ("cav_1",) and PERCEPTION_FAULTS[fid](fid, "cav_1", 0.0, 0.0).target == (
+        "cav_1",)  # fmt: skip
+
+
+def test_yaw_shifts() -> None:
+    for fid, kinds in (("E1", {"camera"}), ("E2", {"lidar"}), ("E3", {"camera", "lidar"})):
+        f = make(fid, 3.0)
+        for kind in ("camera", "lidar"):
+            expect = math.radians(3.0) if kind in kinds else 0.0
+            assert f.sensor_yaw_offset("cav_1", kind) == pytest.approx(expect)
+
+
+def test_scales() -> None:
+    assert make("E7", 50.0).localization_scale("cav_1") == pytest.approx(1.5)
+    e8 = make("E8", 30.0)
+    assert e8.fusion_covariance_scale("cav_1", "lidar") == pytest.approx(0.7)
+    assert e8.fusion_covariance_scale("cav_1", "camera") == 1.0
+
+
+def test_random_loss_removes_tracks_and_nothing_else() -> None:
+    r = report(k=400)
+    out = make("E4", 0.3).tamper_report(r, np.random.default_rng(2), CTX)
+    assert 0.2 < 1 - len(out.tracks) / 400 < 0.4
+    keep = np.isin(r.tracks.position[:, 0], out.tracks.position[:, 0])
+    assert out.tracks.equals(r.tracks.select(keep))
+    assert out.with_tracks(r.tracks).equals(r)
+    assert len(make("E4", 1.0).tamper_report(r, np.random.default_rng(2), CTX).tracks) == 0
+
+
+def test_malicious_removal_only_in_the_intersection() -> None:
+    r = report(k=300)
+    inside = np.hypot(*r.tracks.position.T) <= CTX.intersection_radius
+    out = make("E5", 1.0).tamper_report(r, np.random.default_rng(3), CTX)
+    assert out.tracks.equals(r.tracks.select(~inside))
+    half = make("E5", 0.5).tamper_report(r, np.random.default_rng(3), CTX)
+    kept = np.isin(r.tracks.position[:, 0], half.tracks.position[:, 0])
+    assert kept[~inside].all() and 0.3 < kept[inside].mean() < 0.7
+    assert out.with_tracks(r.tracks).equals(r)
+
+
+def test_malicious_insertion_adds_one_plausible_ghost() -> None:
+    cfg = ScenarioConfig.create()
+    r = report()
+    sl, sc = cfg.cav_localization.sigmas(np.array(r.speed))
+    r = replace(r, pose_cov=oriented_covariance(sl, sc, np.array(r.pose[2])))
+    f = MaliciousInsertion("E6", ("cav_1",), 1.0, 0.0, sensors=cfg.cav_sensors,
+                           localization=cfg.cav_localization)  # fmt: skip
+    for seed in range(5):
+        out = f.tamper_report(r, np.random.default_rng(seed), CTX)
+        assert len(out.tracks) == len(r.tracks) + 1
+        assert out.tracks.select(np.arange(len(r.tracks))).equals(r.tracks)
+        g = out.tracks.select(np.array([len(r.tracks)]))
+        assert np.hypot(*g.position[0]) <= CTX.intersection_radius
+        assert np.linalg.norm(r.tracks.position - g.position, axis=1).min() >= f.clearance
+        assert np.all(np.linalg.eigvalsh(g.covariance[0]) > 0)
+        # realistic: no better than the registered models allow (passes the minimums)
+        ghost_only = out.with_tracks(g)
+        meas = build_measurements({"cav_1": ghost_only}, cfg.participants())
+        floor = AccuracyFloor(cfg.participants(), {"cav": cfg.cav_localization,
+                                                   "cis": cfg.cis_localization})  # fmt: skip
+        assert not floor.violations(meas).any()
+        assert out.with_tracks(r.tracks).equals(r)
+    assert make("E6", 0.0).tamper_report(r, np.random.default_rng(0), CTX) is r
+
+
+def test_global_misweight_scales_covariances_only() -> None:
+    r = report()
+    out = make("E9", 40.0).tamper_report(r, np.random.default_rng(0), CTX)
+    np.testing.assert_allclose(out.tracks.covariance, 0.6 * r.tracks.covariance)
+    np.testing.assert_allclose(out.pose_cov, 0.6 * r.pose_cov)
+    restored = out.with_tracks(r.tracks)
+    assert not restored.equals(r)  # pose_cov differs
+    assert np.array_equal(out.pose, r.pose) and out.speed == r.speed
+    for name in ("position", "velocity", "size", "heading", "confidence"):
+        assert np.array_equal(getattr(out.tracks, name), getattr(r.tracks, name))
+
+
+def test_spoofed_location_shifts_pose_and_tracks_consistently() -> None:
+    f = make("E14", 4.0)
+    r = report()
+    a = f.tamper_report(r, np.random.default_rng(0), CTX)
+    b = f.tamper_report(report(seed=1), np.random.default_rng(99), CTX)  # a later round
+    shift = a.pose[0:2] - r.pose[0:2]
+    assert np.linalg.norm(shift) == pytest.approx(4.0)
+    assert a.pose[2] == r.pose[2]
+    np.testing.assert_allclose(a.tracks.position - r.tracks.position, np.tile(shift, (12, 1)))
+    np.testing.assert_allclose(b.pose[0:2] - report(seed=1).pose[0:2], shift)  # fixed direction
+    assert np.array_equal(a.tracks.covariance, r.tracks.covariance)
+    assert np.array_equal(a.pose_cov, r.pose_cov)
