@@ -42,7 +42,11 @@ class Trace:
         self.times.append(first["time"])
         for a, info in infos.items():
             self.scores[a].append(np.nan if info["trust"] is None else info["trust"])
-            self.rejected[a].append(info["status"] == "rejected")
+            # the defense's own verdicts that need no score: the protocol's rejection, and
+            # CONClave's minimum-accuracy rule (a participant claiming better than possible)
+            self.rejected[a].append(
+                info["status"] == "rejected" or info["reason"] == "below-minimum-accuracy"
+            )
         pic = first.get("picture", {})
         self.rmse.append(np.nan if pic.get("rmse_m") is None else pic["rmse_m"])
         self.ghosts.append(pic.get("ghosts", 0))

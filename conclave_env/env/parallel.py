@@ -64,7 +64,7 @@ class ConclaveParallelEnv(ParallelEnv):
             raise ConfigError("max_rounds", f"must be a positive integer, got {max_rounds!r}")
         if render_mode not in (None, "rgb_array"):
             raise ConfigError("render_mode", f"must be None or 'rgb_array', got {render_mode!r}")
-        self.defense = make_defense(defense)
+        self.defense = make_defense(defense, self.config)
         self.possible_agents = list(self.config.agent_names)
         self.faults = tuple(self._check_faults(faults))
         self.scene_kind = scene

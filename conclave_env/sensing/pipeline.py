@@ -26,6 +26,8 @@ from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
 from conclave_env.stages import Fault, Stage
 
 SIZE_STD = 0.1  # m, box length/width noise
+#: a CAV moving more than this between two frames has re-entered on another approach
+REENTRY_JUMP_M = 15.0
 HEADING_STD = np.radians(2.0)
 
 
@@ -107,6 +109,12 @@ class SensingPipeline:
         col[:, : self.n_cavs] = np.where(ok, cav_col, -1)
         present = np.ones((n_f, n_p), dtype=bool)
         present[:, : self.n_cavs] = ok
+        # a CAV that re-entered on another approach during the round senses from then on only
+        if n_f > 1:
+            jump = np.linalg.norm(np.diff(pose[:, : self.n_cavs, 0:2], axis=0), axis=-1)
+            jumped = jump > REENTRY_JUMP_M  # (F-1, C)
+            after = np.flip(np.cumsum(np.flip(jumped, 0), 0), 0) > 0  # a jump still to come
+            present[:-1, : self.n_cavs] &= ~after
         pose[:, self.n_cavs :] = self.cis_pose
         return pose, speed, present, col
 

@@ -203,3 +203,25 @@ def test_plain_fusion_components_match_scipy():
         # same partition: labels correspond one to one
         pairs = set(zip(label.tolist(), ref.tolist(), strict=True))
         assert len(pairs) == k
+
+
+def test_reentering_cav_senses_only_after_the_jump():
+    pipe = one_cav_pipeline()
+    frames = 5
+    pos = np.array([[0.0, 0.0], [20.0, 0.0], [-80.0, 3.0]])
+    table = FrameTable(
+        np.arange(1, frames + 1) / 5.0,
+        np.tile(np.arange(3), (frames, 1)),
+        np.tile(pos, (frames, 1, 1)),
+        np.zeros((frames, 3)),
+        np.zeros((frames, 3)),
+        np.full((frames, 3), 5.0),
+        np.full((frames, 3), 2.0),
+        np.array([[0], [0], [0], [0], [0]]),
+    )
+    # the CAV (column 0) jumps from the origin to (-100, 0) between frames 2 and 3
+    table.position[3:, 0] = [-100.0, 0.0]
+    out = pipe.run(0, TruthWindow.from_table(table), np.random.default_rng(8))
+    det = out.detections.detected
+    assert not det[:3].any()  # nothing sensed from the old position
+    assert det[3:, :, 2].any() and not det[3:, :, 1].any()  # from the new one: only what is near
