@@ -156,18 +156,18 @@ def mac(key: bytes, data: bytes) -> bytes:
 class LinkMac:
     """``mac`` with one fixed key: the keyed BLAKE2b state is set up once and copied per tag."""
 
-    __slots__ = ("_state",)
+    __slots__ = ("state",)
 
     def __init__(self, key: bytes) -> None:
-        self._state = hashlib.blake2b(key=key, digest_size=TAG_BYTES, person=_MAC_PERSON)
+        self.state = hashlib.blake2b(key=key, digest_size=TAG_BYTES, person=_MAC_PERSON)
 
     def tag(self, data: bytes) -> bytes:
-        h = self._state.copy()
+        h = self.state.copy()
         h.update(data)
         return h.digest()
 
     def ok(self, data: bytes, tag: bytes) -> bool:
-        h = self._state.copy()
+        h = self.state.copy()
         h.update(data)
         return hmac.compare_digest(h.digest(), tag)
 

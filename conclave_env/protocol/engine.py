@@ -156,6 +156,7 @@ class ConclaveProtocol:
             tok = self.members[n].token
             if tok is None or time - tok.issued_at >= self.RENEW_AT * self.lifetime:
                 self._renew(n, epoch, time, round, hooks[n], tx)
+        self.decoder.clear()  # frames are round-specific: keep no parses alive across rounds
         runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
         outcome = runner.run()
         self.last_transcript = tuple(tx)

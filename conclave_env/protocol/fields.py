@@ -125,6 +125,15 @@ _F8 = np.dtype("<f8")
 _NATIVE = _F8 == np.dtype(np.float64) and _F8.isnative
 
 
+def _unit(conf: np.ndarray) -> bool:
+    """All of ``conf`` (finite, non-empty) in [0, 1]; plain floats beat numpy reductions for
+    the few tracks of a typical report."""
+    if conf.shape[0] <= 64:
+        c = conf.tolist()
+        return min(c) >= 0.0 and max(c) <= 1.0
+    return bool(conf.min() >= 0.0 and conf.max() <= 1.0)
+
+
 def _flat(a, shape: tuple[int, ...]) -> np.ndarray:
     arr = a if type(a) is np.ndarray else np.asarray(a)
     if arr.shape != shape:
@@ -147,7 +156,7 @@ def w_report(w: Writer, rep: SensingReport) -> None:
     )).astype(_F8, copy=False)
     if not np.isfinite(block).all():
         raise ProtocolError("non-finite value in report")
-    if k and (block[-k:].min() < 0.0 or block[-k:].max() > 1.0):
+    if k and not _unit(block[-k:]):
         raise ProtocolError("confidence outside [0, 1]")
     raw = block.tobytes()
     w.parts += (raw[: 8 * _HEAD_F64], _U32.pack(k), raw[8 * _HEAD_F64 :])
@@ -177,8 +186,7 @@ def r_report(r: Reader) -> SensingReport:
     for cols, tail_shape in zip(_TRACK_COLS, _TRACK_SHAPES, strict=True):
         parts.append(vals[at : at + k * cols].reshape((k, *tail_shape)))
         at += k * cols
-    conf = parts[-1]
-    if k and (conf.min() < 0.0 or conf.max() > 1.0):
+    if k and not _unit(parts[-1]):
         raise ProtocolError("confidence outside [0, 1]")
     head = vals[:_HEAD_F64].tolist()
     return SensingReport(sender, rnd, head[0], vals[1:4], vals[4:8].reshape(2, 2), head[8],

@@ -6,6 +6,7 @@ it is derived once per pair of keys (protocol-wide) and looked up once per link 
 
 from __future__ import annotations
 
+from hmac import compare_digest
 from itertools import repeat
 from typing import TYPE_CHECKING
 
@@ -80,7 +81,9 @@ class LinkAuth:
             key = self.link_mac(q, p)
         if key is None:
             return None
-        if not key.ok(pkt[:-_TAG], msg.tag):
+        h = key.state.copy()
+        h.update(pkt[:-_TAG])
+        if not compare_digest(h.digest(), msg.tag):
             self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
             if q == self.rsu.name:  # the RSU is the receiver: its own observation
                 self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
@@ -106,7 +109,7 @@ class LinkAuth:
         if not self.hooks.get(a):
             self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
             sent.complete.add(a)
-            return zip(receivers, frames)
+            return zip(receivers, frames, strict=True)
         out = []
         for q, fr in zip(receivers, frames, strict=True):
             pkt = self.emit(a, q, fr)
@@ -116,8 +119,10 @@ class LinkAuth:
         return out
 
     def link_phase(self: RoundRunner, kind: type, build, send_time: dict[str, float],
-                   deadline: float, to_rsu: bool) -> dict[str, list[tuple[float, int, Message]]]:
-        """Send one MAC'd frame per link from every participant; return what each receives."""
+                   deadline: float, to_rsu: bool) -> dict[str, list[tuple[float, int, tuple]]]:
+        """Send one MAC'd frame per link from every participant; return what each receiver
+        accepts in time, as (arrival, sender index, entries) (the entries tuple is shared by
+        every copy of a sender's frame: no per-frame object outlives the check)."""
         delays = self.channel.draw(self.p.rng).tolist()
         rsu = self.rsu.name
         names = self.names
@@ -134,7 +139,7 @@ class LinkAuth:
                 arr = t0 + row[index[q]]
                 msg = check(pkt, kind, a, q, arr <= deadline)
                 if msg is not None:
-                    got[q].append((arr, ia, msg))
+                    got[q].append((arr, ia, msg.entries))
         self.witness_missing(sent, names, names + ((rsu,) if to_rsu else ()), kind.__name__)
         return got
 

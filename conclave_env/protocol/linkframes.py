@@ -22,12 +22,12 @@ from conclave_env.protocol.bodies import (
 from conclave_env.protocol.codec import _KINDS, decode
 from conclave_env.protocol.schema import TAG, BaMessage, EchoMessage, Message, VoteMessage
 from conclave_env.protocol.wire import (
+    _NAME_IN,
+    _NAME_OUT,
     HEADER,
     MAGIC,
     MAX_MESSAGE,
     VERSION,
-    _NAME_IN,
-    _NAME_OUT,
     ProtocolError,
     Reader,
     Writer,
@@ -98,6 +98,11 @@ class CachedDecoder:
         self._commons: dict[tuple[int, bytes], tuple | ProtocolError] = {}
         self._limit = limit
 
+    def clear(self) -> None:
+        """Forget every cached parse (a round's frames are not seen again in later rounds)."""
+        self._frames.clear()
+        self._commons.clear()
+
     def __call__(self, data: bytes) -> Message:
         hit = self.lookup(data)
         if isinstance(hit, ProtocolError):
@@ -106,7 +111,9 @@ class CachedDecoder:
 
     def lookup(self, data: bytes) -> Message | ProtocolError:
         """``decode(data)``, or the ProtocolError it raises (returned, not raised)."""
-        if type(data) is bytes and len(data) >= _MIN_LINK:
+        if type(data) is not bytes:
+            return self._decode(data)  # not hashable, or not bytes at all: no caching
+        if len(data) >= _MIN_LINK:
             link = _LINK_BY_CODE.get(data[3])
             if link is not None:
                 return self._link(data, link)

@@ -55,6 +55,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self._hist: dict[str, PacketHistory] = {}
         self._macs: dict[tuple[str, str], object] = {}
         self._sensing_memo: dict[int, tuple] = {}
+        self._sealed: dict[int, tuple[bytes, bytes]] = {}
         self.rsu_pubs = {e: k.round_pub for e, k in self.rsu.epoch_keys.items()}
         self.ba_senders: tuple[str, ...] = ()
 

@@ -43,6 +43,7 @@ class SensingPhase:
             msg = SensingMessage(self.round, a, cred.public, tok, self.reports[a], bytes(64))
             data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
             self.by_digest[digest] = self.reports[a]
+            self._sealed[id(data)] = (data, digest)  # seal hashed the frame already
             self.acc[a][a] = self.intern(digest)
             row = delays[ia]
             if not hooks:
@@ -82,7 +83,12 @@ class SensingPhase:
         if memo is None or memo[0] is not pkt:
             msg = self.decode(pkt)
             ok = type(msg) is SensingMessage
-            memo = (pkt, msg if ok else None, hashlib.sha256(pkt[:-64]).digest() if ok else b"")
+            digest = b""
+            if ok:
+                sealed = self._sealed.get(id(pkt))
+                digest = (sealed[1] if sealed is not None and sealed[0] is pkt
+                          else hashlib.sha256(pkt[:-64]).digest())
+            memo = (pkt, msg if ok else None, digest)
             self._sensing_memo[id(pkt)] = memo
         _, msg, digest = memo
         if msg is None:

@@ -23,8 +23,10 @@ class VotingPhases:
     """Mixin of RoundRunner: echo, Bosco step, vote and BA directive."""
 
     def echo_and_vote(self: RoundRunner) -> None:
-        names, n, cc, values = self.names, self.n, self.cc, self.values
-        own = {q: np.array([self.acc[q].get(a, 0) for a in names], np.int64) for q in names}
+        names, cc, values = self.names, self.cc, self.values
+        acc = self.acc
+        own_m = np.array([[acc[q].get(a, 0) for a in names] for q in names], np.int64)
+        own = dict(zip(names, own_m, strict=True))
         t_echo = cc.sensing_timeout_s + cc.echo_timeout_s
         got = self.link_phase(
             EchoMessage,
@@ -39,12 +41,12 @@ class VotingPhases:
                     strict=True)), b""),
             vote_send, t_echo + cc.vote_timeout_s, True)
         rsu_votes = {}
-        for _, ia, msg in got[self.rsu.name]:
-            ids = self.entry_ids(msg.entries, names)
+        for _, ia, entries in got[self.rsu.name]:
+            ids = self.entry_ids(entries, names)
             if ids is None:
                 self.note(names[ia], "malformed", self.rsu.name, "vote does not list senders")
                 continue
-            rsu_votes[ia] = (ids, np.array([e[2] for e in msg.entries], bool))
+            rsu_votes[ia] = (ids, np.array([e[2] for e in entries], bool))
         self.ba_directive(rsu_votes)
 
     def bosco(self: RoundRunner, got: dict, own: dict[str, np.ndarray],
@@ -57,8 +59,8 @@ class VotingPhases:
         full: list[tuple[str, list[int]]] = []
         for q in names:
             votes = [(self.echo_send[q], self.idx[q], own[q])]
-            for arr, ia, msg in got[q]:
-                ids = self.entry_ids(msg.entries, names)
+            for arr, ia, entries in got[q]:
+                ids = self.entry_ids(entries, names)
                 if ids is None:
                     self.note(names[ia], "malformed", q, "echo does not list the round's senders")
                     continue

@@ -1,0 +1,77 @@
+"""The fast paths agree exactly with the reference ones they replace."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conclave_env.protocol import BoscoConfig, ProtocolError, bosco_step, decode, encode
+from conclave_env.protocol.bosco import bosco_steps
+from conclave_env.protocol.crypto import LinkMac, mac
+from conclave_env.protocol.messages import CachedDecoder
+from tests.protocol.conftest import Scenario
+
+_SC = Scenario(seed=7)
+for _r in range(2):
+    _SC.step(_r)
+_LINKS = [d for *_, d in _SC.proto.last_transcript if d[3] in (2, 3)]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 12), st.integers(0, 6), st.integers(0, 2), st.integers(0, 1 << 30))
+def test_bosco_steps_equals_bosco_step_per_process(n, s, extra, seed):
+    cfg = BoscoConfig.make(n)
+    rng = np.random.default_rng(seed)
+    q = max(1, n - extra)
+    votes = rng.integers(0, 1 + extra + 2, size=(q, cfg.quorum, s))
+    own = rng.integers(0, 4, size=(q, s))
+    val, dec = bosco_steps(votes, own, cfg)
+    for i in range(q):
+        v, d = bosco_step(votes[i], own[i], cfg)
+        assert np.array_equal(val[i], v) and np.array_equal(dec[i], d)
+
+
+def test_link_mac_equals_mac():
+    for size in (0, 1, 127, 128, 129, 3000):
+        key, data = os.urandom(32), os.urandom(size)
+        m = LinkMac(key)
+        assert m.tag(data) == mac(key, data)
+        assert m.ok(data, mac(key, data)) and not m.ok(data + b"x", mac(key, data))
+
+
+def _same(data: bytes) -> None:
+    try:
+        want = encode(decode(data))
+    except ProtocolError:
+        want = None
+    dec = CachedDecoder()
+    for _ in range(2):  # cold, then from the cache of common parts
+        got = dec.lookup(data)
+        assert (want is None) == isinstance(got, ProtocolError)
+        if want is not None:
+            assert encode(got) == want == data
+
+
+@settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from(range(len(_LINKS))), st.integers(0, 1 << 20), st.integers(0, 255),
+       st.sampled_from("sdi"))
+def test_cached_link_decode_matches_decode_on_mutations(i, pos, val, op):
+    b = bytearray(_LINKS[i])
+    p = pos % len(b)
+    if op == "s":
+        b[p] = val
+    elif op == "d":
+        del b[p : p + 1 + val % 8]
+    else:
+        b[p:p] = bytes([val]) * (1 + val % 4)
+    _same(bytes(b))
+    _same(_LINKS[i])
+
+
+def test_transcript_deterministic_across_protocol_instances():
+    a, b = Scenario(seed=9), Scenario(seed=9)
+    for r in range(4):
+        assert a.step(r).transcript == b.step(r).transcript
