@@ -51,7 +51,7 @@ def conclave_rounds(scene: str, rounds: int, bank: Path | None) -> dict:
     kwargs = {"bank": bank} if bank else {}
     env = conclave_env.parallel_env(scene=scene, defense="none", max_rounds=rounds + 1, **kwargs)
     env.reset(seed=0)
-    zeros = {a: np.zeros(9, np.float32) for a in env.agents}
+    zeros = {a: np.zeros(10, np.float32) for a in env.agents}
     vehicles = []
     times = []
     for _ in range(rounds):
