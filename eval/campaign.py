@@ -10,14 +10,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 
 from tqdm import tqdm
 
 from conclave_env.errors import ConfigError
 from eval.report import build_report, console_table
-from eval.runner import run_group
+from eval.runner import iter_group, run_group
 from eval.spec import CampaignSpec, TestSpec
 from eval.store import Appender, open_folder
 
@@ -40,15 +40,24 @@ def groups_of(tests: list[TestSpec], chunk: int = CHUNK) -> list[list[TestSpec]]
 
 
 def _run_local(spec, groups, bank, workers) -> Iterator[list]:
+    """Yields results test by test: workers put each finished test on a shared queue."""
     if workers == 1:
         for g in groups:
-            yield run_group(spec, g, bank)
+            for item in iter_group(spec, g, bank):
+                yield [item]
         return
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        futures = [pool.submit(run_group, spec, g, bank) for g in groups]
-        for fut in as_completed(futures):
-            yield fut.result()
+    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        queue = manager.Queue()
+        pending = {pool.submit(run_group, spec, g, bank, queue) for g in groups}
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            while not queue.empty():
+                yield [queue.get()]
+            for fut in done:
+                fut.result()  # re-raise a worker's error here
+        while not queue.empty():
+            yield [queue.get()]
 
 
 def _run_ray(spec, groups, bank, address) -> Iterator[list]:

@@ -140,9 +140,23 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
 
 
 def run_group(
-    spec: CampaignSpec, tests: list[TestSpec], bank=None
+    spec: CampaignSpec, tests: list[TestSpec], bank=None, sink=None
 ) -> list[tuple[dict, dict | None]]:
-    """Run tests that share (defense, run); returns (row, trace-or-None) per test, in order."""
+    """Run tests that share (defense, run); returns (row, trace-or-None) per test, in order.
+
+    ``sink`` (a queue, or anything with ``put``) receives each result as soon as its test ends,
+    so the campaign can record it before the rest of the group finishes.
+    """
+    out = []
+    for item in iter_group(spec, tests, bank):
+        out.append(item)
+        if sink is not None:
+            sink.put(item)
+    return out
+
+
+def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
+    """Run tests that share (defense, run), yielding (row, trace-or-None) as each one ends."""
     first = tests[0]
     assert all((t.defense, t.run) == (first.defense, first.run) for t in tests)
     end = first.start - 1.0 + spec.window_s
@@ -152,7 +166,6 @@ def run_group(
     )
     higher_is_worse = bool(getattr(base_env.defense, "higher_is_worse", True))
     can_copy = True
-    out = []
     for test in tests:
         t0 = time.perf_counter()
         env = trace = None
@@ -176,10 +189,9 @@ def run_group(
             and test.fault != NO_FAULT
             and test.severity == max(spec.severities.get(test.fault, (test.severity,)))
         )
-        out.append((row, _trace_record(test, trace) if keep else None))
         env.close()
+        yield row, (_trace_record(test, trace) if keep else None)
     base_env.close()
-    return out
 
 
 def _trace_record(test: TestSpec, trace: Trace) -> dict:
