@@ -267,6 +267,13 @@ class ConclaveParallelEnv(ParallelEnv):
                 "ghosts": self._last_error.ghosts,
                 "missed": self._last_error.missed,
             }
+        if self._last_verdict is not None:
+            fused = self._last_verdict.fused  # the same arrays for every agent: no copies
+            info["fused"] = {
+                "position": fused.position,
+                "covariance": fused.covariance,
+                "velocity": fused.velocity,
+            }
         return info
 
     # ------------------------------------------------------------------ extras

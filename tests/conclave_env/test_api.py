@@ -32,6 +32,8 @@ def test_agent_names_and_contract_infos(small_bank):
         assert info["status"] in ("trusted", "distrusted", "rejected")
         assert info["time"] == 1.0
         assert obs[agent] in env.observation_space(agent)
+        fused = info["fused"]
+        assert fused["position"].shape[1:] == (2,) and fused["covariance"].shape[1:] == (2, 2)
         assert "truth" not in str(obs[agent].dtype)
 
 
