@@ -1,0 +1,79 @@
+"""Trust in the real environment: fault-free runs flag nobody; small faults are caught."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import attacks
+import conclave_env
+from eval.detection import detect
+
+START = 120.0
+
+
+def run(bank, defense, faults=(), rounds=180, seed=0, **kw):
+    if bank is not None:
+        kw["bank"] = bank
+    env = conclave_env.parallel_env(defense=defense, faults=faults, max_rounds=rounds, **kw)
+    env.reset(seed=seed)
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    times, trust, flags = [], [], []
+    while env.agents:
+        _, _, _, _, infos = env.step(zeros)
+        times.append(infos["cav_0"]["time"])
+        agents = env.possible_agents
+        trust.append([np.nan if infos[a]["trust"] is None else infos[a]["trust"] for a in agents])
+        flags.append([infos[a]["flagged"] or infos[a]["status"] != "trusted" for a in agents])
+    return np.array(times), np.array(trust), np.array(flags), env.possible_agents
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+def test_fault_free_flags_nobody_and_scores_are_comparable(small_bank, defense):
+    times, trust, flags, names = run(small_bank, defense, rounds=200, seed=3)
+    assert not flags.any()
+    scored = trust[times >= 100]
+    assert np.isfinite(scored).all()  # every participant has a score by 100 s
+    med = np.median(scored, axis=0)
+    assert med.max() / med.min() < 1.35  # comparable across participants
+    assert np.all(np.std(scored, axis=0) < 0.15 * med)  # stable over time
+
+
+@pytest.mark.parametrize(("fault_id", "severity"), [("E2", 2.0), ("E14", 3.0), ("E1", 4.0)])
+def test_conclave_catches_small_sensor_faults(small_bank, fault_id, severity):
+    fault = attacks.make(fault_id, "cav_1", severity, START)
+    times, trust, flags, names = run(small_bank, "conclave", [fault], rounds=185, seed=1)
+    i = names.index("cav_1")
+    result = detect(times, trust[:, i], np.zeros(len(times), bool), START, higher_is_worse=True)
+    assert result.detected, f"{fault_id} at {severity} not detected (peak {result.peak_ratio:.2f})"
+    honest = [j for j in range(len(names)) if j != i]
+    assert not flags[:, honest].any()
+
+
+@pytest.mark.parametrize("fault_id", ["E10", "E11", "E12", "E13"])
+def test_transmit_faults_rejected_within_two_rounds_in_the_env(small_bank, fault_id):
+    fault = attacks.make(fault_id, ["cav_2"], 1.0, 50.0)
+    env = conclave_env.parallel_env(
+        defense="conclave", faults=[fault], bank=small_bank, max_rounds=60
+    )
+    env.reset(seed=2)
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    first = None
+    while env.agents:
+        _, _, _, _, infos = env.step(zeros)
+        t = infos["cav_0"]["time"]
+        for a, info in infos.items():
+            if a != "cav_2":
+                assert info["status"] != "rejected", (a, t, info["reason"])
+        if infos["cav_2"]["status"] == "rejected" and first is None:
+            first = t
+            assert infos["cav_2"]["reason"]
+    assert first is not None and first - 50.0 <= 2.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fault_free_600_rounds_flag_nobody(seed):
+    for defense in ("conclave", "trupercept"):
+        _, _, flags, _ = run(None, defense, rounds=600, seed=seed, scene="live")
+        assert not flags.any(), defense
