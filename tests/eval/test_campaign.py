@@ -156,3 +156,19 @@ def test_cli_tiny_campaign(small_bank, tmp_path):
         cmd[:2] + ["eval", "--faults", "E99"], capture_output=True, text=True, env=env
     )
     assert bad.returncode == 2 and "faults" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_ray_backend_equals_local(reference, small_bank, tmp_path):
+    ray = pytest.importorskip("ray")
+    try:
+        run_campaign(tiny_spec(), tmp_path, backend="ray", bank=small_bank, progress=False)
+    finally:
+        ray.shutdown()
+    assert comparable(tmp_path) == comparable(reference)
+
+
+def test_backend_arguments_checked(small_bank, tmp_path):
+    with pytest.raises(ConfigError, match="backend"):
+        run_campaign(tiny_spec(), tmp_path, backend="slurm", bank=small_bank, progress=False)
+    with pytest.raises(ConfigError, match="address"):
+        run_campaign(tiny_spec(), tmp_path, address="ray://x:1", bank=small_bank, progress=False)
