@@ -17,6 +17,7 @@ from conclave_env.report import SensingReport, TrackSet
 from conclave_env.scene.truth import TruthWindow
 from conclave_env.sensing.covariance import (
     axis_sigmas,
+    inv2,
     oriented_covariance,
     rotation,
     sample_oriented,
@@ -225,15 +226,26 @@ class SensingPipeline:
         slots = self.sensor_slots  # (P, K) sensor index of each participant's k-th sensor
         has = slots >= 0
         idx = np.where(has, slots, 0)
+        eye = np.eye(2)
         for f in range(n_f):
             if f:
                 kf.predict()
-            for k in range(slots.shape[1]):
-                mask = detect[f, idx[:, k]] & has[:, k, None]  # (P, N)
-                if not mask.any():
-                    continue
-                kf.update(sensed[f, idx[:, k]], cov[f, idx[:, k]], mask)
-                last_seen[mask] = f
+            # a frame's detections of one object by several own sensors, fused in information
+            # form first: for a linear filter this equals updating with each in turn
+            m = detect[f, idx] & has[:, :, None]  # (P, K, N)
+            seen = m.any(axis=1)
+            if not seen.any():
+                continue
+            if slots.shape[1] == 1:
+                z, r = sensed[f, idx[:, 0]], cov[f, idx[:, 0]]
+            else:
+                info = inv2(cov[f, idx]) * m[..., None, None]  # (P, K, N, 2, 2)
+                total = np.where(seen[..., None, None], info.sum(axis=1), eye)
+                r = inv2(total)
+                y = np.einsum("pknij,pknj->pni", info, sensed[f, idx])
+                z = np.einsum("pnij,pnj->pni", r, y)
+            kf.update(z, r, seen)
+            last_seen[seen] = f
         live = last_seen >= n_f - cfg.live_frames
         last = window.last
         size = np.stack([window.length[last], window.width[last]], -1)

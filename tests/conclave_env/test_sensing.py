@@ -225,3 +225,28 @@ def test_reentering_cav_senses_only_after_the_jump():
     det = out.detections.detected
     assert not det[:3].any()  # nothing sensed from the old position
     assert det[3:, :, 2].any() and not det[3:, :, 1].any()  # from the new one: only what is near
+
+
+def test_information_combined_update_equals_sequential_updates():
+    rng = np.random.default_rng(10)
+    seq, comb = BatchedCV((4,), 0.2, 2.0), BatchedCV((4,), 0.2, 2.0)
+    for step in range(6):
+        if step:
+            seq.predict()
+            comb.predict()
+        z = rng.normal(0, 3, (2, 4, 2))
+        a = rng.normal(size=(2, 4, 2, 2))
+        r = a @ a.transpose(0, 1, 3, 2) + 0.2 * np.eye(2)
+        m = rng.random((2, 4)) < 0.7
+        for k in range(2):
+            seq.update(z[k], r[k], m[k])
+        from conclave_env.sensing.covariance import inv2
+
+        info = inv2(r) * m[..., None, None]
+        seen = m.any(0)
+        total = np.where(seen[:, None, None], info.sum(0), np.eye(2))
+        rc = inv2(total)
+        zc = np.einsum("nij,nj->ni", rc, np.einsum("knij,knj->ni", info, z))
+        comb.update(zc, rc, seen)
+        assert np.allclose(seq.x, comb.x, atol=1e-9)
+        assert np.allclose(seq.P, comb.P, atol=1e-9)
