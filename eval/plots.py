@@ -26,10 +26,9 @@ def _faults(rows):
     return list(dict.fromkeys(r["fault"] for r in rows if r["fault"] != "none"))
 
 
-def plot_ttd(rows: list[dict], path: Path) -> None:
-    """Mean time to detection per fault and severity (the form of the paper's Figure 3)."""
+def _per_fault_grid(rows, defenses, statistic, ylabel, ylim, title, path: Path) -> None:
+    """One panel per fault: ``statistic(rows at one severity)`` against severity, per defense."""
     faults = _faults(rows)
-    defenses = [d for d in dict.fromkeys(r["defense"] for r in rows) if d != "none"]
     cols = 4
     nrows = int(np.ceil(len(faults) / cols)) or 1
     fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.8 * nrows), squeeze=False)
@@ -37,50 +36,42 @@ def plot_ttd(rows: list[dict], path: Path) -> None:
         for d in defenses:
             sel = [r for r in rows if r["defense"] == d and r["fault"] == fault]
             sev = sorted({_num(r["severity"]) for r in sel})
-            mttd = []
-            for s in sev:
-                t = [
-                    _num(r["ttd_s"]) for r in sel if _num(r["severity"]) == s and int(r["detected"])
-                ]
-                mttd.append(np.mean(t) if t else np.nan)
-            ax.plot(sev, mttd, "o-", color=COLORS.get(d), label=d)
+            values = [statistic([r for r in sel if _num(r["severity"]) == s]) for s in sev]
+            ax.plot(sev, values, "o-", color=COLORS.get(d), label=d)
         ax.set_title(fault)
         ax.set_xlabel("severity")
-        ax.set_ylabel("MTTD (s)")
-        ax.set_ylim(0, 62)
+        ax.set_ylabel(ylabel)
+        ax.set_ylim(*ylim)
     for ax in list(axes.flat)[len(faults) :]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=8)
-    fig.suptitle("Mean time to detection (undetected severities left out)")
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _mttd(rows: list[dict]) -> float:
+    t = [_num(r["ttd_s"]) for r in rows if int(r["detected"])]
+    return float(np.mean(t)) if t else float("nan")
+
+
+def _rate(rows: list[dict]) -> float:
+    return float(np.mean([int(r["detected"]) for r in rows]))
+
+
+def plot_ttd(rows: list[dict], path: Path) -> None:
+    """Mean time to detection per fault and severity (the form of the paper's Figure 3)."""
+    defenses = [d for d in dict.fromkeys(r["defense"] for r in rows) if d != "none"]
+    title = "Mean time to detection (undetected severities left out)"
+    _per_fault_grid(rows, defenses, _mttd, "MTTD (s)", (0, 62), title, path)
 
 
 def plot_detection_vs_severity(rows: list[dict], path: Path) -> None:
-    faults = _faults(rows)
+    """Detection rate per fault against severity."""
     defenses = list(dict.fromkeys(r["defense"] for r in rows))
-    cols = 4
-    nrows = int(np.ceil(len(faults) / cols)) or 1
-    fig, axes = plt.subplots(nrows, cols, figsize=(4 * cols, 2.8 * nrows), squeeze=False)
-    for ax, fault in zip(axes.flat, faults, strict=False):
-        for d in defenses:
-            sel = [r for r in rows if r["defense"] == d and r["fault"] == fault]
-            sev = sorted({_num(r["severity"]) for r in sel})
-            rate = [
-                np.mean([int(r["detected"]) for r in sel if _num(r["severity"]) == s]) for s in sev
-            ]
-            ax.plot(sev, rate, "o-", color=COLORS.get(d), label=d)
-        ax.set_title(fault)
-        ax.set_ylim(-0.05, 1.05)
-        ax.set_xlabel("severity")
-        ax.set_ylabel("detection rate")
-    for ax in list(axes.flat)[len(faults) :]:
-        ax.axis("off")
-    axes.flat[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _per_fault_grid(rows, defenses, _rate, "detection rate", (-0.05, 1.05), None, path)
 
 
 def plot_traces(traces: list[dict], path: Path, window_s: float = 60.0) -> None:
