@@ -22,8 +22,13 @@ def _num(x) -> float:
         return float("nan")
 
 
+def _order(fault_id: str) -> int:
+    return int(fault_id[1:]) if fault_id[1:].isdigit() else 99
+
+
 def _faults(rows):
-    return list(dict.fromkeys(r["fault"] for r in rows if r["fault"] != "none"))
+    """The campaign's faults, E1 first."""
+    return sorted({r["fault"] for r in rows if r["fault"] != "none"}, key=_order)
 
 
 def _per_fault_grid(rows, defenses, statistic, ylabel, ylim, title, path: Path) -> None:
@@ -83,10 +88,7 @@ def plot_traces(traces: list[dict], path: Path, window_s: float = 60.0) -> None:
     if not scored:
         return
     defenses = list(dict.fromkeys(t["defense"] for t in scored))
-    faults = sorted(
-        dict.fromkeys(t["fault"] for t in scored),
-        key=lambda f: int(f[1:]) if f[1:].isdigit() else 99,
-    )[:15]
+    faults = sorted({t["fault"] for t in scored}, key=_order)[:15]
     by_key = {(t["fault"], t["defense"]): t for t in scored}
     cols = len(defenses)
     nrows = len(faults)
