@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping
 
-from conclave_env.protocol.crypto import Verifier
+from conclave_env.protocol.crypto import KeyHolder, Verifier
 from conclave_env.protocol.messages import RoundToken, SensingMessage
 from conclave_env.protocol.rsu import token_digest
 
@@ -22,8 +22,10 @@ def worst(reasons: set[str]) -> str:
     return min(reasons, key=_PRIORITY.__getitem__)
 
 
-class SensingChecker:
+class SensingChecker(KeyHolder):
     """Validates sensing messages: freshness, identity binding, token window, signatures."""
+
+    _SHALLOW = ("_chal", "_tok", "_results")  # caches of immutable values
 
     def __init__(self, verifier: Verifier) -> None:
         self.verifier = verifier

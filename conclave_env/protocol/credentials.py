@@ -20,7 +20,7 @@ import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from conclave_env.protocol import lthash
-from conclave_env.protocol.crypto import ed_pub, hkdf, prf, seal_to, sign
+from conclave_env.protocol.crypto import KeyHolder, ed_pub, hkdf, prf, seal_to, sign
 from conclave_env.protocol.messages import (
     DistributionPayload,
     PublicCredential,
@@ -33,8 +33,10 @@ MNF = "mnf"
 GOV = "gov"
 
 
-class Stakeholder:
+class Stakeholder(KeyHolder):
     """Manufacturer or Government: holds a secret, contributes shares, attests round keys."""
+
+    _KEYS = ("_sign_key",)
 
     def __init__(self, name: str, secret: bytes) -> None:
         if len(secret) != 32:

@@ -6,8 +6,11 @@ results of pure functions (public-key parsing, signature verification by digest,
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import hmac
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 from cryptography.exceptions import InvalidSignature, InvalidTag
 from cryptography.hazmat.primitives import hashes
@@ -15,11 +18,94 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey, X25519PublicKey
 from cryptography.hazmat.primitives.ciphers.aead import ChaCha20Poly1305
 from cryptography.hazmat.primitives.kdf.hkdf import HKDF
-from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+from cryptography.hazmat.primitives.serialization import (
+    Encoding,
+    NoEncryption,
+    PrivateFormat,
+    PublicFormat,
+)
 
 _RAW = (Encoding.Raw, PublicFormat.Raw)
+_RAW_PRIVATE = (Encoding.Raw, PrivateFormat.Raw, NoEncryption())
 TAG_BYTES = 16
 NO_KEY_TAG = bytes(TAG_BYTES)  # sent when the sender has not authenticated the receiver yet
+
+
+# --- copying and pickling -------------------------------------------------------------------
+# ``cryptography`` key objects (and hashlib states) cannot be pickled or deep-copied. Objects
+# that hold them carry the keys' raw bytes in their pickled / copied state and rebuild the key
+# objects from them: the same keys, so the same signatures, exchanges and transcript bytes.
+
+_KEY_KINDS: dict[str, tuple[type, Callable[[bytes], Any]]] = {
+    "ed25519": (Ed25519PrivateKey, Ed25519PrivateKey.from_private_bytes),
+    "x25519": (X25519PrivateKey, X25519PrivateKey.from_private_bytes),
+    "ed25519-pub": (Ed25519PublicKey, Ed25519PublicKey.from_public_bytes),
+    "x25519-pub": (X25519PublicKey, X25519PublicKey.from_public_bytes),
+}
+
+
+def dump_key(key: Any) -> tuple[str, bytes] | None:
+    """A key object (or None) as (kind, raw bytes), which pickle and deepcopy handle."""
+    if key is None:
+        return None
+    for kind, (cls, _) in _KEY_KINDS.items():
+        if isinstance(key, cls):
+            if kind.endswith("-pub"):
+                return kind, key.public_bytes(*_RAW)
+            return kind, key.private_bytes(*_RAW_PRIVATE)
+    raise TypeError(f"cannot copy key of type {type(key).__name__}")
+
+
+def load_key(state: tuple[str, bytes] | None) -> Any:
+    """The key object ``dump_key`` described."""
+    if state is None:
+        return None
+    kind, raw = state
+    return _KEY_KINDS[kind][1](raw)
+
+
+class KeyHolder:
+    """Mixin: pickle and deepcopy support for an object that holds key objects.
+
+    ``_KEYS`` names attributes holding a key (or None), ``_KEY_MAPS`` dicts whose values are
+    keys (or None); in the state they are raw bytes (``dump_key``), rebuilt by ``load_key``.
+    ``_SHALLOW`` names caches whose keys and values are all immutable (bytes, str, numbers,
+    frozen records of those): a deep copy gets a plain ``dict`` copy of them, which is the same
+    thing, only without walking every entry. Everything else is copied (or pickled) as usual.
+    """
+
+    _KEYS: ClassVar[tuple[str, ...]] = ()
+    _KEY_MAPS: ClassVar[tuple[str, ...]] = ()
+    _SHALLOW: ClassVar[tuple[str, ...]] = ()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for a in self._KEYS:
+            if a in state:
+                state[a] = dump_key(state[a])
+        for a in self._KEY_MAPS:
+            if a in state:
+                state[a] = {k: dump_key(v) for k, v in state[a].items()}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        for a in self._KEYS:
+            if a in state:
+                state[a] = load_key(state[a])
+        for a in self._KEY_MAPS:
+            if a in state:
+                state[a] = {k: load_key(v) for k, v in state[a].items()}
+        self.__dict__.update(state)
+
+    def __deepcopy__(self, memo: dict) -> Any:
+        new = memo[id(self)] = object.__new__(type(self))
+        state = self.__getstate__()
+        shallow = {a: dict(state.pop(a)) for a in self._SHALLOW if a in state}
+        state = copy.deepcopy(state, memo)
+        state.update(shallow)
+        new.__setstate__(state)
+        return new
 
 
 def prf(key: bytes, *parts: bytes) -> bytes:
@@ -46,12 +132,15 @@ def sign(key: Ed25519PrivateKey, domain: bytes, digest: bytes) -> bytes:
     return key.sign(b"conclave/v1/sig/" + domain + b"/" + digest)
 
 
-class Verifier:
+class Verifier(KeyHolder):
     """Ed25519 verification, cached by (public key, domain, digest, signature).
 
     Verification is a pure function of its inputs, so each distinct signed message is verified
     once per simulation no matter how many receivers check it.
     """
+
+    _KEY_MAPS = ("_keys",)
+    _SHALLOW = ("_results",)
 
     def __init__(self) -> None:
         self._keys: dict[bytes, Ed25519PublicKey | None] = {}
@@ -107,8 +196,10 @@ def open_from(
         return None
 
 
-class LinkKeys:
+class LinkKeys(KeyHolder):
     """Pairwise MAC keys from static X25519 (keys bound to identities by RSU-signed tokens)."""
+
+    _SHALLOW = ("_cache",)
 
     def __init__(self) -> None:
         self._cache: dict[tuple[bytes, bytes, str, str], bytes | None] = {}
@@ -156,10 +247,19 @@ def mac(key: bytes, data: bytes) -> bytes:
 class LinkMac:
     """``mac`` with one fixed key: the keyed BLAKE2b state is set up once and copied per tag."""
 
-    __slots__ = ("state",)
+    __slots__ = ("key", "state")
 
     def __init__(self, key: bytes) -> None:
+        self.key = key
         self.state = hashlib.blake2b(key=key, digest_size=TAG_BYTES, person=_MAC_PERSON)
+
+    def __deepcopy__(self, memo: dict) -> LinkMac:
+        new = LinkMac.__new__(LinkMac)
+        new.key, new.state = self.key, self.state.copy()
+        return new
+
+    def __reduce__(self) -> tuple:
+        return LinkMac, (self.key,)
 
     def tag(self, data: bytes) -> bytes:
         h = self.state.copy()

@@ -25,7 +25,15 @@ from conclave_env.protocol.credentials import (
     enrollment_share,
     round_private_key,
 )
-from conclave_env.protocol.crypto import Verifier, ed_pub, open_from, seal_to, sign, x_pub
+from conclave_env.protocol.crypto import (
+    KeyHolder,
+    Verifier,
+    ed_pub,
+    open_from,
+    seal_to,
+    sign,
+    x_pub,
+)
 from conclave_env.protocol.messages import (
     DistributionPayload,
     EpochKey,
@@ -68,10 +76,12 @@ def proof_digest(req: RenewalRequest) -> bytes:
     return frame_digest(encode(replace(req, proof=bytes(32), signature=bytes(64))))
 
 
-class RoadsideUnit:
+class RoadsideUnit(KeyHolder):
     """The RSU at the intersection: issues round tokens, stores results."""
 
     name = "rsu_0"
+    _KEYS = ("kx_key",)
+    _KEY_MAPS = ("round_keys",)
 
     def __init__(self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator,
                  verifier: Verifier) -> None:
@@ -192,8 +202,10 @@ def _resp_info(req: RenewalRequest) -> bytes:
 
 
 @dataclass
-class Member:
+class Member(KeyHolder):
     """A participant's own keys, credential and tokens (what it stores locally)."""
+
+    _KEYS = ("sign_key", "kx_key")
 
     name: str
     sign_key: Ed25519PrivateKey
