@@ -1,8 +1,8 @@
 """The paper's detection rule on trust traces, and the threshold sweep beyond it.
 
 Detected: within ``window_s`` after the fault starts, the target's score crosses ``ratio`` x its
-own score at fault start (rises for CONClave, whose score grows with error; falls to 1/ratio
-for TruPercept, whose score shrinks), or the protocol rejects it. The baseline is the last
+own score at fault start (rises for CONClave, whose score grows with error; falls to ``fall``
+= 0.8x for TruPercept, whose score shrinks), or the protocol rejects it. The baseline is the last
 score the defense had at or before the fault start. A fault with start S acts on the round that
 ends at S (the round covering (S - 1, S]); time to detection counts from the start of that
 round to the end of the detecting round, so a first-round detection takes one round.
@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PAPER_RATIO = 1.2
+PAPER_RATIO = 1.2  # CONClave's score rises to 1.2x
+PAPER_FALL = 0.8  # TruPercept's score falls to 0.8x
 PAPER_WINDOW_S = 60.0
 
 
@@ -44,8 +45,14 @@ def detect(
     round_s: float = 1.0,
     ratio: float = PAPER_RATIO,
     window_s: float = PAPER_WINDOW_S,
+    fall: float = PAPER_FALL,
 ) -> DetectionResult:
-    """Apply the paper's rule to one participant's trace (times are round end times)."""
+    """Apply the paper's rule to one participant's trace (times are round end times).
+
+    Deviations are ratios >= 1 in the direction of distrust, so a fall to ``fall`` x is a
+    deviation of 1 / ``fall``.
+    """
+    threshold = ratio if higher_is_worse else 1.0 / fall
     times = np.asarray(times, float)
     scores = np.asarray(scores, float)
     rejected = np.asarray(rejected, bool)
@@ -57,7 +64,7 @@ def detect(
     if np.isfinite(baseline) and baseline > 0:
         dev = deviation(scores, baseline, higher_is_worse)
     dev = np.where(np.isfinite(dev), dev, np.nan)
-    crossed = window & (dev >= ratio)
+    crossed = window & (dev >= threshold)
     rej = window & rejected
     hits = crossed | rej
     in_window = dev[window]

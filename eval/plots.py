@@ -127,18 +127,19 @@ def plot_traces(traces: list[dict], path: Path, window_s: float = 60.0) -> None:
 
 def plot_sweep(rows: list[dict], path: Path) -> dict:
     """Detection rate against false-alarm rate as the detection ratio moves (beyond the paper)."""
-    thresholds = np.concatenate([np.linspace(1.01, 2.0, 50), [2.5, 3.0, 5.0, 10.0]])
+    thresholds = np.unique(np.concatenate([np.linspace(1.01, 2.0, 50), [1.2, 1.25, 2.5, 3, 5, 10]]))
     sweep = threshold_sweep(rows, thresholds)
     fig, ax = plt.subplots(figsize=(5, 4))
     for d, s in sweep.items():
         ax.plot(s["false_alarm_rate"], s["detection_rate"], "-", color=COLORS.get(d), label=d)
-        i = int(np.argmin(np.abs(np.array(s["threshold"]) - 1.2)))
+        paper = 1.25 if d == "trupercept" else 1.2  # its rule: a fall to 0.8x
+        i = int(np.argmin(np.abs(np.array(s["threshold"]) - paper)))
         ax.plot(s["false_alarm_rate"][i], s["detection_rate"][i], "o", color=COLORS.get(d))
     ax.set_xlabel("false-alarm rate (honest participants)")
     ax.set_ylabel("detection rate")
     ax.set_xlim(-0.02, 1.02)
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title("Threshold sweep (dot: the paper's 1.2x)")
+    ax.set_title("Threshold sweep (dots: the paper's rules)")
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=90)

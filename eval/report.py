@@ -133,7 +133,7 @@ def build_report(folder: Path) -> dict:
 Protocol: **{config.get("protocol", "?")}**, {len(rows)} tests ({n_fault} with a fault,
 {n_free} fault-free), defenses: {names}, seed {config.get("seed", "?")}.
 Detection (the paper's rule): the target's trust score crosses 1.2x its value at fault start
-(CONClave's rises, TruPercept's falls to 1/1.2) within 60 s, or the protocol rejects it. With
+(CONClave's rises; TruPercept's falls to 0.8x) within 60 s, or the defense rejects it. With
 several targets, every target must be detected. False alarm: the same rule on an honest
 participant. RMSE: fused position error after the fault start, over matched tracks.
 Test compute time: {wall:.0f} s.

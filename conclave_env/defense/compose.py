@@ -123,7 +123,8 @@ class ComposedDefense(Defense):
             reason = result.reasons.get(p.name)
             flagged = bool(result.flagged.get(p.name, False))
             if flagged or reason is not None:
-                verdicts[p.name] = ParticipantVerdict(trust, flagged, "distrusted", reason or "trust")
+                why = reason or "trust"
+                verdicts[p.name] = ParticipantVerdict(trust, flagged, "distrusted", why)
             else:
                 verdicts[p.name] = ParticipantVerdict(trust, False)
         return Verdict(verdicts, result.fused, list(transcript), agreed)

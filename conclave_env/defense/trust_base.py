@@ -91,23 +91,6 @@ class ScoreBuffer:
         return np.where(self.count > min_frames, m, np.nan)
 
 
-def median_flags(
-    scores: np.ndarray, ratio: float, higher_is_worse: bool, min_scored: int = 3
-) -> np.ndarray:
-    """Online flag rule: a score beyond ``ratio`` x the fleet median of the existing scores.
-
-    Byzantine-tolerant while fewer than half of the scored participants are faulty; no flag
-    while fewer than ``min_scored`` participants have a score.
-    """
-    ok = np.isfinite(scores)
-    if ok.sum() < min_scored:
-        return np.zeros(scores.shape, dtype=bool)
-    med = np.median(scores[ok])
-    if higher_is_worse:
-        return ok & (scores >= ratio * med)
-    return ok & (scores <= ratio * med)
-
-
 @dataclass
 class RoundState:
     """What the scoring hook sees of a round."""

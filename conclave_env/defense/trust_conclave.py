@@ -25,7 +25,8 @@ from conclave_env.defense.base import ParticipantInfo
 from conclave_env.defense.fusion import FusionParams
 from conclave_env.defense.measurements import Measurements
 from conclave_env.defense.minimums import AccuracyFloor
-from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer, median_flags
+from conclave_env.defense.online_flag import OnlineFlag
+from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer
 from conclave_env.sensing.covariance import inv2
 
 #: mean of sqrt(chi-square, 2 dof): the expected normalised distance of a calibrated report
@@ -49,7 +50,7 @@ class ConclaveTrust(FusionTrustStage):
             out of the fusion (observations and own position).
         weight_from: below this normalised score the fusion weight is 1 (the honest spread);
             above it the reported covariances are multiplied by the normalised score.
-        flag_ratio: the online flag threshold, relative to the fleet median.
+        flag_ratio: the online change detector: flagged at this x its own score 60 rounds ago.
         min_reporters: rule of three, reporters matched to a track for a frame to count.
         accuracy_ratio: rule of three, the fused track must be this many times as accurate as
             the reporter.
@@ -100,6 +101,7 @@ class ConclaveTrust(FusionTrustStage):
 
     def _reset_scores(self) -> None:
         self.buffer = ScoreBuffer(len(self.participants), self.buffer_size)
+        self._online = OnlineFlag(len(self.participants), True, ratio=self.flag_ratio)
         self.floor = AccuracyFloor(self.participants, self.localization, *self.floor_args)
         self.last_sds: np.ndarray = np.zeros(0)  # SDS frames of the last round (diagnostics)
 
@@ -130,7 +132,7 @@ class ConclaveTrust(FusionTrustStage):
         return w, np.isfinite(r) & (r >= self.sds_max)
 
     def _flags(self, scores: np.ndarray) -> np.ndarray:
-        return median_flags(scores, self.flag_ratio, higher_is_worse=True)
+        return self._online.update(scores)
 
     def vote(self, st: RoundState) -> tuple[np.ndarray, np.ndarray]:
         """(exists (T,), ghost (T,)): majority of the voters that should see or reported it."""

@@ -29,7 +29,8 @@ from __future__ import annotations
 import numpy as np
 
 from conclave_env.defense.fusion import FusionParams
-from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer, median_flags
+from conclave_env.defense.online_flag import OnlineFlag
+from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer
 
 RULES = ("reimplementation", "original")
 
@@ -53,7 +54,7 @@ class TruPerceptTrust(FusionTrustStage):
         rule: "reimplementation" (the DAC paper's baseline) or "original".
         buffer, min_frames: revolving buffer of the re-implementation (200, score once > 100).
         iou: box IoU a detection needs with its track to count as a match.
-        flag_ratio: flagged when the score is at most this x the fleet median (0.8).
+        flag_ratio: flagged when the score falls to this x its own score 60 rounds ago (0.8).
     """
 
     name = "trupercept"
@@ -80,6 +81,7 @@ class TruPerceptTrust(FusionTrustStage):
     def _reset_scores(self) -> None:
         n = len(self.participants)
         self.buffer = ScoreBuffer(n, self.buffer_size)
+        self._online = OnlineFlag(len(self.participants), False, ratio=1.0 / self.flag_ratio)
         self.num = np.zeros(n)  # original rule: sum s m
         self.den = np.zeros(n)  # sum s
 
@@ -96,7 +98,7 @@ class TruPerceptTrust(FusionTrustStage):
         return w, ok & (s <= 0.0)
 
     def _flags(self, scores: np.ndarray) -> np.ndarray:
-        return median_flags(scores, self.flag_ratio, higher_is_worse=False)
+        return self._online.update(scores)
 
     def _score_round(self, st: RoundState):
         meas, assoc, fu = st.meas, st.assoc, self.fusion

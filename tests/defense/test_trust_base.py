@@ -6,7 +6,8 @@ import numpy as np
 from defense_synth import ring_participants, static_reports
 
 from conclave_env.defense.base import FusedTracks
-from conclave_env.defense.trust_base import ScoreBuffer, TrustOutcome, TrustStage, median_flags
+from conclave_env.defense.online_flag import OnlineFlag
+from conclave_env.defense.trust_base import ScoreBuffer, TrustOutcome, TrustStage
 from conclave_env.defense.trust_conclave import ConclaveTrust
 from conclave_env.defense.trust_trupercept import TruPerceptTrust
 
@@ -22,12 +23,30 @@ def test_buffer_revolves_and_means() -> None:
     assert b.count.tolist() == [4, 2]
 
 
-def test_median_flag_rule() -> None:
-    s = np.array([1.0, 1.05, 0.98, 1.3, np.nan])
-    assert median_flags(s, 1.2, True).tolist() == [False, False, False, True, False]
-    assert median_flags(np.array([1.0, 2.0, np.nan]), 1.2, True).tolist() == [False] * 3
-    t = np.array([0.6, 0.62, 0.3, 0.59])
-    assert median_flags(t, 0.8, False).tolist() == [False, False, True, False]
+def test_online_flag_change_detector_latches_and_releases() -> None:
+    flag = OnlineFlag(3, higher_is_worse=True, ratio=1.2, lookback=10, release=1.1)
+    base = np.array([1.0, 1.3, 0.9])  # heterogeneous honest scores: nobody flagged
+    for _ in range(30):
+        assert not flag.update(base).any()
+    risen = base * np.array([1.0, 1.25, 1.0])
+    assert flag.update(risen).tolist() == [False, True, False]
+    for _ in range(30):  # a persistent fault stays flagged after the lookback has passed
+        assert flag.update(risen).tolist() == [False, True, False]
+    for _ in range(3):
+        out = flag.update(base)
+    assert not out.any()  # back within 1.1x of the reference: released
+
+
+def test_online_flag_falling_scores_and_fleet_check() -> None:
+    flag = OnlineFlag(4, higher_is_worse=False, ratio=1.25, lookback=5)
+    s = np.array([0.6, 0.55, 0.5, 0.62])
+    for _ in range(10):
+        assert not flag.update(s).any()
+    assert flag.update(s * np.array([1, 1, 0.79, 1])).tolist() == [False, False, True, False]
+    # faulty from the start: no clean history, the fleet check catches it
+    fresh = OnlineFlag(4, higher_is_worse=True, lookback=5)
+    assert fresh.update(np.array([1.0, 1.05, 2.0, 0.95])).tolist() == [False, False, True, False]
+    assert not fresh.update(np.array([1.0, np.nan, np.nan, np.nan])).any()  # too few scores
 
 
 def test_stages_implement_the_interface_with_missing_senders() -> None:

@@ -35,6 +35,8 @@ def test_first_round_detection_takes_one_round():
 def test_fall_detected_for_falling_scores():
     r = detect(T, trace(0.6, 140.0, 0.45), NO_REJECT, start=120.0, higher_is_worse=False)
     assert r.detected and r.ttd_s == pytest.approx(21.0)
+    # falling to 0.82x is not enough: the baseline's rule is 0.8x
+    assert not detect(T, trace(0.6, 140.0, 0.49), NO_REJECT, 120.0, False).detected
     # the same fall is not a detection for a rising-score defense
     assert not detect(T, trace(0.6, 140.0, 0.45), NO_REJECT, 120.0, True).detected
 
