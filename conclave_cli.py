@@ -135,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("folder", type=Path, help="campaign folder")
 
+    from training import cli as train_cli
+
+    train_cli.add_parser(sub)
+
     rec = sub.add_parser(
         "record",
         help="record a scene bank of highway-env traffic",
@@ -194,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
 
             print(console_table(build_report(args.folder)))
             print(f"\nreport: {args.folder / 'report.md'}")
+        elif args.command == "train":
+            from training import cli as train_cli
+
+            return train_cli.run(args)
         elif args.command == "record":
             from conclave_env.scene.bank import BankSpec, record_bank
 

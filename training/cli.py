@@ -1,0 +1,151 @@
+"""``conclave train``: the subcommand's parser and runner, for the command line to wire in.
+
+from training import cli as train_cli
+train_cli.add_parser(subparsers)                 # in build_parser()
+if args.command == "train": return train_cli.run(args)   # in main()
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from agents.learned import ALGORITHMS
+from conclave_env.errors import ConclaveError
+
+DEFENSE_CHOICES = ("conclave", "trupercept", "none")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
+    return value
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add the ``train`` subcommand to ``subparsers``; returns its parser."""
+    p = subparsers.add_parser(
+        "train",
+        help="train a learned attacker against a defense (needs conclave-env[train])",
+        description="Train a stable-baselines3 attacker on conclave_env:Attacker-v0: one "
+        "participant perturbs its own reports through the 10-dim action schema to damage the "
+        "fused picture while avoiding detection (reward: damage minus 1 per round caught). "
+        "Writes model.zip, checkpoints/, training.json and reward.png into --out, then "
+        "evaluates the model against the honest (all-zeros) policy and prints a table.",
+    )
+    p.add_argument(
+        "--defense",
+        choices=DEFENSE_CHOICES,
+        default="conclave",
+        help="defense to attack, default conclave",
+    )
+    p.add_argument(
+        "--attacker",
+        default="cav_1",
+        help="participant the policy plays (cav_0.., cis_0..), default cav_1",
+    )
+    p.add_argument(
+        "--algorithm",
+        choices=ALGORITHMS,
+        default="PPO",
+        help="stable-baselines3 algorithm, default PPO",
+    )
+    p.add_argument(
+        "--timesteps",
+        type=_positive_int,
+        default=20_000,
+        help="training rounds over all environments, default 20000",
+    )
+    p.add_argument("--envs", type=_positive_int, default=1, help="parallel environments, default 1")
+    p.add_argument(
+        "--vec",
+        choices=("dummy", "subproc"),
+        default=None,
+        help="run environments in this process (dummy) or in worker processes "
+        "(subproc); default: subproc when --envs > 1",
+    )
+    p.add_argument("--seed", type=_seed, default=0, help="training seed, default 0")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/attacker"),
+        help="output folder, default runs/attacker",
+    )
+    p.add_argument(
+        "--bank", type=Path, default=None, help="scene bank folder (default: the cached one)"
+    )
+    p.add_argument(
+        "--max-rounds",
+        type=_positive_int,
+        default=100,
+        help="rounds (1 s each) per training episode, default 100",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=_positive_int,
+        default=5,
+        help="episodes of the final evaluation, default 5",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Train, evaluate against the honest baseline, print the table; returns the exit code."""
+    from training.train import (
+        evaluate_attacker,
+        format_evaluation,
+        train_attacker,
+        write_json_atomic,
+    )
+
+    vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
+    try:
+        model = train_attacker(
+            defense=args.defense,
+            attacker=args.attacker,
+            algorithm=args.algorithm,
+            timesteps=args.timesteps,
+            n_envs=args.envs,
+            vec=vec,
+            seed=args.seed,
+            out=args.out,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+            progress=not args.no_progress,
+        )
+        result = evaluate_attacker(
+            model,
+            defense=args.defense,
+            attacker=args.attacker,
+            episodes=args.eval_episodes,
+            seed=args.seed + 1_000_000,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+            algorithm=args.algorithm,
+        )
+    except ConclaveError as exc:
+        print(f"conclave train: error: {exc}", file=sys.stderr)
+        return 2
+    write_json_atomic(result, args.out / "evaluation.json")
+    print(format_evaluation(result))
+    meta = json.loads((args.out / "training.json").read_text())
+    print(f"\ntrained {meta['timesteps_done']} steps at {meta['steps_per_s']} steps/s")
+    print(f"model: {model}")
+    return 0
