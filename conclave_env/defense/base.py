@@ -12,8 +12,14 @@ from conclave_env.report import SensingReport
 
 STATUSES = ("trusted", "distrusted", "rejected")
 __all__ = [
-    "STATUSES", "Defense", "FusedTracks", "ParticipantInfo", "ParticipantVerdict", "RoundInput",
-    "SensorSpec", "Verdict",
+    "STATUSES",
+    "Defense",
+    "FusedTracks",
+    "ParticipantInfo",
+    "ParticipantVerdict",
+    "RoundInput",
+    "SensorSpec",
+    "Verdict",
 ]
 
 
@@ -64,9 +70,21 @@ class Verdict:
 
 
 class Defense(ABC):
-    """Consensus + trust over the round's reports. Subclasses keep their own state per episode."""
+    """Consensus + trust over the round's reports. Subclasses keep their own state per episode.
+
+    ``Defense(auth=..., consensus=..., trust=...)`` composes one from parts (see
+    ``conclave_env.defense.compose.ComposedDefense``), e.g. CONClave's protocol with
+    TruPercept's trust: ``Defense(auth="conclave", consensus="bosco", trust="trupercept")``.
+    """
 
     name: str = "defense"
+
+    def __new__(cls, *args, **kwargs):
+        if cls is Defense:
+            from conclave_env.defense.compose import ComposedDefense
+
+            return ComposedDefense(*args, **kwargs)
+        return super().__new__(cls)
 
     @abstractmethod
     def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:

@@ -77,3 +77,16 @@ def test_fault_free_600_rounds_flag_nobody(seed):
     for defense in ("conclave", "trupercept"):
         _, _, flags, _ = run(None, defense, rounds=600, seed=seed, scene="live")
         assert not flags.any(), defense
+
+
+def test_defense_composes_from_parts(small_bank):
+    from conclave_env.defense import ComposedDefense, Defense
+
+    ablation = Defense(auth="conclave", consensus="bosco", trust="trupercept")
+    assert isinstance(ablation, ComposedDefense) and ablation.protocol is not None
+    assert not ablation.higher_is_worse  # TruPercept's scores fall with distrust
+    fault = attacks.make("E10", ["cav_2"], 1.0, 30.0)
+    _, trust, flags, names = run(small_bank, ablation, [fault], rounds=40, seed=4)
+    assert flags[-1, names.index("cav_2")]  # rejected by CONClave's protocol
+    with pytest.raises(conclave_env.ConfigError, match="consensus"):
+        Defense(auth="conclave", trust="none")
