@@ -6,25 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
-    return value
+from conclave_env.argtypes import positive_float, positive_int
 
 
 def _list(text: str | None) -> list[str] | None:
@@ -63,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
         "per participant, what it sensed, and the fused picture's error against ground truth.",
     )
     sim.add_argument(
-        "--rounds", type=_positive_int, default=60, help="rounds (1 s each), default 60"
+        "--rounds", type=positive_int, default=60, help="rounds (1 s each), default 60"
     )
     sim.add_argument("--seed", type=int, default=0, help="episode seed, default 0")
     sim.add_argument("--scene", choices=["bank", "live"], default="bank",
@@ -93,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="conclave,trupercept,none",
         help="comma-separated defenses (default: conclave,trupercept,none)",
     )
-    ev.add_argument("--runs", type=_positive_int, default=None, help="runs per severity step")
+    ev.add_argument("--runs", type=positive_int, default=None, help="runs per severity step")
     ev.add_argument(
         "--severities",
         action="append",
@@ -103,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--seed", type=int, default=0, help="campaign seed, default 0")
     ev.add_argument(
-        "--workers", type=_positive_int, default=None, help="processes, default: all cores"
+        "--workers", type=positive_int, default=None, help="processes, default: all cores"
     )
     ev.add_argument(
         "--backend",
@@ -144,14 +126,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="record a scene bank of highway-env traffic",
         description="Record K scenes of S seconds of highway-env intersection traffic into DIR.",
     )
-    rec.add_argument("--scenes", type=_positive_int, default=4, help="number of scenes, default 4")
+    rec.add_argument("--scenes", type=positive_int, default=4, help="number of scenes, default 4")
     rec.add_argument(
-        "--duration", type=_positive_float, default=660.0, help="seconds per scene, default 660"
+        "--duration", type=positive_float, default=660.0, help="seconds per scene, default 660"
     )
     rec.add_argument("--out", type=Path, required=True, help="output folder")
     rec.add_argument("--seed", type=int, default=20240623, help="seed of scene 0, default 20240623")
     rec.add_argument(
-        "--workers", type=_positive_int, default=None, help="processes, default: all cores"
+        "--workers", type=positive_int, default=None, help="processes, default: all cores"
     )
     return parser
 

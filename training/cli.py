@@ -13,29 +13,10 @@ import sys
 from pathlib import Path
 
 from agents.learned import ALGORITHMS
+from conclave_env.argtypes import non_negative_int, positive_int
 from conclave_env.errors import ConclaveError
 
 DEFENSE_CHOICES = ("conclave", "trupercept", "none")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be non-negative, got {value}")
-    return value
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -68,11 +49,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--timesteps",
-        type=_positive_int,
+        type=positive_int,
         default=20_000,
         help="training rounds over all environments, default 20000",
     )
-    p.add_argument("--envs", type=_positive_int, default=1, help="parallel environments, default 1")
+    p.add_argument("--envs", type=positive_int, default=1, help="parallel environments, default 1")
     p.add_argument(
         "--vec",
         choices=("dummy", "subproc"),
@@ -80,7 +61,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="run environments in this process (dummy) or in worker processes "
         "(subproc); default: subproc when --envs > 1",
     )
-    p.add_argument("--seed", type=_seed, default=0, help="training seed, default 0")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="training seed, default 0")
     p.add_argument(
         "--out",
         type=Path,
@@ -92,13 +73,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--max-rounds",
-        type=_positive_int,
+        type=positive_int,
         default=100,
         help="rounds (1 s each) per training episode, default 100",
     )
     p.add_argument(
         "--eval-episodes",
-        type=_positive_int,
+        type=positive_int,
         default=5,
         help="episodes of the final evaluation, default 5",
     )
