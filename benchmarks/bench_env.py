@@ -1,4 +1,7 @@
-"""Environment throughput: rounds/s with defense="none" (bank and live) vs raw highway-env.
+"""Environment throughput: rounds/s (bank and live) vs raw highway-env.
+
+Measured with defense="none" (the JPDA/UKF fusion of every report, no trust) and with
+defense="plain" (gated information fusion, the foundation's own), bank and live.
 
 Prints JSON. Raw highway-env is ``intersection-v0`` with policy frequency 1 (one step = 1 s of
 simulated time, like one round), reset on termination as a user would. Peak RSS is the
@@ -45,13 +48,13 @@ def raw_highway(steps: int) -> dict:
     }
 
 
-def conclave_rounds(scene: str, rounds: int, bank: Path | None) -> dict:
+def conclave_rounds(scene: str, rounds: int, bank: Path | None, defense: str = "none") -> dict:
     import conclave_env
 
     kwargs = {"bank": bank} if bank else {}
-    env = conclave_env.parallel_env(scene=scene, defense="none", max_rounds=rounds + 1, **kwargs)
+    env = conclave_env.parallel_env(scene=scene, defense=defense, max_rounds=rounds + 1, **kwargs)
     env.reset(seed=0)
-    zeros = {a: np.zeros(10, np.float32) for a in env.agents}
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
     vehicles = []
     times = []
     for _ in range(rounds):
@@ -78,13 +81,16 @@ def main() -> None:
     args = parser.parse_args()
     raw = raw_highway(args.raw_steps)
     bank = conclave_rounds("bank", args.rounds, args.bank)
+    bank_plain = conclave_rounds("bank", args.rounds, args.bank, "plain")
     live = conclave_rounds("live", min(args.rounds, 100), args.bank)
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     out = {
         "raw_highway_env": raw,
         "bank": bank,
+        "bank_plain": bank_plain,
         "live": live,
         "bank_speedup_vs_raw": bank["rounds_per_s"] / raw["steps_per_s"],
+        "bank_plain_speedup_vs_raw": bank_plain["rounds_per_s"] / raw["steps_per_s"],
         "live_time_ratio_vs_raw": live["ms_per_round_mean"] / raw["ms_per_sim_s"],
         "live_time_ratio_per_vehicle": (live["ms_per_round_mean"] / live["mean_vehicles"])
         / (raw["ms_per_sim_s"] / raw["mean_vehicles"]),
