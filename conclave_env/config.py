@@ -14,8 +14,8 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from conclave_env.participants import ParticipantInfo, SensorSpec
 from conclave_env.errors import ConfigError
+from conclave_env.participants import ParticipantInfo, SensorSpec
 
 PAPER_SCALE = 10.0
 
