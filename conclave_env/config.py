@@ -72,7 +72,7 @@ class ScenarioConfig:
     max_vehicles: int = 12
     min_visibility: float = 0.5
     detection_probability: float = 0.97
-    n_rays: int = 16
+    n_rays: int = 8
     #: a local track is reported if detected in the last ``live_frames`` frames of the round
     live_frames: int = 2
     #: white-noise acceleration of the local constant-velocity filter, m/s^2

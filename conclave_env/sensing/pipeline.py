@@ -226,25 +226,27 @@ class SensingPipeline:
         slots = self.sensor_slots  # (P, K) sensor index of each participant's k-th sensor
         has = slots >= 0
         idx = np.where(has, slots, 0)
-        eye = np.eye(2)
+        # a frame's detections of one object by several own sensors, fused in information form
+        # first (for a linear filter this equals updating with each in turn), for every frame
+        # at once; then one filter update per frame
+        m = detect[:, idx] & has[None, :, :, None]  # (F, P, K, N)
+        seen_f = m.any(axis=2)  # (F, P, N)
+        if slots.shape[1] == 1:
+            z_f, r_f = sensed[:, idx[:, 0]], cov[:, idx[:, 0]]
+        else:
+            info = inv2(cov[:, idx]) * m[..., None, None]  # (F, P, K, N, 2, 2)
+            total = info.sum(axis=2)
+            total[~seen_f] = np.eye(2)
+            r_f = inv2(total)
+            y = np.einsum("fpknij,fpknj->fpni", info, sensed[:, idx])
+            z_f = np.einsum("fpnij,fpnj->fpni", r_f, y)
         for f in range(n_f):
             if f:
                 kf.predict()
-            # a frame's detections of one object by several own sensors, fused in information
-            # form first: for a linear filter this equals updating with each in turn
-            m = detect[f, idx] & has[:, :, None]  # (P, K, N)
-            seen = m.any(axis=1)
+            seen = seen_f[f]
             if not seen.any():
                 continue
-            if slots.shape[1] == 1:
-                z, r = sensed[f, idx[:, 0]], cov[f, idx[:, 0]]
-            else:
-                info = inv2(cov[f, idx]) * m[..., None, None]  # (P, K, N, 2, 2)
-                total = np.where(seen[..., None, None], info.sum(axis=1), eye)
-                r = inv2(total)
-                y = np.einsum("pknij,pknj->pni", info, sensed[f, idx])
-                z = np.einsum("pnij,pnj->pni", r, y)
-            kf.update(z, r, seen)
+            kf.update(z_f[f], r_f[f], seen)
             last_seen[seen] = f
         live = last_seen >= n_f - cfg.live_frames
         last = window.last
