@@ -75,7 +75,7 @@ class BatchedCV:
         S = P[..., 0:2, 0:2] + R
         PHt = P[..., :, 0:2]  # (B, 4, 2)
         K = PHt @ inv2(S)  # (B, 4, 2)
-        dx = np.einsum("...ij,...j->...i", K, y)
+        dx = K[..., 0] * y[..., 0:1] + K[..., 1] * y[..., 1:2]
         dP = K @ P[..., 0:2, :]  # K H P
         m = mask[..., None]
         self.x = np.where(m, x + dx, x)

@@ -238,8 +238,12 @@ class SensingPipeline:
             total = info.sum(axis=2)
             total[~seen_f] = np.eye(2)
             r_f = inv2(total)
-            y = np.einsum("fpknij,fpknj->fpni", info, sensed[:, idx])
-            z_f = np.einsum("fpnij,fpnj->fpni", r_f, y)
+            s = sensed[:, idx]  # (F, P, K, N, 2); einsum has no fast path for these shapes
+            y0 = (info[..., 0, 0] * s[..., 0] + info[..., 0, 1] * s[..., 1]).sum(axis=2)
+            y1 = (info[..., 1, 0] * s[..., 0] + info[..., 1, 1] * s[..., 1]).sum(axis=2)
+            z_f = np.empty(y0.shape + (2,))
+            z_f[..., 0] = r_f[..., 0, 0] * y0 + r_f[..., 0, 1] * y1
+            z_f[..., 1] = r_f[..., 1, 0] * y0 + r_f[..., 1, 1] * y1
         for f in range(n_f):
             if f:
                 kf.predict()
