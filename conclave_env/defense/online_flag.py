@@ -8,7 +8,10 @@ No ground truth and no knowledge of when a fault starts. Two tests, either flags
   authors normalise by the fleet mean: a disturbance that raises every honest score (a spoofer
   pulling the fused picture) moves the median too, and does not flag the honest. The flag then
   latches, against that earlier reference, until the relative score comes back within
-  ``release`` of it, so a persistent fault stays flagged after its first minute.
+  ``release`` of it, so a persistent fault stays flagged after its first minute. The relative
+  score must also stand ``level`` beyond the fleet median (1.25x, or 1/1.25 for falling scores):
+  honest relative scores wander within about 0.88-1.18 over ten minutes, so a rise from 0.9 to
+  1.09 is drift, not a fault.
 - a fleet check, for a participant faulty from the start (it has no clean history): the score
   is beyond ``fleet_ratio`` of the fleet median (1.5x for rising scores, 1/1.5 for falling).
   Honest participants with different sensors differ in score; the fleet margin is wide enough
@@ -30,12 +33,13 @@ class OnlineFlag:
         ratio: float = 1.2,
         lookback: int = 60,
         release: float = 1.1,
+        level: float = 1.25,
         fleet_ratio: float = 1.5,
         min_scored: int = 3,
     ) -> None:
         self.n, self.higher_is_worse = n, higher_is_worse
         self.ratio, self.lookback, self.release = ratio, lookback, release
-        self.fleet_ratio, self.min_scored = fleet_ratio, min_scored
+        self.fleet_ratio, self.min_scored, self.level = fleet_ratio, min_scored, level
         self.history = np.full((lookback, n), np.nan)
         self.count = 0
         self.latched = np.zeros(n, dtype=bool)
@@ -56,7 +60,9 @@ class OnlineFlag:
             scores = np.full(self.n, np.nan)  # too few scores for a fleet reference
         slot = self.count % self.lookback
         past = self.history[slot] if self.count >= self.lookback else np.full(self.n, np.nan)
-        new = ~self.latched & (self._deviation(scores, past) >= self.ratio)
+        ones = np.ones(self.n)
+        high = self._deviation(scores, ones) >= self.level  # beyond the fleet median by `level`
+        new = ~self.latched & high & (self._deviation(scores, past) >= self.ratio)
         self.reference[new] = past[new]
         self.latched |= new
         back = self.latched & (self._deviation(scores, self.reference) < self.release)
