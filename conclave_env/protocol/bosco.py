@@ -113,9 +113,11 @@ def bosco_steps(first_votes: np.ndarray, own: np.ndarray,
     cell = (np.arange(q)[:, None, None] * s + np.arange(s)[None, None, :]) * k
     counts = np.bincount((cell + votes).reshape(-1), minlength=q * s * k).reshape(q, s, k)
     best = counts.argmax(axis=2)
-    top = np.take_along_axis(counts, best[..., None], axis=2)[..., 0]
+    if k > 1:
+        ranked = np.sort(counts, axis=2)
+        top, second = ranked[..., -1], ranked[..., -2]
+    else:
+        top, second = counts[..., 0], np.zeros((q, s), np.int64)
     decided = top >= cfg.decide_threshold
-    np.put_along_axis(counts, best[..., None], -1, axis=2)
-    second = counts.max(axis=2, initial=0)
     adopt = (top >= cfg.adopt_threshold) & (second < cfg.adopt_threshold)
     return np.where(adopt | decided, best, own), decided

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass, field
 
@@ -157,7 +158,17 @@ class ConclaveProtocol:
             if tok is None or time - tok.issued_at >= self.RENEW_AT * self.lifetime:
                 self._renew(n, epoch, time, round, hooks[n], tx)
         self.decoder.clear()  # frames are round-specific: keep no parses alive across rounds
-        runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
-        outcome = runner.run()
+        # The round allocates many short-lived, acyclic objects (freed by reference counting):
+        # automatic cyclic collections in the middle of it would only re-traverse what is alive
+        # (caches, the transcript). Pause them for the round; the caller's setting is restored.
+        paused = gc.isenabled()
+        if paused:
+            gc.disable()
+        try:
+            runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
+            outcome = runner.run()
+        finally:
+            if paused:
+                gc.enable()
         self.last_transcript = tuple(tx)
         return outcome

@@ -11,13 +11,17 @@ from itertools import repeat
 from typing import TYPE_CHECKING
 
 from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
-from conclave_env.protocol.linkframes import link_heads
+from conclave_env.protocol.linkframes import link_common, link_heads, name_bytes
 from conclave_env.protocol.messages import Message
+from conclave_env.protocol.wire import HEADER, MAGIC, MAX_MESSAGE, VERSION
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner
 
 _TAG = len(NO_KEY_TAG)
+_NO_KEY = NO_KEY_TAG
+_PACK = HEADER.pack
+_HEAD = HEADER.size
 
 
 class LinkAuth:
@@ -122,26 +126,127 @@ class LinkAuth:
                    deadline: float, to_rsu: bool) -> dict[str, list[tuple[float, int, tuple]]]:
         """Send one MAC'd frame per link from every participant; return what each receiver
         accepts in time, as (arrival, sender index, entries) (the entries tuple is shared by
-        every copy of a sender's frame: no per-frame object outlives the check)."""
+        every copy of a sender's frame: no per-frame object outlives the check).
+
+        Frames that go on the air exactly as their sender built them (the same object) take a
+        shortcut with the same outcome as ``link_frame``: they differ only in receiver name and
+        tag, so the witness's parse of the sender's first frame stands for all of them, and the
+        receiver's tag computation is the sender's one when both hold the same key (a MAC is a
+        pure function of key and bytes; with different keys it is computed)."""
         delays = self.channel.draw(self.p.rng).tolist()
         rsu = self.rsu.name
         names = self.names
         got: dict[str, list] = {q: [] for q in (*names, rsu)}
         sent = Sent()
-        index = self.channel.index
-        extra = [rsu] if to_rsu else []
         check = self.link_frame
+        lookup = self.p.decoder.lookup
+        rnd = self.round
+        pack = _PACK
+        table = self.link_table()
         for ia, a in enumerate(names):
-            receivers = [q for q in names if q != a] + extra
-            frames = self.link_frames(build(a), receivers)
+            receivers, cols, enc, keys, rkeys, same = table[ia]
+            if not to_rsu:  # the RSU is the last receiver of every row
+                receivers, enc = receivers[:-1], enc[:-1]
+            if not receivers:
+                continue
+            code, common = link_common(build(a))
+            size = len(common) + _TAG
+            if size + max(map(len, enc)) + _HEAD > MAX_MESSAGE:
+                link_heads(build(a), receivers)  # raises the precise error
+            heads, tags, frames = [], [], []
+            for name, k in zip(enc, keys, strict=False):  # keys may hold one more (the RSU)
+                head = pack(MAGIC, VERSION, code, len(name) + size) + name + common
+                if k is None:
+                    tag = _NO_KEY
+                else:
+                    h = k.state.copy()
+                    h.update(head)
+                    tag = h.digest()
+                heads.append(head)
+                tags.append(tag)
+                frames.append(head + tag)
             row, t0 = delays[ia], send_time[a]
-            for q, pkt in self.send_all(a, receivers, frames, sent):
-                arr = t0 + row[index[q]]
-                msg = check(pkt, kind, a, q, arr <= deadline)
-                if msg is not None:
-                    got[q].append((arr, ia, msg.entries))
+            first = lookup(frames[0])
+            entries = None  # the common entries if the sender's own frames pass the witness
+            if (type(first) is kind and first.sender == a and first.round == rnd
+                    and first.receiver == receivers[0]):
+                entries = first.entries
+            for j, q, pkt in self._put_on_air(a, receivers, frames, sent):
+                arr = t0 + row[cols[j]]
+                if entries is None or pkt is not frames[j]:
+                    msg = check(pkt, kind, a, q, arr <= deadline)
+                    if msg is not None:
+                        got[q].append((arr, ia, msg.entries))
+                    continue
+                if arr > deadline:
+                    continue
+                tag = tags[j]
+                if tag == _NO_KEY:
+                    continue  # the sender had not authenticated us yet; not blamed
+                if not same[j]:  # the receiver does not hold the sender's key: compute
+                    own = rkeys[j]
+                    if own is None:
+                        continue
+                    h = own.state.copy()
+                    h.update(heads[j])
+                    if not compare_digest(h.digest(), tag):
+                        self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                        if q == rsu:
+                            self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                        continue
+                got[q].append((arr, ia, entries))
         self.witness_missing(sent, names, names + ((rsu,) if to_rsu else ()), kind.__name__)
         return got
+
+    def link_table(self: RoundRunner) -> list[tuple[list, ...]]:
+        """Per participant a (in ``names`` order), over its receivers (the other participants,
+        then the RSU): receiver names, channel columns, encoded names, a's MACs to them, their
+        MACs for a, and whether both sides hold the same key."""
+        table = self._link_table
+        if table is not None:
+            return table
+        rsu, index, names, macs = self.rsu.name, self.channel.index, self.names, self._macs
+        mac_for, members = self.p.link_keys.mac_for, self.p.members
+        peer_tokens = self.p.peer_tokens
+        rows = []
+        for a in names:
+            rs = [q for q in names if q != a]
+            rs.append(rsu)
+            m, toks, keys = members[a], peer_tokens[a], []
+            own_key, own_pub = m.kx_key, m.credential.public.kx_pub
+            for q in rs:  # ``_link_mac(a, q)``, inlined
+                k = macs.get((a, q), False)
+                if k is False:
+                    if q == rsu:
+                        pub = m.rsu_kx_pub
+                    else:
+                        tok = toks.get(q)
+                        pub = tok.kx_pub if tok is not None else None
+                    k = macs[a, q] = None if pub is None else mac_for(own_key, own_pub, a, pub, q)
+                keys.append(k)
+            rows.append((rs, [index[q] for q in rs], [name_bytes(q) for q in rs], keys))
+        table = self._link_table = []
+        for a, (rs, cols, enc, keys) in zip(names, rows, strict=True):
+            rkeys = [self.link_mac(q, a) for q in rs]
+            same = [k is not None and r is not None and k.key == r.key
+                    for k, r in zip(keys, rkeys, strict=True)]
+            table.append((rs, cols, enc, keys, rkeys, same))
+        return table
+
+    def _put_on_air(self: RoundRunner, a: str, receivers: list[str], frames: list[bytes],
+                    sent: Sent):
+        """``send_all`` with each packet's receiver position: (j, receiver, packet)."""
+        if not self.hooks.get(a):
+            self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
+            sent.complete.add(a)
+            return zip(range(len(receivers)), receivers, frames, strict=True)
+        out = []
+        for j, (q, fr) in enumerate(zip(receivers, frames, strict=True)):
+            pkt = self.emit(a, q, fr)
+            if pkt is not None:
+                sent.pairs.add((a, q))
+                out.append((j, q, pkt))
+        return out
 
 
 class Sent:

@@ -43,6 +43,7 @@ _HEAD = HEADER.size
 _MIN_LINK = _HEAD + 1 + TAG
 _PREFIX = MAGIC + bytes([VERSION])
 _U32 = struct.Struct("<I")
+_HEADER_PACK = HEADER.pack
 
 
 def _name_bytes(name: str) -> bytes:
@@ -54,22 +55,31 @@ def _name_bytes(name: str) -> bytes:
     return enc
 
 
+def link_common(template: EchoMessage | VoteMessage | BaMessage) -> tuple[int, bytes]:
+    """(type code, common part) of ``template``: its frame to receiver r, without the tag,
+    is ``link_head(code, name_bytes(r), common)``."""
+    w = Writer()
+    _LINK[type(template)][0](w, template)
+    return _KINDS[type(template)].code, w.getvalue()
+
+
+def name_bytes(name: str) -> bytes:
+    """The encoded (validated) receiver name field."""
+    return _name_bytes(name)
+
+
+def link_head(code: int, name: bytes, common: bytes) -> bytes:
+    length = len(name) + len(common) + TAG
+    if length + _HEAD > MAX_MESSAGE:
+        raise ProtocolError(f"message of {length} bytes over limit {MAX_MESSAGE}")
+    return _HEADER_PACK(MAGIC, VERSION, code, length) + name + common
+
+
 def link_heads(template: EchoMessage | VoteMessage | BaMessage,
                receivers: list[str]) -> list[bytes]:
     """The frame of ``template`` to each receiver without its tag (what the tag covers)."""
-    code = _KINDS[type(template)].code
-    w = Writer()
-    _LINK[type(template)][0](w, template)
-    common = w.getvalue()
-    pack = HEADER.pack
-    out = []
-    for r in receivers:
-        name = _name_bytes(r)
-        length = len(name) + len(common) + TAG
-        if length + _HEAD > MAX_MESSAGE:
-            raise ProtocolError(f"message of {length} bytes over limit {MAX_MESSAGE}")
-        out.append(pack(MAGIC, VERSION, code, length) + name + common)
-    return out
+    code, common = link_common(template)
+    return [link_head(code, _name_bytes(r), common) for r in receivers]
 
 
 def encode_link(template: EchoMessage | VoteMessage | BaMessage, receivers: list[str],

@@ -54,6 +54,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self._entry_cache: dict[int, tuple[tuple, np.ndarray | None]] = {}
         self._hist: dict[str, PacketHistory] = {}
         self._macs: dict[tuple[str, str], object] = {}
+        self._link_table: list | None = None
         self._sensing_memo: dict[int, tuple] = {}
         self._sealed: dict[int, tuple[bytes, bytes]] = {}
         self.rsu_pubs = {e: k.round_pub for e, k in self.rsu.epoch_keys.items()}
@@ -108,9 +109,15 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         hit = self._entry_cache.get(id(entries))
         if hit is not None and hit[0] is entries:
             return hit[1]
-        ok = len(entries) == len(names) and all(e[0] == nm for e, nm in zip(entries, names,
-                                                                               strict=False))
-        ids = np.array([self.intern(e[1]) for e in entries], np.int64) if ok else None
+        ids = None
+        if len(entries) == len(names) and tuple([e[0] for e in entries]) == tuple(names):
+            known, intern = self.ids.get, self.intern
+            out = []
+            for e in entries:
+                v = e[1]
+                i = 0 if v is None else known(v)
+                out.append(intern(v) if i is None else i)
+            ids = np.array(out, np.int64)
         self._entry_cache[id(entries)] = (entries, ids)
         return ids
 

@@ -26,26 +26,29 @@ class SensingPhase:
 
     def sensing(self: RoundRunner) -> None:
         p, names, n = self.p, self.names, self.n
+        members, peer_tokens, intern = p.members, p.peer_tokens, self.intern
         delays = self.channel.draw(p.rng).tolist()
         deadline = self.cc.sensing_timeout_s
         rsu = self.rsu.name
-        self.acc = {q: {} for q in names}
+        acc = self.acc = {q: {} for q in names}
         arrive: dict[str, list[float]] = {q: [] for q in names}
         sent = Sent()
         rsu_valid: dict[str, set[bytes]] = {q: set() for q in names}
+        tx, rnd, verdict, note = self.tx, self.round, self.sensing_verdict, self.note
         for ia, a in enumerate(names):
-            m = p.members[a]
+            m = members[a]
             cred, tok = m.credential, m.token or _ZERO_TOKEN
             hooks = self.hooks.get(a, ())
             for f in hooks:
                 cred = f.tamper_credential(a, cred, p.minter)
                 tok = f.tamper_token(a, tok, dict(m.archive))
-            msg = SensingMessage(self.round, a, cred.public, tok, self.reports[a], bytes(64))
+            msg = SensingMessage(rnd, a, cred.public, tok, self.reports[a], bytes(64))
             data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
             self.by_digest[digest] = self.reports[a]
             self._sealed[id(data)] = (data, digest)  # seal hashed the frame already
-            self.acc[a][a] = self.intern(digest)
+            acc[a][a] = intern(digest)
             row = delays[ia]
+            witnessed = None  # the witness's verdict on ``data`` (the same for every copy)
             if not hooks:
                 sent.complete.add(a)
             for iq, q in enumerate(names):
@@ -58,27 +61,45 @@ class SensingPhase:
                     sent.pairs.add((a, q))
                 else:
                     pkt = data
-                    self.tx.append((self.round, a, q, pkt))
-                got = self.sensing_check(pkt, a, rsu, self.rsu_pubs)
-                if got is not None:
+                    tx.append((rnd, a, q, pkt))
+                if pkt is data and witnessed is not None:
+                    got, why = witnessed
+                else:
+                    got, why = verdict(pkt, a, rsu, self.rsu_pubs)
+                    if pkt is data:
+                        witnessed = got, why
+                if why is not None:
+                    note(a, *why)
+                else:
                     rsu_valid[a].add(got[1])
                 if row[iq] <= deadline:
-                    got = self.sensing_check(pkt, a, q, p.members[q].round_pubs)
-                    if got is not None:
-                        self.acc[q][a] = self.intern(got[1])
-                        p.peer_tokens[q][a] = got[0].token
+                    got, why = verdict(pkt, a, q, members[q].round_pubs)
+                    if why is not None:
+                        note(a, *why)
+                    else:
+                        acc[q][a] = intern(got[1])
+                        peer_tokens[q][a] = got[0].token
                         arrive[q].append(row[iq])
         self.witness_missing(sent, names, names, "sensing")
         for a, ds in rsu_valid.items():
             if len(ds) > 1:
-                self.note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")
-        self.echo_send = {q: (max(arrive[q], default=0.0) if len(self.acc[q]) == n else deadline)
+                note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")
+        self.echo_send = {q: (max(arrive[q], default=0.0) if len(acc[q]) == n else deadline)
                           for q in names}
 
     def sensing_check(self: RoundRunner, pkt: bytes, p: str, observer: str,
                       pubs: Mapping[int, bytes]) -> tuple | None:
         """Would ``observer`` (holding round keys ``pubs``) accept ``pkt`` from the link of
         ``p``? (message, digest) if so; otherwise the rejection is noted and None returned."""
+        got, why = self.sensing_verdict(pkt, p, observer, pubs)
+        if why is not None:
+            self.note(p, *why)
+        return got
+
+    def sensing_verdict(self: RoundRunner, pkt: bytes, p: str, observer: str,
+                        pubs: Mapping[int, bytes]) -> tuple:
+        """``sensing_check`` without noting: ((message, digest), None) if ``observer`` accepts
+        ``pkt``, else (None, (reason, observer, detail)), the note to make."""
         memo = self._sensing_memo.get(id(pkt))
         if memo is None or memo[0] is not pkt:
             msg = self.decode(pkt)
@@ -92,11 +113,9 @@ class SensingPhase:
             self._sensing_memo[id(pkt)] = memo
         _, msg, digest = memo
         if msg is None:
-            self.note(p, "malformed", observer, "undecodable sensing message")
-            return None
+            return None, ("malformed", observer, "undecodable sensing message")
         reason = self.p.checker.check(msg, digest, p, self.round, self.epoch, pubs)
         if reason is not None:
-            self.note(p, reason, observer, f"sensing message (claims {msg.sender!r})")
-            return None
+            return None, (reason, observer, f"sensing message (claims {msg.sender!r})")
         self.by_digest.setdefault(digest, msg.report)
-        return msg, digest
+        return (msg, digest), None

@@ -7,6 +7,7 @@ peers and to the RSU, which lists in a signed BaStart the senders not unanimousl
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -17,6 +18,8 @@ from conclave_env.protocol.messages import BaStart, EchoMessage, VoteMessage, se
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner
+
+_ARRIVAL = itemgetter(0, 1)  # (arrival time, sender index): the order echoes are taken in
 
 
 class VotingPhases:
@@ -57,15 +60,16 @@ class VotingPhases:
         rows: list[np.ndarray] = []  # distinct vote rows, and per full receiver its first ones
         row_of: dict[int, int] = {}
         full: list[tuple[str, list[int]]] = []
+        entry_ids, echo_send, idx = self.entry_ids, self.echo_send, self.idx
         for q in names:
-            votes = [(self.echo_send[q], self.idx[q], own[q])]
+            votes = [(echo_send[q], idx[q], own[q])]
             for arr, ia, entries in got[q]:
-                ids = self.entry_ids(entries, names)
+                ids = entry_ids(entries, names)
                 if ids is None:
                     self.note(names[ia], "malformed", q, "echo does not list the round's senders")
                     continue
                 votes.append((arr, ia, ids))
-            votes.sort(key=lambda v: (v[0], v[1]))
+            votes.sort(key=_ARRIVAL)
             vote_send[q] = votes[-1][0] if len(votes) == n else t_echo
             if len(votes) < quorum:
                 self.val[q], self.dec[q] = own[q].copy(), np.zeros(n, bool)

@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from attacks.transmit import ByzantineDrop, ExpiredToken, Replay, UnauthorizedUser
 from conclave_env.protocol import BoscoConfig, ProtocolError, bosco_step, decode, encode
 from conclave_env.protocol.bosco import bosco_steps
+from conclave_env.protocol.channel import ChannelConfig
 from conclave_env.protocol.crypto import LinkMac, mac
+from conclave_env.protocol.hooks import TransmitHooks
 from conclave_env.protocol.messages import CachedDecoder
+from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
 
 _SC = Scenario(seed=7)
@@ -75,3 +81,42 @@ def test_transcript_deterministic_across_protocol_instances():
     a, b = Scenario(seed=9), Scenario(seed=9)
     for r in range(4):
         assert a.step(r).transcript == b.step(r).transcript
+
+
+@dataclass
+class _CopyPackets(Fault, TransmitHooks):
+    """Puts an equal copy of every packet on the air (same bytes, another object): the round
+    then checks every frame on its reference path (decode + tag) instead of the shortcuts for
+    frames sent exactly as built."""
+
+    stage = Stage.TRANSMIT
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        return bytes(bytearray(packet))
+
+
+def _outcomes(faults, rounds: int = 5, **kw):
+    sc = Scenario(seed=11, **kw)
+    out = []
+    for r in range(rounds):
+        o = sc.step(r, faults(sc.names))
+        out.append((o.transcript, o.rejected, o.evidence, sorted(o.agreed), o.ba_senders,
+                    [o.agreed[a].tracks.position.tobytes() for a in sorted(o.agreed)]))
+    return out
+
+
+@pytest.mark.parametrize("faults", [
+    lambda names: (),
+    lambda names: (ByzantineDrop("E12", ("cav_0",), 0.5, 1.0),),
+    lambda names: (UnauthorizedUser("E10", ("cis_0",), 0.0, 0.0),),
+    lambda names: (ExpiredToken("E11", ("cav_1",), 0.0, 0.0),),
+    lambda names: (Replay("E13", ("cav_3",), 0.0, 1.0, victim="cav_0"),),
+])
+@pytest.mark.parametrize("kw", [{}, {"channel_config": ChannelConfig(loss=0.2, jitter_s=0.03)}])
+def test_shortcuts_for_unmodified_frames_match_reference_checks(faults, kw):
+    """Frames sent exactly as built skip the per-frame parse and the receiver's tag recompute
+    (the witness's verdict and the sender's MAC stand for them); same outcome either way."""
+    fast = _outcomes(faults, **kw)
+    slow = _outcomes(lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)),
+                     **kw)
+    assert fast == slow
