@@ -20,7 +20,7 @@ import numpy as np
 from conclave_env.defense.base import FusedTracks
 from conclave_env.defense.jpda import GATE_CHI2_99, association_marginals, pair_components
 from conclave_env.defense.measurements import Measurements
-from conclave_env.defense.ukf import MerweWeights, ekf_predict, ukf_update
+from conclave_env.defense.ukf import MerweWeights, ekf_predict, ukf_prior, ukf_update_shared
 
 
 @dataclass(frozen=True)
@@ -97,9 +97,15 @@ class GlobalFusion:
             return Association(np.zeros(0, int), np.zeros(0, int), np.zeros(0),
                                np.full(n_m, -1), np.zeros(n_m, dtype=bool))  # fmt: skip
         R = meas.R[m_idx] * weight[meas.reporter[m_idx], None, None]
-        nu = meas.z[m_idx][None, :, :] - self.x[:, None, 0:2]  # (T, A, 2)
-        S = self.P[:, None, 0:2, 0:2] + R[None]
-        d2, det = mahalanobis2_det(nu, S)
+        # (T, A) innovations and their covariances P + R, element by element
+        z, x, P = meas.z[m_idx], self.x, self.P
+        a = z[None, :, 0] - x[:, None, 0]
+        b = z[None, :, 1] - x[:, None, 1]
+        p = P[:, None, 0, 0] + R[None, :, 0, 0]
+        q = P[:, None, 0, 1] + R[None, :, 0, 1]
+        r = P[:, None, 1, 1] + R[None, :, 1, 1]
+        det = p * r - q * q
+        d2 = (r * a * a - 2 * q * a * b + p * b * b) / det  # as mahalanobis2_det
         ratio_l = np.abs(np.log(meas.size[m_idx][None] / self.size[:, None]))  # (T, A, 2)
         size_ok = (ratio_l <= np.log(pr.size_ratio_gate)).all(-1) | meas.is_pose[m_idx][None]
         ok = (d2 <= pr.gate) & size_ok
@@ -218,7 +224,7 @@ class GlobalFusion:
         xp, Pp = self._hypotheses(meas, assoc, weight, np.flatnonzero(keep))
         # PDA merge per (track, reporter) group
         g_key = t * self.n_participants + meas.reporter[m]
-        g_uniq, g = np.unique(g_key, return_inverse=True)
+        g_uniq, g = _unique_inverse(g_key, n_t * self.n_participants)
         n_g = g_uniq.size
         g_track = g_uniq // self.n_participants
         b0 = np.clip(1.0 - np.bincount(g, weights=b, minlength=n_g), 0.0, 1.0)
@@ -255,14 +261,17 @@ class GlobalFusion:
         w = weight[meas.reporter[assoc.meas[h]]]
         if cache is None or cache[0] is not assoc or cache[1] is not self.P:
             n_h = assoc.meas.size
-            cache = (assoc, self.P, np.full(n_h, np.nan), np.zeros((n_h, 4)), np.zeros((n_h, 4, 4)))
+            cache = (assoc, self.P, np.full(n_h, np.nan), np.zeros((n_h, 4)), np.zeros((n_h, 4, 4)),
+                     [None])  # fmt: skip
             self._hyp = cache
-        _, _, w_done, xs, Ps = cache
+        _, _, w_done, xs, Ps, prior = cache
         todo = h[w_done[h] != w]
         if todo.size:
+            if prior[0] is None:  # sigma points once per track and round
+                prior[0] = ukf_prior(self.x, self.P, self.points)
             t, m = assoc.track[todo], assoc.meas[todo]
             R = meas.R[m] * weight[meas.reporter[m], None, None]
-            xs[todo], Ps[todo] = ukf_update(self.x[t], self.P[t], meas.z[m], R, self.points)
+            xs[todo], Ps[todo] = ukf_update_shared(prior[0], t, meas.z[m], R)
             w_done[todo] = weight[meas.reporter[m]]
         return xs[h], Ps[h]
 
@@ -324,6 +333,13 @@ class GlobalFusion:
         for name in ("x", "P", "size", "heading", "ids", "exist_rounds", "misses", "confirmed",
                      "new"):  # fmt: skip
             setattr(self, name, getattr(self, name)[alive])
+
+
+def _unique_inverse(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(key, return_inverse=True)`` for keys in ``[0, n_keys)``, without sorting."""
+    present = np.zeros(n_keys, dtype=bool)
+    present[key] = True
+    return np.flatnonzero(present), (np.cumsum(present) - 1)[key]
 
 
 def _sym_inv(a: np.ndarray) -> np.ndarray:

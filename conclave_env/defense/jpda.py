@@ -39,8 +39,8 @@ def association_marginals(
     comp = pair_components(row, col)
     # star clusters (one track or one measurement, singletons included): closed form
     n_comp = int(comp.max()) + 1
-    rows_in = np.bincount(comp[_first(row)], minlength=n_comp)
-    cols_in = np.bincount(comp[_first(col)], minlength=n_comp)
+    rows_in = _distinct_per_component(row, comp, n_comp)
+    cols_in = _distinct_per_component(col, comp, n_comp)
     star = (rows_in[comp] == 1) | (cols_in[comp] == 1)
     total = np.bincount(comp, weights=ratio, minlength=n_comp)
     beta[star] = ratio[star] / (1.0 + total[comp[star]])
@@ -91,12 +91,17 @@ def pair_components(row: np.ndarray, col: np.ndarray) -> np.ndarray:
         if np.array_equal(new, label):
             break
         label = new
-    return np.unique(label, return_inverse=True)[1]
+    # a component's label is its smallest edge index, which carries its own label: number the
+    # components in that order (what np.unique(label, return_inverse=True) gives)
+    root = label == np.arange(n)
+    return (np.cumsum(root) - 1)[label]
 
 
-def _first(key: np.ndarray) -> np.ndarray:
-    """Index of the first occurrence of each distinct value of ``key``."""
-    return np.unique(key, return_index=True)[1]
+def _distinct_per_component(key: np.ndarray, comp: np.ndarray, n_comp: int) -> np.ndarray:
+    """Distinct values of ``key`` (non-negative ints, each within one component) per component."""
+    comp_of = np.full(int(key.max()) + 1, -1)
+    comp_of[key] = comp
+    return np.bincount(comp_of[comp_of >= 0], minlength=n_comp)
 
 
 def cluster_marginals(
@@ -119,6 +124,23 @@ def _enumerate_small(r: list, c: list, ratio: list, n_c: int) -> list:
     options = [[p for p in range(len(c)) if c[p] == j] for j in range(n_c)]
     marg = [0.0] * len(c)
     total = 0.0
+    if n_c == 2:  # the common case, unrolled: the same events in the same order as ``visit``
+        total += 1.0
+        for q in options[1]:
+            w = 1.0 * ratio[q]
+            total += w
+            marg[q] += w
+        for p in options[0]:
+            wp = 1.0 * ratio[p]
+            total += wp
+            marg[p] += wp
+            for q in options[1]:
+                if r[q] != r[p]:
+                    w = wp * ratio[q]
+                    total += w
+                    marg[p] += w
+                    marg[q] += w
+        return [v / total for v in marg]
     chosen: list[int] = []
 
     def visit(j: int, used: int, w: float) -> None:

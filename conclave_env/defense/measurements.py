@@ -51,7 +51,8 @@ def build_measurements(
     n_p = len(participants)
     present = np.zeros(n_p, dtype=bool)
     pose = np.full((n_p, 3), np.nan)
-    pose_cov = np.tile(np.eye(2), (n_p, 1, 1))
+    pose_cov = np.zeros((n_p, 2, 2))
+    pose_cov[:, 0, 0] = pose_cov[:, 1, 1] = 1.0
     speed = np.zeros(n_p)
     sets, counts = [], []
     for i, info in enumerate(participants):

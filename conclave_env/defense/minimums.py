@@ -79,18 +79,30 @@ class AccuracyFloor:
         closing = np.hypot(*meas.velocity.T) + np.abs(meas.speed[meas.reporter])
         return np.maximum(np.hypot(rel[:, 0], rel[:, 1]) - closing * self.round_s, 0.0)
 
-    def track_floor(self, meas: Measurements, loc_floor: np.ndarray) -> np.ndarray:
-        """(M, 2, 2) best covariance the reporter's registered sensors allow for each track."""
+    def track_floor(
+        self,
+        meas: Measurements,
+        loc_floor: np.ndarray,
+        rows: np.ndarray | None = None,
+        distance: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(M, 2, 2) best covariance the reporter's registered sensors allow for each track.
+
+        With ``rows``, only those measurements (their ``distance``, if given, as from
+        ``track_distance``): the same values as ``track_floor(meas, loc_floor)[rows]``.
+        """
         lay = self.layout
-        s_of_m = lay.owner[None, :] == meas.reporter[:, None]  # (M, S)
-        pose = meas.pose[meas.reporter]  # (M, 3), reporters are present
-        rel = meas.z[:, None, :] - pose[:, None, 0:2]
-        d = self.track_distance(meas)[:, None]
+        rows = np.arange(len(meas)) if rows is None else rows
+        rep = meas.reporter[rows]
+        s_of_m = lay.owner[None, :] == rep[:, None]  # (M, S)
+        pose = meas.pose[rep]  # (M, 3), reporters are present
+        rel = meas.z[rows, None, :] - pose[:, None, 0:2]
+        d = (self.track_distance(meas)[rows] if distance is None else distance)[:, None]
         theta = np.arctan2(rel[..., 1], rel[..., 0])
         # the inverse of R(t) diag(a^2, c^2) R(t)^T is R(t) diag(1/a^2, 1/c^2) R(t)^T
         info1 = oriented_covariance(1 / (lay.b_d + lay.x_d * d), 1 / (lay.b_r + lay.x_r * d), theta)
         info = (info1 * (self.frames * s_of_m)[..., None, None]).sum(1)
-        return inv2(info) + loc_floor[meas.reporter]
+        return inv2(info) + loc_floor[rep]
 
     def violations(self, meas: Measurements) -> np.ndarray:
         """(P,) participants whose report claims better accuracy than the floors (or registry)."""
@@ -101,11 +113,11 @@ class AccuracyFloor:
         # the requirement holds within the registered range (tracks beyond it are not checked)
         tracks = ~meas.is_pose
         if tracks.any():
-            tracks[tracks] = self.track_distance(meas)[tracks] <= self.max_range[
-                meas.reporter[tracks]]  # fmt: skip
+            dist = self.track_distance(meas)
+            tracks &= dist <= self.max_range[meas.reporter]
         if tracks.any():
             sub = np.flatnonzero(tracks)
-            floor = self.track_floor(meas, loc_floor)[sub]
+            floor = self.track_floor(meas, loc_floor, sub, dist[sub])
             low = min_generalized_eig(meas.R[sub], floor) < self.tolerance
             bad |= np.bincount(meas.reporter[sub][low], minlength=n_p) > 0
         return bad

@@ -83,6 +83,12 @@ class ScoreBuffer:
 
     def mean(self, min_frames: int) -> np.ndarray:
         """Buffer means, NaN until a buffer holds more than ``min_frames`` frames."""
+        cache = getattr(self, "_mean_cache", None)
+        if cache is None or cache[0] != (self.version, min_frames):
+            cache = self._mean_cache = ((self.version, min_frames), self._mean(min_frames))
+        return cache[1].copy()
+
+    def _mean(self, min_frames: int) -> np.ndarray:
         full = self.count >= self.capacity
         valid = np.arange(self.capacity)[None, :] < self.count[:, None]
         s = np.where(full[:, None] | valid, self.data, 0.0).sum(1)

@@ -127,9 +127,13 @@ class ConclaveTrust(FusionTrustStage):
         return s / np.median(s[ok])
 
     def _weights(self) -> tuple[np.ndarray, np.ndarray]:
-        r = self._normalised()
-        w = np.where(np.isfinite(r) & (r >= self.weight_from), r, 1.0)
-        return w, np.isfinite(r) & (r >= self.sds_max)
+        b = self.buffer
+        cache = getattr(self, "_weight_cache", None)
+        if cache is None or cache[0] is not b or cache[1] != b.version:
+            r = self._normalised()
+            w = np.where(np.isfinite(r) & (r >= self.weight_from), r, 1.0)
+            cache = self._weight_cache = (b, b.version, w, np.isfinite(r) & (r >= self.sds_max))
+        return cache[2].copy(), cache[3].copy()
 
     def _flags(self, scores: np.ndarray) -> np.ndarray:
         return self._online.update(scores)

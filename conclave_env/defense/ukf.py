@@ -83,17 +83,48 @@ def ukf_update(
 
     x (N, 4), P (N, 4, 4), z (N, 2), R (N, 2, 2) -> posterior (x, P). h(x) = x[:2].
     """
+    return ukf_update_shared(ukf_prior(x, P, points), np.arange(x.shape[0]), z, R)
+
+
+@dataclass(frozen=True)
+class UkfPrior:
+    """The measurement-independent part of the unscented update of a batch of priors."""
+
+    x: np.ndarray  # (N, 4)
+    P: np.ndarray  # (N, 4, 4)
+    zp: np.ndarray  # (N, 2) predicted measurement
+    S0: np.ndarray  # (N, 2, 2) its covariance before R is added
+    Pxz: np.ndarray  # (N, 4, 2) state-measurement cross covariance
+
+
+def ukf_prior(x: np.ndarray, P: np.ndarray, points: MerweWeights = MerweWeights()) -> UkfPrior:
+    """Sigma points and unscented moments of priors x (N, 4), P (N, 4, 4).
+
+    With h(x) = x[:2] none of this depends on the measurement, so one prior serves all its
+    (track, measurement) hypotheses (``ukf_update_shared``).
+    """
     wm, wc = points.weights()
     sig = points.sigma_points(x, P)  # (N, 9, 4)
     sig_h = sig[..., 0:2]  # h applied to every sigma point
     zp = sig_h.swapaxes(1, 2) @ wm  # (N, 2)
     dz = sig_h - zp[:, None, :]
     dzw = (dz * wc[None, :, None]).swapaxes(1, 2)  # (N, 2, 9)
-    S = dzw @ dz + R
+    S0 = dzw @ dz
     dx = sig - x[:, None, :]
     Pxz = (dx * wc[None, :, None]).swapaxes(1, 2) @ dz  # (N, 4, 2)
-    K = Pxz @ inv2(S)
-    y = z - zp
-    x_new = x + (K @ y[:, :, None])[..., 0]
-    P_new = P - K @ S @ K.swapaxes(1, 2)
+    return UkfPrior(x, P, zp, S0, Pxz)
+
+
+def ukf_update_shared(
+    prior: UkfPrior, index: np.ndarray, z: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unscented update of hypotheses: prior ``index`` (H,) with measurement z (H, 2), R (H, 2, 2).
+
+    Equals ``ukf_update(prior.x[index], prior.P[index], z, R)`` exactly (the same operations).
+    """
+    S = prior.S0[index] + R
+    K = prior.Pxz[index] @ inv2(S)
+    y = z - prior.zp[index]
+    x_new = prior.x[index] + (K @ y[:, :, None])[..., 0]
+    P_new = prior.P[index] - K @ S @ K.swapaxes(1, 2)
     return x_new, P_new

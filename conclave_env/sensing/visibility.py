@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: slack of the angular pre-test of occluders (radians), far above the rounding of the bearings
+_CULL_MARGIN = 1e-9
+
 
 def wrap(angle: np.ndarray) -> np.ndarray:
     """Angles wrapped to [-pi, pi)."""
@@ -78,11 +81,30 @@ def visible_fraction(
     # rays over each target's interval
     t = (np.arange(n_rays) + 0.5) / n_rays
     rays = c_bear[..., None] + lo[..., None] + (hi - lo)[..., None] * t  # (..., S, N, R)
-    # ray r of target j against occluder k: offset from k's centre bearing
-    d = wrap(rays[..., :, :, None] - c_bear[..., None, None, :])  # (..., S, N, R, K)
-    inside = (d >= lo[..., None, None, :]) & (d <= hi[..., None, None, :])
     nearer = dist[..., None, :] < dist[..., :, None]  # (..., S, N(target), K)
     blocker = nearer & usable[..., None, :] & ~np.eye(n, dtype=bool)
-    blocked = (inside & blocker[..., :, None, :]).any(-1)  # (..., S, N, R)
-    frac = 1.0 - blocked.mean(-1)
+    # only (target, occluder) pairs whose angular intervals can meet are tested ray by ray: a
+    # ray of j inside k's interval puts their centres at most ext_j + ext_k apart on the circle
+    ext = np.maximum(-lo, hi)
+    gap = np.abs(c_bear[..., :, None] - c_bear[..., None, :])  # in [0, 2 pi]
+    near = np.minimum(gap, 2 * np.pi - gap)  # distance on the circle
+    cand = (
+        blocker
+        & usable[..., :, None]
+        & (near <= ext[..., :, None] + ext[..., None, :] + _CULL_MARGIN)
+    )
+    shape = cand.shape[:-1]  # (..., S, N), every input broadcast
+    if c_bear.shape != shape:
+        rays = np.broadcast_to(rays, shape + (n_rays,))
+        c_bear, lo, hi = (np.broadcast_to(a, shape) for a in (c_bear, lo, hi))
+    blocked = np.zeros(rays.shape, dtype=bool)
+    pair = np.nonzero(cand)
+    if pair[0].size:
+        tgt, occ = pair[:-1], pair[:-2] + pair[-1:]
+        # ray r of target j against occluder k: offset from k's centre bearing
+        d = wrap(rays[tgt] - c_bear[occ][:, None])  # (pairs, R)
+        inside = (d >= lo[occ][:, None]) & (d <= hi[occ][:, None])
+        flat = np.ravel_multi_index(tgt, rays.shape[:-1])[:, None] * n_rays + np.arange(n_rays)
+        blocked.reshape(-1)[flat[inside]] = True
+    frac = 1.0 - np.count_nonzero(blocked, axis=-1) / n_rays  # = blocked.mean(-1)
     return np.where(usable, frac, 0.0)
