@@ -95,31 +95,29 @@ class RandomDataLoss(PerceptionFault):
     unit: ClassVar[str] = "probability"
     fault_class: ClassVar[str] = "injection_removal"
 
-    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
-                      context: ReportContext) -> SensingReport:  # fmt: skip
-        if not self._mine(report.sender):
-            return report
-        keep = rng.random(len(report.tracks)) >= self.severity
-        return report.with_tracks(report.tracks.select(keep))
-
-
-@dataclass
-class MaliciousRemoval(PerceptionFault):
-    """E5: tracks of vehicles in the intersection removed, each with probability N."""
-
-    name: ClassVar[str] = "malicious removal"
-    unit: ClassVar[str] = "probability"
-    fault_class: ClassVar[str] = "injection_removal"
+    def eligible(self, tracks: TrackSet, context: ReportContext) -> np.ndarray:
+        """The tracks the fault may remove: all of them."""
+        return np.ones(len(tracks), dtype=bool)
 
     def tamper_report(self, report: SensingReport, rng: np.random.Generator,
                       context: ReportContext) -> SensingReport:  # fmt: skip
         if not self._mine(report.sender):
             return report
         t = report.tracks
-        dist = np.hypot(*(t.position - context.intersection_center).T)
-        inside = dist <= context.intersection_radius
-        drop = inside & (rng.random(len(t)) < self.severity)
+        drop = self.eligible(t, context) & (rng.random(len(t)) < self.severity)
         return report.with_tracks(t.select(~drop))
+
+
+@dataclass
+class MaliciousRemoval(RandomDataLoss):
+    """E5: tracks of vehicles in the intersection removed, each with probability N."""
+
+    name: ClassVar[str] = "malicious removal"
+
+    def eligible(self, tracks: TrackSet, context: ReportContext) -> np.ndarray:
+        """Only vehicles crossing the intersection."""
+        dist = np.hypot(*(tracks.position - context.intersection_center).T)
+        return dist <= context.intersection_radius
 
 
 @dataclass
