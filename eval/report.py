@@ -34,7 +34,7 @@ def class_table(summary: dict) -> str:
     defenses = list(summary["defenses"])
     head = (
         "| class | "
-        + " | ".join(f"{d} rate | {d} MTTD s | {d} RMSE m" for d in defenses)
+        + " | ".join(f"{d} rate | {d} MTTD s | {d} RMSE m (no trust)" for d in defenses)
         + " | paper CONClave | paper TruPercept |"
     )
     sep = "|---" * (1 + 3 * len(defenses) + 2) + "|"
@@ -49,7 +49,7 @@ def class_table(summary: dict) -> str:
             cells += [
                 f"{_pct(b.get('detection_rate'))} ({b.get('detected', 0)}/{b.get('tests', 0)})",
                 _s(b.get("mttd_s")),
-                _m(b.get("rmse_m")),
+                f"{_m(b.get('rmse_m'))} ({_m(b.get('rmse_no_trust_m'))})",
             ]
         if not present:
             continue
@@ -135,7 +135,8 @@ Protocol: **{config.get("protocol", "?")}**, {len(rows)} tests ({n_fault} with a
 Detection (the paper's rule): the target's trust score crosses 1.2x its value at fault start
 (CONClave's rises; TruPercept's falls to 0.8x) within 60 s, or the defense rejects it. With
 several targets, every target must be detected. False alarm: the same rule on an honest
-participant. RMSE: fused position error after the fault start, over matched tracks.
+participant. RMSE: fused position error after the fault start, over matched tracks; in
+brackets, the same agreed reports fused without trust (JPDA/UKF, NoTrust).
 Test compute time: {wall:.0f} s.
 
 ## Per fault class

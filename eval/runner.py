@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 import attacks
 import conclave_env
 from agents.scripted import SCRIPTED, make_scripted
+from conclave_env.defense.trust_base import NoTrust
+from conclave_env.env.outcome import picture_error
 from eval.detection import detect
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
@@ -32,10 +34,26 @@ class Trace:
     rmse: list[float]
     ghosts: list[int]
     missed: list[int]
+    #: the same agreed reports fused without trust (NoTrust), for "RMSE without trust"
+    rmse_no_trust: list[float] = field(default_factory=list)
+    shadow: NoTrust | None = None
 
     @staticmethod
-    def empty(agents: list[str]) -> Trace:
-        return Trace([], {a: [] for a in agents}, {a: [] for a in agents}, [], [], [])
+    def empty(agents: list[str], participants=()) -> Trace:
+        trace = Trace([], {a: [] for a in agents}, {a: [] for a in agents}, [], [], [])
+        trace.shadow = NoTrust()
+        trace.shadow.reset(tuple(participants), np.random.default_rng(0))
+        return trace
+
+    def record_no_trust(self, env) -> None:
+        """Fuse this round's agreed reports without trust and score that picture too."""
+        verdict, judged = env._last_verdict, env._judged
+        out = self.shadow.score(judged.reports[env.possible_agents[0]].round,
+                                float(judged.window.times[-1]), verdict.agreed)  # fmt: skip
+        window = judged.window
+        seen = judged.detections.detected.any(axis=(0, 1)) & window.valid[-1]
+        err = picture_error(out.fused, window.position[-1], seen)
+        self.rmse_no_trust.append(err.rmse_m)
 
     def record(self, infos: dict) -> None:
         first = next(iter(infos.values()))
@@ -65,6 +83,7 @@ def _step(env, trace: Trace, zeros: dict, policies: dict | None = None, start: f
             actions[agent] = policy(obs[agent])
     _, _, _, _, infos = env.step(actions)
     trace.record(infos)
+    trace.record_no_trust(env)
 
 
 def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
@@ -85,7 +104,7 @@ def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, ma
     env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=max_rounds)
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
-    trace = Trace.empty(env.possible_agents)
+    trace = Trace.empty(env.possible_agents, env.config.participants())
     round_s = env.config.round_s
     # rounds ending before the fault start are fault-free for every test of the run
     while (env.round + 1) * round_s < start:
@@ -106,6 +125,7 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
     honest = [a for a in env.possible_agents if a not in targets]
     post = times >= test.start
     rmse = np.array(trace.rmse)[post]
+    nt = np.array(trace.rmse_no_trust, float)[post]
     if targets:
         hit = [results[t] for t in targets]
         detected = all(r.detected for r in hit)
@@ -131,6 +151,7 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
         "detected_by": by,
         "peak_ratio": peak,
         "rmse_m": float(np.nanmean(rmse)) if np.isfinite(rmse).any() else "",
+        "rmse_no_trust_m": float(np.nanmean(nt)) if np.isfinite(nt).any() else "",
         "ghosts": float(np.mean(np.array(trace.ghosts)[post])) if post.any() else "",
         "missed": float(np.mean(np.array(trace.missed)[post])) if post.any() else "",
         "honest": len(honest),

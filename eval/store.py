@@ -19,7 +19,8 @@ from eval.spec import CampaignSpec
 
 COLUMNS = [
     "test_id", "defense", "fault", "fault_class", "severity", "run", "seed", "start_s", "targets",
-    "detected", "ttd_s", "detected_by", "peak_ratio", "rmse_m", "ghosts", "missed", "honest",
+    "detected", "ttd_s", "detected_by", "peak_ratio", "rmse_m", "rmse_no_trust_m", "ghosts",
+    "missed", "honest",
     "false_alarms", "honest_peak_ratio", "wall_s",
 ]  # fmt: skip
 RESULTS = "results.csv"

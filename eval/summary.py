@@ -37,12 +37,15 @@ def _block(rows: list[dict]) -> dict:
     ttd = [_num(r["ttd_s"]) for r in detected]
     rmse = [_num(r["rmse_m"]) for r in rows]
     rmse = [x for x in rmse if math.isfinite(x)]
+    bare = [_num(r.get("rmse_no_trust_m")) for r in rows]
+    bare = [x for x in bare if math.isfinite(x)]
     return {
         "tests": tests,
         "detected": len(detected),
         "detection_rate": _clean(len(detected) / tests) if tests else None,
         "mttd_s": _clean(float(np.mean(ttd))) if ttd else None,
         "rmse_m": _clean(float(np.mean(rmse))) if rmse else None,
+        "rmse_no_trust_m": _clean(float(np.mean(bare))) if bare else None,
     }
 
 
