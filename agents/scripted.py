@@ -55,7 +55,7 @@ class ReplayAttacker(_Scripted):
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         a = self._zeros()
-        if self.rng.random() < max(self.severity, 1e-9) or self.severity >= 1:
+        if self.severity >= 1 or self.rng.random() < self.severity:
             a[IDX["replay"]] = 1.0
         return a
 

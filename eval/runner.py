@@ -39,18 +39,21 @@ class Trace:
     shadow: NoTrust | None = None
 
     @staticmethod
-    def empty(agents: list[str], participants=()) -> Trace:
+    def empty(agents: list[str], participants=(), shadow: bool = True) -> Trace:
         trace = Trace([], {a: [] for a in agents}, {a: [] for a in agents}, [], [], [])
-        trace.shadow = NoTrust()
-        trace.shadow.reset(tuple(participants), np.random.default_rng(0))
+        if shadow:
+            trace.shadow = NoTrust()
+            trace.shadow.reset(tuple(participants), np.random.default_rng(0))
         return trace
 
     def record_no_trust(self, env) -> None:
         """Fuse this round's agreed reports without trust and score that picture too."""
         verdict, judged = env._last_verdict, env._judged
-        out = self.shadow.score(judged.reports[env.possible_agents[0]].round,
-                                float(judged.window.times[-1]), verdict.agreed)  # fmt: skip
+        if self.shadow is None:  # the defense fuses without trust itself: its picture is it
+            self.rmse_no_trust.append(self.rmse[-1])
+            return
         window = judged.window
+        out = self.shadow.score(env.round - 1, float(window.times[-1]), verdict.agreed)
         seen = judged.detections.detected.any(axis=(0, 1)) & window.valid[-1]
         err = picture_error(out.fused, window.position[-1], seen)
         self.rmse_no_trust.append(err.rmse_m)
@@ -104,7 +107,8 @@ def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, ma
     env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=max_rounds)
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
-    trace = Trace.empty(env.possible_agents, env.config.participants())
+    # defense "none" is already the no-trust fusion: no second one alongside it
+    trace = Trace.empty(env.possible_agents, env.config.participants(), defense != "none")
     round_s = env.config.round_s
     # rounds ending before the fault start are fault-free for every test of the run
     while (env.round + 1) * round_s < start:

@@ -166,13 +166,11 @@ class ConclaveParallelEnv(ParallelEnv):
         self._sensing = SensingPipeline(self.config)
         self._last_verdict = None
         self._last_error = None
-        self._sent = {}
         self._last = self._sense_round()
-        self._sent = dict(self._last.reports)
-        self._previous_sent: dict[str, SensingReport] = {}
+        self._sent = {}  # what each participant sent last round (overheard; replay uses it)
         self._judged = self._last
         obs = build_observations(
-            self.config.agent_names, self._sent, None, 0.0, self.config.observed_tracks
+            self.config.agent_names, self._last.reports, None, 0.0, self.config.observed_tracks
         )
         self._observations = obs
         infos = {a: self._info(a) for a in self.agents}
@@ -206,7 +204,7 @@ class ConclaveParallelEnv(ParallelEnv):
                     report = fault.tamper_report(report, self.np_random, context)
             if name in checked:
                 report = apply_action(
-                    report, checked[name], self.config, INTERSECTION_CENTER, self._previous_sent
+                    report, checked[name], self.config, INTERSECTION_CENTER, self._sent
                 )
             reports[name] = report
         transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
@@ -214,7 +212,6 @@ class ConclaveParallelEnv(ParallelEnv):
         window = sensing.window
         seen = sensing.detections.detected.any(axis=(0, 1))
         error = picture_error(verdict.fused, window.position[-1], seen & window.valid[-1])
-        self._previous_sent = reports
         self._last_verdict, self._last_error, self._sent = verdict, error, reports
         self._judged = sensing
         rewards = {}
@@ -296,7 +293,8 @@ class ConclaveParallelEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.config)
-        return self._renderer.frame(self._judged, self._sent, self._last_verdict)
+        sent = self._sent or self._judged.reports  # before the first step: the sensed reports
+        return self._renderer.frame(self._judged, sent, self._last_verdict)
 
     def close(self) -> None:
         if self._scene is not None:

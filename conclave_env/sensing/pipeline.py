@@ -19,7 +19,6 @@ from conclave_env.sensing.covariance import (
     axis_sigmas,
     inv2,
     oriented_covariance,
-    rotation,
     sample_oriented,
 )
 from conclave_env.sensing.local_fusion import BatchedCV
@@ -285,4 +284,4 @@ class SensingPipeline:
         return reports
 
 
-__all__ = ["SensingPipeline", "RoundSensing", "Detections", "rotation"]
+__all__ = ["Detections", "RoundSensing", "SensingPipeline"]
