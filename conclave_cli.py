@@ -48,12 +48,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--rounds", type=positive_int, default=60, help="rounds (1 s each), default 60"
     )
     sim.add_argument("--seed", type=int, default=0, help="episode seed, default 0")
-    sim.add_argument("--scene", choices=["bank", "live"], default="bank",
-                     help="recorded traffic (default) or live highway-env")  # fmt: skip
-    sim.add_argument("--preset", choices=["full", "paper"], default="full",
-                     help="sensor constants: full-scale defaults or the paper rig's")  # fmt: skip
-    sim.add_argument("--bank", type=Path, default=None,
-                     help="scene bank folder (default: the cached one)")  # fmt: skip
+    sim.add_argument(
+        "--scene",
+        choices=["bank", "live"],
+        default="bank",
+        help="recorded traffic (default) or live highway-env",
+    )
+    sim.add_argument(
+        "--preset",
+        choices=["full", "paper"],
+        default="full",
+        help="sensor constants: full-scale defaults or the paper rig's",
+    )
+    sim.add_argument(
+        "--bank", type=Path, default=None, help="scene bank folder (default: the cached one)"
+    )
 
     ev = sub.add_parser(
         "eval",
@@ -152,9 +161,12 @@ def main(argv: list[str] | None = None) -> int:
             from eval.simulate import format_summary, simulate
 
             summary = simulate(
-                args.rounds, args.seed, args.scene, preset=args.preset,
+                args.rounds,
+                args.seed,
+                args.scene,
+                preset=args.preset,
                 **({"bank": args.bank} if args.bank else {}),
-            )  # fmt: skip
+            )
             print(format_summary(summary))
         elif args.command == "eval":
             from eval.campaign import console_table, run_campaign
@@ -170,9 +182,14 @@ def main(argv: list[str] | None = None) -> int:
                 attacker=args.attacker,
             )
             summary = run_campaign(
-                spec, args.out, workers=args.workers, backend=args.backend, address=args.address,
-                resume=args.resume, bank=args.bank,
-            )  # fmt: skip
+                spec,
+                args.out,
+                workers=args.workers,
+                backend=args.backend,
+                address=args.address,
+                resume=args.resume,
+                bank=args.bank,
+            )
             print(console_table(summary))
             print(f"\nreport: {args.out / 'report.md'}")
         elif args.command == "report":

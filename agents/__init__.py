@@ -17,6 +17,12 @@ from agents.scripted import (
 )
 
 __all__ = [
-    "SCRIPTED", "InsertionAttacker", "LearnedPolicy", "RemovalAttacker", "ReplayAttacker",
-    "SpoofAttacker", "honest", "make_scripted",
-]  # fmt: skip
+    "SCRIPTED",
+    "InsertionAttacker",
+    "LearnedPolicy",
+    "RemovalAttacker",
+    "ReplayAttacker",
+    "SpoofAttacker",
+    "honest",
+    "make_scripted",
+]

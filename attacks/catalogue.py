@@ -39,27 +39,43 @@ _TRANSMIT_META = {
     "E13": ("replay of a peer's previous-round data", "participants"),
 }
 _PERCEPTION_STEPS = {
-    "E1": _steps(1, 10, 10), "E2": _steps(1, 10, 10), "E3": _steps(1, 10, 10),
-    "E4": _steps(0.1, 1.0, 10), "E5": _steps(0.1, 1.0, 10), "E6": _steps(0.1, 1.0, 10),
+    "E1": _steps(1, 10, 10),
+    "E2": _steps(1, 10, 10),
+    "E3": _steps(1, 10, 10),
+    "E4": _steps(0.1, 1.0, 10),
+    "E5": _steps(0.1, 1.0, 10),
+    "E6": _steps(0.1, 1.0, 10),
     "E7": _steps(10, 100, 10),
-    "E8": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95), "E9": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95),
+    "E8": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95),
+    "E9": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95),
     "E14": (1.0, 2.0, 5.0, 10.0),
-}  # fmt: skip
+}
 
 
 def _entries() -> dict[str, FaultEntry]:
     out = {}
     for fid, cls in PERCEPTION_FAULTS.items():
         out[fid] = FaultEntry(
-            fid, cls.name or cls.__name__, str(cls.stage), cls.fault_class, cls.unit,
-            tuple(cls.severity_range), _PERCEPTION_STEPS[fid],
-        )  # fmt: skip
+            fid,
+            cls.name or cls.__name__,
+            str(cls.stage),
+            cls.fault_class,
+            cls.unit,
+            tuple(cls.severity_range),
+            _PERCEPTION_STEPS[fid],
+        )
     for fid in TRANSMIT_FAULTS:
         name, unit = _TRANSMIT_META[fid]
         out[fid] = FaultEntry(
-            fid, name, str(Stage.TRANSMIT), "communication", unit, (1.0, 16.0),
-            (1.0, 2.0, 3.0, 4.0), severity_is_count=True,
-        )  # fmt: skip
+            fid,
+            name,
+            str(Stage.TRANSMIT),
+            "communication",
+            unit,
+            (1.0, 16.0),
+            (1.0, 2.0, 3.0, 4.0),
+            severity_is_count=True,
+        )
     return dict(sorted(out.items(), key=lambda kv: int(kv[0][1:])))
 
 

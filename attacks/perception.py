@@ -99,8 +99,9 @@ class RandomDataLoss(PerceptionFault):
         """The tracks the fault may remove: all of them."""
         return np.ones(len(tracks), dtype=bool)
 
-    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
-                      context: ReportContext) -> SensingReport:  # fmt: skip
+    def tamper_report(
+        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
+    ) -> SensingReport:
         if not self._mine(report.sender):
             return report
         t = report.tracks
@@ -137,15 +138,17 @@ class MaliciousInsertion(PerceptionFault):
     localization: LocalizationModel = field(default_factory=LocalizationModel)
     clearance: float = 6.0
 
-    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
-                      context: ReportContext) -> SensingReport:  # fmt: skip
+    def tamper_report(
+        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
+    ) -> SensingReport:
         if not self._mine(report.sender) or rng.random() >= self.severity:
             return report
         ghost = self.ghost(report, rng, context)
         return report.with_tracks(TrackSet.concat([report.tracks, ghost]))
 
-    def ghost(self, report: SensingReport, rng: np.random.Generator,
-              context: ReportContext) -> TrackSet:  # fmt: skip
+    def ghost(
+        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
+    ) -> TrackSet:
         """One ghost track for ``report``."""
         n = 16
         r = context.intersection_radius * np.sqrt(rng.random(n))
@@ -177,11 +180,13 @@ class MaliciousInsertion(PerceptionFault):
         heading = rng.uniform(-np.pi, np.pi)
         speed = rng.uniform(3.0, 10.0)
         return TrackSet(
-            cand[i][None], (inv2(info) + loc)[None],
+            cand[i][None],
+            (inv2(info) + loc)[None],
             speed * np.array([[math.cos(heading), math.sin(heading)]]),
             np.array([[rng.uniform(4.2, 4.9), rng.uniform(1.75, 1.95)]]),
-            np.array([heading]), np.array([rng.uniform(0.8, 0.95)]),
-        )  # fmt: skip
+            np.array([heading]),
+            np.array([rng.uniform(0.8, 0.95)]),
+        )
 
 
 # --- localize / local fusion / report: software -----------------------------------------
@@ -224,14 +229,16 @@ class GlobalFusionMisweight(PerceptionFault):
     severity_range: ClassVar[tuple[float, float]] = (0.0, 99.0)
     fault_class: ClassVar[str] = "software"
 
-    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
-                      context: ReportContext) -> SensingReport:  # fmt: skip
+    def tamper_report(
+        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
+    ) -> SensingReport:
         if not self._mine(report.sender):
             return report
         k = 1.0 - self.severity / 100.0
         t = report.tracks
-        return replace(report, pose_cov=report.pose_cov * k,
-                       tracks=replace(t, covariance=t.covariance * k))  # fmt: skip
+        return replace(
+            report, pose_cov=report.pose_cov * k, tracks=replace(t, covariance=t.covariance * k)
+        )
 
 
 # --- report: communication (spoofed localization) ---------------------------------------
@@ -246,8 +253,9 @@ class SpoofedLocation(PerceptionFault):
     fault_class: ClassVar[str] = "communication"
     direction: float | None = field(default=None, compare=False)
 
-    def tamper_report(self, report: SensingReport, rng: np.random.Generator,
-                      context: ReportContext) -> SensingReport:  # fmt: skip
+    def tamper_report(
+        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
+    ) -> SensingReport:
         if not self._mine(report.sender):
             return report
         if self.direction is None:

@@ -28,8 +28,9 @@ class UnauthorizedUser(Fault, TransmitHooks):
 
     def tamper_credential(self, agent: str, credential: Credential, minter: Minter) -> Credential:
         if agent not in self._forged:
-            self._forged[agent] = minter.mint(credential.public, with_mnf=self.with_mnf,
-                                              with_gov=self.with_gov)
+            self._forged[agent] = minter.mint(
+                credential.public, with_mnf=self.with_mnf, with_gov=self.with_gov
+            )
         return self._forged[agent]
 
 
@@ -39,8 +40,9 @@ class ExpiredToken(Fault, TransmitHooks):
 
     stage = Stage.TRANSMIT
 
-    def tamper_token(self, agent: str, token: RoundToken,
-                     archive: Mapping[int, RoundToken]) -> RoundToken:
+    def tamper_token(
+        self, agent: str, token: RoundToken, archive: Mapping[int, RoundToken]
+    ) -> RoundToken:
         old = [e for e in archive if e <= token.epoch - 2]
         if old:
             return archive[max(old)]
@@ -58,8 +60,9 @@ class ByzantineDrop(Fault, TransmitHooks):
         k = min(len(others), max(1, math.ceil(self.severity * len(others))))
         return set(others[:k])
 
-    def tamper_outgoing(self, sender: str, receiver: str, packet: bytes,
-                        history: PacketHistory) -> bytes | None:
+    def tamper_outgoing(
+        self, sender: str, receiver: str, packet: bytes, history: PacketHistory
+    ) -> bytes | None:
         return None if receiver in self.dropped(sender, history.peers) else packet
 
     def tamper_unauthenticated(self, report, previous, round):
@@ -79,8 +82,9 @@ class Replay(Fault, TransmitHooks):
     victim: str | None = None
     mode: str = "other"
 
-    def tamper_outgoing(self, sender: str, receiver: str, packet: bytes,
-                        history: PacketHistory) -> bytes | None:
+    def tamper_outgoing(
+        self, sender: str, receiver: str, packet: bytes, history: PacketHistory
+    ) -> bytes | None:
         try:
             own = history.decode(packet)
         except ProtocolError:

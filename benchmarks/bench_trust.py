@@ -43,16 +43,22 @@ STAGES = {
 def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: int) -> dict:
     """Median / p90 milliseconds per round of every stage on one synthetic case."""
     scene = SyntheticScene(
-        np.random.default_rng(0), n_vehicles=n_vehicles, n_cavs=n_cavs, n_cis=n_cis,
+        np.random.default_rng(0),
+        n_vehicles=n_vehicles,
+        n_cavs=n_cavs,
+        n_cis=n_cis,
         extent=max(45.0, 3.5 * n_vehicles / 3),
-    )  # fmt: skip
+    )
     data = []
     for k in range(warmup + rounds):
         data.append((k, scene.time, scene.reports(k)))
         scene.step()
     in_view = np.mean([len(r.tracks) for _, _, reps in data for r in reps.values()])
-    out = {"participants": n_cavs + n_cis, "vehicles": n_vehicles,
-           "mean_tracks_per_report": round(float(in_view), 2)}  # fmt: skip
+    out = {
+        "participants": n_cavs + n_cis,
+        "vehicles": n_vehicles,
+        "mean_tracks_per_report": round(float(in_view), 2),
+    }
     for name, make in STAGES.items():
         stage = make()
         stage.reset(scene.participants, np.random.default_rng(1))
@@ -64,10 +70,12 @@ def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: in
                 wall.append(time.perf_counter() - t0)
                 cpu.append(time.thread_time() - c0)
         ms, cpu_ms = np.array(wall) * 1e3, np.array(cpu) * 1e3
-        out[name] = {"median_ms": round(float(np.median(ms)), 3),
-                     "p90_ms": round(float(np.percentile(ms, 90)), 3),
-                     "median_cpu_ms": round(float(np.median(cpu_ms)), 3),
-                     "fused_tracks": len(outcome.fused)}  # fmt: skip
+        out[name] = {
+            "median_ms": round(float(np.median(ms)), 3),
+            "p90_ms": round(float(np.percentile(ms, 90)), 3),
+            "median_cpu_ms": round(float(np.median(cpu_ms)), 3),
+            "fused_tracks": len(outcome.fused),
+        }
     return out
 
 
@@ -95,8 +103,11 @@ def bench_ukf(n: int = 80, repeat: int = 50) -> dict:
             f.sigmas_f = sp.sigma_points(f.x, f.P)
             f.update(z[i], R=R[i])
     loop = (time.perf_counter() - t0) / max(1, repeat // 10)
-    return {"hypotheses": n, "vectorized_ms": round(vec * 1e3, 3),
-            "filterpy_ms": round(loop * 1e3, 3)}  # fmt: skip
+    return {
+        "hypotheses": n,
+        "vectorized_ms": round(vec * 1e3, 3),
+        "filterpy_ms": round(loop * 1e3, 3),
+    }
 
 
 def main() -> None:

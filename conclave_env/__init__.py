@@ -41,6 +41,15 @@ def register_envs() -> None:
 register_envs()
 
 __all__ = [
-    "ActionError", "ConclaveError", "ConclaveParallelEnv", "ConfigError", "SceneError",
-    "ScenarioConfig", "SensingReport", "TrackSet", "env", "parallel_env", "register_envs",
-]  # fmt: skip
+    "ActionError",
+    "ConclaveError",
+    "ConclaveParallelEnv",
+    "ConfigError",
+    "SceneError",
+    "ScenarioConfig",
+    "SensingReport",
+    "TrackSet",
+    "env",
+    "parallel_env",
+    "register_envs",
+]

@@ -26,13 +26,27 @@ FRONT_CAMERA = SensorSpec("camera", 160.0, 50.0, 0.0, 5.0, b_d=0.20, x_d=0.03, b
 CIS_CAMERA = SensorSpec("camera", 160.0, 60.0, 0.0, 5.0, b_d=0.20, x_d=0.02, b_r=0.10, x_r=0.003)
 
 PAPER_LIDAR = SensorSpec(
-    "lidar", 360.0, 15.0 * PAPER_SCALE, 0.0, 5.0,
-    b_d=0.2464 * PAPER_SCALE, x_d=0.1285, b_r=0.19 * PAPER_SCALE, x_r=0.0985,
-)  # fmt: skip
+    "lidar",
+    360.0,
+    15.0 * PAPER_SCALE,
+    0.0,
+    5.0,
+    b_d=0.2464 * PAPER_SCALE,
+    x_d=0.1285,
+    b_r=0.19 * PAPER_SCALE,
+    x_r=0.0985,
+)
 PAPER_CAMERA = SensorSpec(
-    "camera", 160.0, 10.0 * PAPER_SCALE, 0.0, 5.0,
-    b_d=0.1122 * PAPER_SCALE, x_d=0.2274, b_r=0.1517 * PAPER_SCALE, x_r=0.1082,
-)  # fmt: skip
+    "camera",
+    160.0,
+    10.0 * PAPER_SCALE,
+    0.0,
+    5.0,
+    b_d=0.1122 * PAPER_SCALE,
+    x_d=0.2274,
+    b_r=0.1517 * PAPER_SCALE,
+    x_r=0.1082,
+)
 
 
 @dataclass(frozen=True)
@@ -173,7 +187,10 @@ class ScenarioConfig:
     def participants(self) -> tuple[ParticipantInfo, ...]:
         """The public registry of participants the defense knows."""
         return tuple(
-            ParticipantInfo(name, "cav" if name.startswith("cav") else "cis",
-                            self.cav_sensors if name.startswith("cav") else self.cis_sensors)
+            ParticipantInfo(
+                name,
+                "cav" if name.startswith("cav") else "cis",
+                self.cav_sensors if name.startswith("cav") else self.cis_sensors,
+            )
             for name in self.agent_names
-        )  # fmt: skip
+        )

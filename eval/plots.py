@@ -108,8 +108,13 @@ def plot_traces(traces: list[dict], path: Path, window_s: float = 60.0) -> None:
         for agent, scores in tr["scores"].items():
             s = np.array([np.nan if v is None else v for v in scores], float)
             target = agent in tr["targets"]
-            ax.plot(t[sel], s[sel], lw=2 if target else 0.8, color="tab:red" if target else "0.6",
-                    label="target" if target and agent == tr["targets"][0] else None)  # fmt: skip
+            ax.plot(
+                t[sel],
+                s[sel],
+                lw=2 if target else 0.8,
+                color="tab:red" if target else "0.6",
+                label="target" if target and agent == tr["targets"][0] else None,
+            )
             rej = np.array(tr["rejected"][agent])[sel]
             if rej.any():
                 top = np.nanmax(s[sel]) if np.isfinite(s[sel]).any() else 1.0

@@ -122,9 +122,15 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
     results = {}
     for a in env.possible_agents:
         results[a] = detect(
-            times, np.array(trace.scores[a]), np.array(trace.rejected[a]), test.start,
-            higher_is_worse, round_s, spec.ratio, spec.window_s,
-        )  # fmt: skip
+            times,
+            np.array(trace.scores[a]),
+            np.array(trace.rejected[a]),
+            test.start,
+            higher_is_worse,
+            round_s,
+            spec.ratio,
+            spec.window_s,
+        )
     targets = test.targets
     honest = [a for a in env.possible_agents if a not in targets]
     post = times >= test.start
@@ -221,9 +227,13 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
 
 def _trace_record(test: TestSpec, trace: Trace) -> dict:
     return {
-        "test_id": test.test_id, "defense": test.defense, "fault": test.fault,
-        "severity": test.severity, "start_s": test.start, "targets": list(test.targets),
+        "test_id": test.test_id,
+        "defense": test.defense,
+        "fault": test.fault,
+        "severity": test.severity,
+        "start_s": test.start,
+        "targets": list(test.targets),
         "times": trace.times,
         "scores": {a: [None if v != v else v for v in s] for a, s in trace.scores.items()},
         "rejected": trace.rejected,
-    }  # fmt: skip
+    }

@@ -130,9 +130,15 @@ class CampaignSpec:
                 "start_range", f"must be (lo, hi) with 1 <= lo <= hi, got {start_range}"
             )
         return CampaignSpec(
-            protocol, tuple(faults), steps, runs, tuple(defenses), int(seed),
-            (int(start_range[0]), int(start_range[1])), attacker=attacker,
-        )  # fmt: skip
+            protocol,
+            tuple(faults),
+            steps,
+            runs,
+            tuple(defenses),
+            int(seed),
+            (int(start_range[0]), int(start_range[1])),
+            attacker=attacker,
+        )
 
     def to_json(self) -> dict:
         d = asdict(self)

@@ -18,11 +18,28 @@ from conclave_env.errors import ConclaveError
 from eval.spec import CampaignSpec
 
 COLUMNS = [
-    "test_id", "defense", "fault", "fault_class", "severity", "run", "seed", "start_s", "targets",
-    "detected", "ttd_s", "detected_by", "peak_ratio", "rmse_m", "rmse_no_trust_m", "ghosts",
-    "missed", "honest",
-    "false_alarms", "honest_peak_ratio", "wall_s",
-]  # fmt: skip
+    "test_id",
+    "defense",
+    "fault",
+    "fault_class",
+    "severity",
+    "run",
+    "seed",
+    "start_s",
+    "targets",
+    "detected",
+    "ttd_s",
+    "detected_by",
+    "peak_ratio",
+    "rmse_m",
+    "rmse_no_trust_m",
+    "ghosts",
+    "missed",
+    "honest",
+    "false_alarms",
+    "honest_peak_ratio",
+    "wall_s",
+]
 RESULTS = "results.csv"
 TRACES = "traces.jsonl"
 SPEC = "campaign.json"

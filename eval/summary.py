@@ -12,11 +12,19 @@ from eval.detection import rate_at
 #: Detection rates the paper reports (abstract), per class, for reference in the report. The
 #: paper's results section swaps TruPercept's injection/removal and software figures.
 PAPER_RATES = {
-    "conclave": {"sensor_extrinsics": 0.967, "injection_removal": 0.673, "software": 0.835,
-                 "communication": 1.0},
-    "trupercept": {"sensor_extrinsics": 0.296, "injection_removal": 0.326, "software": 0.34,
-                   "communication": 0.196},
-}  # fmt: skip
+    "conclave": {
+        "sensor_extrinsics": 0.967,
+        "injection_removal": 0.673,
+        "software": 0.835,
+        "communication": 1.0,
+    },
+    "trupercept": {
+        "sensor_extrinsics": 0.296,
+        "injection_removal": 0.326,
+        "software": 0.34,
+        "communication": 0.196,
+    },
+}
 
 
 def _num(value) -> float:

@@ -210,8 +210,7 @@ def plot_rewards(episodes: list[dict], path: Path, title: str = "") -> Path:
             ax.plot(x[w - 1 :], smooth, "-", label=f"mean of {w} episodes")
         ax.legend(loc="best")
     else:
-        ax.text(0.5, 0.5, "no episode finished", ha="center", va="center",
-                transform=ax.transAxes)  # fmt: skip
+        ax.text(0.5, 0.5, "no episode finished", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel("training timesteps (rounds)")
     ax.set_ylabel("episode reward")
     ax.set_title(title)
@@ -250,8 +249,12 @@ def _recorder_class():
             if self.progress:
                 from tqdm.auto import tqdm
 
-                self.bar = tqdm(total=self.record["config"]["timesteps"], unit="step",
-                                desc="train", dynamic_ncols=True)  # fmt: skip
+                self.bar = tqdm(
+                    total=self.record["config"]["timesteps"],
+                    unit="step",
+                    desc="train",
+                    dynamic_ncols=True,
+                )
 
         def _on_step(self) -> bool:
             infos = self.locals.get("infos", [])
@@ -359,16 +362,22 @@ def train_attacker(
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     factory = functools.partial(
-        make_attacker_env, defense, attacker, None if bank is None else str(bank), max_rounds,
+        make_attacker_env,
+        defense,
+        attacker,
+        None if bank is None else str(bank),
+        max_rounds,
         dict(env_kwargs),
-    )  # fmt: skip
+    )
     factory().close()  # the real env validates the rest (bank length, faults) in this process
     out = Path(out)
 
     vec_env = make_vec_env(
-        factory, n_envs=n_envs, seed=seed,
+        factory,
+        n_envs=n_envs,
+        seed=seed,
         vec_env_cls=SubprocVecEnv if vec == "subproc" else DummyVecEnv,
-    )  # fmt: skip
+    )
     try:
         try:
             model = getattr(sb3, algorithm)(
@@ -404,9 +413,10 @@ def train_attacker(
         record["model"] = MODEL_FILE
         recorder.write(status="done")
         plot_rewards(
-            record["episodes"], out / REWARD_PLOT,
+            record["episodes"],
+            out / REWARD_PLOT,
             title=f"{algorithm} attacker {attacker} vs {record['config']['defense']}",
-        )  # fmt: skip
+        )
     finally:
         vec_env.close()
     return path
@@ -545,8 +555,9 @@ def format_evaluation(result: Mapping[str, Any]) -> str:
         f"{result['algorithm']} attacker {result['attacker']} vs {result['defense']}: "
         f"{result['episodes']} episodes x {result['max_rounds']} rounds, seed {result['seed']}"
     )
-    rows = [f"{'policy':<8} {'reward/ep':>10} {'caught':>8} {'rmse m':>8} {'ghosts':>7} "
-            f"{'missed':>7}"]  # fmt: skip
+    rows = [
+        f"{'policy':<8} {'reward/ep':>10} {'caught':>8} {'rmse m':>8} {'ghosts':>7} {'missed':>7}"
+    ]
     for name in ("learned", "honest"):
         s = result[name]
         rows.append(

@@ -51,7 +51,17 @@ def make_defense(defense: str | Defense, config=None) -> Defense:
 
 
 __all__ = [
-    "DEFENSES", "TRUST_STAGES", "ComposedDefense", "Defense", "FusedTracks", "ParticipantInfo",
-    "ParticipantVerdict", "PlainFusion", "RoundInput", "SensorSpec", "Verdict", "make_defense",
+    "DEFENSES",
+    "TRUST_STAGES",
+    "ComposedDefense",
+    "Defense",
+    "FusedTracks",
+    "ParticipantInfo",
+    "ParticipantVerdict",
+    "PlainFusion",
+    "RoundInput",
+    "SensorSpec",
+    "Verdict",
+    "make_defense",
     "make_trust",
-]  # fmt: skip
+]

@@ -94,8 +94,13 @@ class GlobalFusion:
         n_t, n_m = len(self), len(meas)
         m_idx = np.flatnonzero(active)
         if n_t == 0 or m_idx.size == 0:
-            return Association(np.zeros(0, int), np.zeros(0, int), np.zeros(0),
-                               np.full(n_m, -1), np.zeros(n_m, dtype=bool))  # fmt: skip
+            return Association(
+                np.zeros(0, int),
+                np.zeros(0, int),
+                np.zeros(0),
+                np.full(n_m, -1),
+                np.zeros(n_m, dtype=bool),
+            )
         R = meas.R[m_idx] * weight[meas.reporter[m_idx], None, None]
         # (T, A) innovations and their covariances P + R, element by element
         z, x, P = meas.z[m_idx], self.x, self.P
@@ -163,8 +168,11 @@ class GlobalFusion:
         n_real = np.bincount(lab, weights=real.astype(float), minlength=n_new)
         size_sum = np.zeros((n_new, 2))
         np.add.at(size_sum, lab[real], meas.size[mi][real])
-        size = np.where(n_real[:, None] > 0, size_sum / np.maximum(n_real, 1)[:, None],
-                        meas.size[mi][np.unique(lab, return_index=True)[1]])  # fmt: skip
+        size = np.where(
+            n_real[:, None] > 0,
+            size_sum / np.maximum(n_real, 1)[:, None],
+            meas.size[mi][np.unique(lab, return_index=True)[1]],
+        )
         ang = np.zeros((n_new, 2))
         np.add.at(ang, lab, np.column_stack([np.cos(meas.heading[mi]), np.sin(meas.heading[mi])]))
         P = np.zeros((n_new, 4, 4))
@@ -178,9 +186,12 @@ class GlobalFusion:
         gated = assoc.gated.copy()
         gated[mi] = True
         return Association(
-            np.concatenate([assoc.track, new_t]), np.concatenate([assoc.meas, mi]),
-            np.concatenate([assoc.beta, np.ones(mi.size)]), match, gated,
-        )  # fmt: skip
+            np.concatenate([assoc.track, new_t]),
+            np.concatenate([assoc.meas, mi]),
+            np.concatenate([assoc.beta, np.ones(mi.size)]),
+            match,
+            gated,
+        )
 
     def _append(self, x, P, size, heading) -> None:
         n = x.shape[0]
@@ -261,8 +272,14 @@ class GlobalFusion:
         w = weight[meas.reporter[assoc.meas[h]]]
         if cache is None or cache[0] is not assoc or cache[1] is not self.P:
             n_h = assoc.meas.size
-            cache = (assoc, self.P, np.full(n_h, np.nan), np.zeros((n_h, 4)), np.zeros((n_h, 4, 4)),
-                     [None])  # fmt: skip
+            cache = (
+                assoc,
+                self.P,
+                np.full(n_h, np.nan),
+                np.zeros((n_h, 4)),
+                np.zeros((n_h, 4, 4)),
+                [None],
+            )
             self._hyp = cache
         _, _, w_done, xs, Ps, prior = cache
         todo = h[w_done[h] != w]
@@ -323,15 +340,25 @@ class GlobalFusion:
 
     def fused(self, output: np.ndarray) -> FusedTracks:
         """The output tracks as FusedTracks."""
-        return FusedTracks(self.x[output, 0:2].copy(), self.P[output, 0:2, 0:2].copy(),
-                           self.x[output, 2:4].copy())  # fmt: skip
+        return FusedTracks(
+            self.x[output, 0:2].copy(), self.P[output, 0:2, 0:2].copy(), self.x[output, 2:4].copy()
+        )
 
     def prune(self) -> None:
         """Delete dead tracks (after the round's outcome has been read)."""
         limit = np.where(self.confirmed, self.params.max_misses, 1)
         alive = self.misses < limit
-        for name in ("x", "P", "size", "heading", "ids", "exist_rounds", "misses", "confirmed",
-                     "new"):  # fmt: skip
+        for name in (
+            "x",
+            "P",
+            "size",
+            "heading",
+            "ids",
+            "exist_rounds",
+            "misses",
+            "confirmed",
+            "new",
+        ):
             setattr(self, name, getattr(self, name)[alive])
 
 

@@ -194,9 +194,14 @@ def _enumerate(
 
 
 def _lbp(
-    r: np.ndarray, c: np.ndarray, ratio: np.ndarray, n_r: int, n_c: int,
-    iterations: int = 200, tol: float = 1e-10,
-) -> np.ndarray:  # fmt: skip
+    r: np.ndarray,
+    c: np.ndarray,
+    ratio: np.ndarray,
+    n_r: int,
+    n_c: int,
+    iterations: int = 200,
+    tol: float = 1e-10,
+) -> np.ndarray:
     """Loopy belief propagation for association marginals (track-side normalisation)."""
     psi = np.zeros((n_r, n_c))
     psi[r, c] = ratio

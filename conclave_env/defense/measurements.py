@@ -80,9 +80,13 @@ def build_measurements(
         is_pose=np.concatenate([np.zeros(len(t), dtype=bool), np.ones(n_c, dtype=bool)]),
         size=np.concatenate([t.size, np.tile(DEFAULT_SIZE, (n_c, 1))]),
         heading=np.concatenate([t.heading, h]),
-        velocity=np.concatenate([t.velocity, speed[cav, None] * np.column_stack(
-            [np.cos(h), np.sin(h)])]),
+        velocity=np.concatenate(
+            [t.velocity, speed[cav, None] * np.column_stack([np.cos(h), np.sin(h)])]
+        ),
         confidence=np.concatenate([t.confidence, np.ones(n_c)]),
         local=np.concatenate([local, np.full(n_c, -1)]),
-        present=present, pose=pose, pose_cov=pose_cov, speed=speed,
-    )  # fmt: skip
+        present=present,
+        pose=pose,
+        pose_cov=pose_cov,
+        speed=speed,
+    )

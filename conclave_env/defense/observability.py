@@ -42,11 +42,13 @@ class SensorLayout:
             fov=np.radians(col(lambda s: s.fov_deg)),
             range_m=col(lambda s: s.range_m),
             mount=np.radians(col(lambda s: s.mount_yaw_deg)),
-            b_d=col(lambda s: s.b_d), x_d=col(lambda s: s.x_d),
-            b_r=col(lambda s: s.b_r), x_r=col(lambda s: s.x_r),
+            b_d=col(lambda s: s.b_d),
+            x_d=col(lambda s: s.x_d),
+            b_r=col(lambda s: s.b_r),
+            x_r=col(lambda s: s.x_r),
             rate_hz=col(lambda s: s.rate_hz),
             n_participants=len(participants),
-        )  # fmt: skip
+        )
 
     def coverage(self, pose: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, ...]:
         """Per sensor: (covers (S, N), distance (S, N), bearing (S, N)) from the owners' poses."""
@@ -80,8 +82,14 @@ def should_see(
     covers, _, _ = layout.coverage(safe_pose, center)
     covered = layout.per_participant(covers)
     vis = visible_fraction(
-        safe_pose[:, 0:2], center, size[:, 0], size[:, 1], heading,
-        np.ones(n_t, dtype=bool), own_track, n_rays,
-    )  # fmt: skip
+        safe_pose[:, 0:2],
+        center,
+        size[:, 0],
+        size[:, 1],
+        heading,
+        np.ones(n_t, dtype=bool),
+        own_track,
+        n_rays,
+    )
     vis = np.where(present[:, None], vis, 0.0)
     return covered & (vis >= min_visibility), vis

@@ -118,8 +118,13 @@ class FusionTrustStage(TrustStage):
 
     uses_observability = True
 
-    def __init__(self, fusion: FusionParams | None = None, min_visibility: float = 0.5,
-                 n_rays: int = 8, warmup_s: float = 25.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        fusion: FusionParams | None = None,
+        min_visibility: float = 0.5,
+        n_rays: int = 8,
+        warmup_s: float = 25.0,
+    ) -> None:
         self.fusion_params = fusion or FusionParams()
         self.warmup_s = warmup_s
         self.min_visibility = min_visibility
@@ -189,9 +194,16 @@ class FusionTrustStage(TrustStage):
         st = RoundState(meas, assoc, active, excluded, x1, P1, yes, own)
         if self.uses_observability:
             st.see, st.vis = should_see(
-                self.layout, meas.pose, meas.present & ~excluded, x1[:, 0:2], fu.size,
-                fu.heading, own, self.min_visibility, self.n_rays,
-            )  # fmt: skip
+                self.layout,
+                meas.pose,
+                meas.present & ~excluded,
+                x1[:, 0:2],
+                fu.size,
+                fu.heading,
+                own,
+                self.min_visibility,
+                self.n_rays,
+            )
         curated, exists, ghost, frames = self._score_round(st)
         w1, drop1 = self._fusion_weights()
         include = curated & ~drop1[meas.reporter]

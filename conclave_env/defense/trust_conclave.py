@@ -95,7 +95,10 @@ class ConclaveTrust(FusionTrustStage):
         self.buffer_size, self.min_frames, self.rho = buffer, min_frames, rho
         self.sds_max, self.flag_ratio, self.weight_from = sds_max, flag_ratio, weight_from
         self.min_reporters, self.accuracy_ratio, self.min_voters = (
-            min_reporters, accuracy_ratio, min_voters)  # fmt: skip
+            min_reporters,
+            accuracy_ratio,
+            min_voters,
+        )
         self.localization = localization
         self.floor_args = (round_s, min_accuracy_tolerance, min_range_m, min_fov_deg)
 

@@ -27,9 +27,17 @@ from conclave_env.report import SensingReport, TrackSet
 from conclave_env.sensing.covariance import axis_sigmas, oriented_covariance
 
 ACTION_FIELDS = (
-    "insert", "insert_r", "insert_phi", "remove", "shift_x", "shift_y",
-    "cov_scale", "spoof_x", "spoof_y", "replay",
-)  # fmt: skip
+    "insert",
+    "insert_r",
+    "insert_phi",
+    "remove",
+    "shift_x",
+    "shift_y",
+    "cov_scale",
+    "spoof_x",
+    "spoof_y",
+    "replay",
+)
 ACTION_SIZE = len(ACTION_FIELDS)
 INSERT_RADIUS_M = 20.0
 SHIFT_M = 5.0

@@ -226,9 +226,12 @@ class ConclaveParallelEnv(ParallelEnv):
             self._last = self._sense_round()
             obs_reports = self._last.reports
         obs = build_observations(
-            self.config.agent_names, obs_reports, verdict, self.round / self.max_rounds,
+            self.config.agent_names,
+            obs_reports,
+            verdict,
+            self.round / self.max_rounds,
             self.config.observed_tracks,
-        )  # fmt: skip
+        )
         self._observations = obs
         terminations = {a: False for a in self.agents}
         truncations = {a: truncated for a in self.agents}

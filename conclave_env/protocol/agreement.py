@@ -35,11 +35,15 @@ class AgreementPhase:
             for ia in speakers:
                 a = names[ia]
                 recv[ia, ia] = out[ia]
-                entries = tuple((s, self.values[v]) for s, v in zip(s_names, out[ia].tolist(),
-                                                                    strict=True) if v >= 0)
+                entries = tuple(
+                    (s, self.values[v])
+                    for s, v in zip(s_names, out[ia].tolist(), strict=True)
+                    if v >= 0
+                )
                 others = [q for q in names if q != a]
-                frames = self.link_frames(BaMessage(self.round, a, "", phase, step, entries, b""),
-                                          others)
+                frames = self.link_frames(
+                    BaMessage(self.round, a, "", phase, step, entries, b""), others
+                )
                 for q, pkt in self.send_all(a, others, frames, sent):
                     ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
                     msg = self.link_frame(pkt, BaMessage, a, q, ok)

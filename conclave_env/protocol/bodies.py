@@ -174,8 +174,14 @@ def w_resp(w: Writer, m: RenewalResponse) -> None:
 
 def r_resp(r: Reader, trailer: bytes) -> RenewalResponse:
     return RenewalResponse(
-        r.name(), r.u32(), r.fixed(NONCE), r.flag(), r.fixed(KEY), r.fixed(AEAD_NONCE),
-        r.blob(), trailer,
+        r.name(),
+        r.u32(),
+        r.fixed(NONCE),
+        r.flag(),
+        r.fixed(KEY),
+        r.fixed(AEAD_NONCE),
+        r.blob(),
+        trailer,
     )
 
 

@@ -68,8 +68,9 @@ def column_counts(votes: np.ndarray, k: int) -> np.ndarray:
     return np.bincount(keys, minlength=s * k).reshape(s, k)
 
 
-def bosco_step(first_votes: np.ndarray, own: np.ndarray,
-               cfg: BoscoConfig) -> tuple[np.ndarray, np.ndarray]:
+def bosco_step(
+    first_votes: np.ndarray, own: np.ndarray, cfg: BoscoConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """One Bosco step for one process.
 
     ``first_votes`` (m, S): the first votes received (own included), in arrival order; only
@@ -93,8 +94,9 @@ def bosco_step(first_votes: np.ndarray, own: np.ndarray,
     return value, decided
 
 
-def bosco_steps(first_votes: np.ndarray, own: np.ndarray,
-                cfg: BoscoConfig) -> tuple[np.ndarray, np.ndarray]:
+def bosco_steps(
+    first_votes: np.ndarray, own: np.ndarray, cfg: BoscoConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """``bosco_step`` for Q processes at once, each with a full quorum of votes.
 
     ``first_votes`` (Q, n - t, S): each process's first n - t votes (non-negative ids, own

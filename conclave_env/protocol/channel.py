@@ -29,8 +29,14 @@ class ChannelConfig:
     links: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("delay_s", "jitter_s", "sensing_timeout_s", "echo_timeout_s",
-                     "vote_timeout_s", "ba_step_timeout_s"):
+        for name in (
+            "delay_s",
+            "jitter_s",
+            "sensing_timeout_s",
+            "echo_timeout_s",
+            "vote_timeout_s",
+            "ba_step_timeout_s",
+        ):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ConfigError(f"channel_config.{name}", f"must be finite and >= 0, got {v!r}")

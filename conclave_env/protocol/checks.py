@@ -41,8 +41,15 @@ class SensingChecker(KeyHolder):
             d = self._chal[chal] = hashlib.sha256(chal).digest()
         return d
 
-    def check(self, msg: SensingMessage, digest: bytes, link_sender: str, round: int,
-              epoch: int, round_pubs: Mapping[int, bytes]) -> str | None:
+    def check(
+        self,
+        msg: SensingMessage,
+        digest: bytes,
+        link_sender: str,
+        round: int,
+        epoch: int,
+        round_pubs: Mapping[int, bytes],
+    ) -> str | None:
         """None if acceptable, else the reason (blamed on ``link_sender``)."""
         key = (digest, msg.signature, link_sender, round, epoch, round_pubs.get(msg.token.epoch))
         hit = self._results.get(key, 0)
@@ -50,8 +57,7 @@ class SensingChecker(KeyHolder):
             return hit
         if len(self._results) > 100_000:
             self._results.clear()
-        out = self._results[key] = self._check(msg, digest, link_sender, round, epoch,
-                                               round_pubs)
+        out = self._results[key] = self._check(msg, digest, link_sender, round, epoch, round_pubs)
         return out
 
     def token_digest(self, tok: RoundToken) -> bytes:
@@ -62,15 +68,27 @@ class SensingChecker(KeyHolder):
             d = self._tok[tok] = token_digest(tok)
         return d
 
-    def _check(self, msg: SensingMessage, digest: bytes, link_sender: str, round: int,
-               epoch: int, round_pubs: Mapping[int, bytes]) -> str | None:
+    def _check(
+        self,
+        msg: SensingMessage,
+        digest: bytes,
+        link_sender: str,
+        round: int,
+        epoch: int,
+        round_pubs: Mapping[int, bytes],
+    ) -> str | None:
         rep, tok, cred = msg.report, msg.token, msg.credential
         if msg.sender != link_sender or msg.round != round:
             return "replay"  # someone else's message, or an old one, re-sent
         if rep.sender != msg.sender or rep.round != msg.round:
             return "replay"  # someone else's (or old) report re-wrapped under this identity
-        if (tok.name != msg.sender or tok.uuid != cred.uuid or tok.sign_pub != cred.sign_pub
-                or tok.kx_pub != cred.kx_pub or tok.chal_digest != self.chal_digest(cred.chal)):
+        if (
+            tok.name != msg.sender
+            or tok.uuid != cred.uuid
+            or tok.sign_pub != cred.sign_pub
+            or tok.kx_pub != cred.kx_pub
+            or tok.chal_digest != self.chal_digest(cred.chal)
+        ):
             return "invalid-credential"
         if tok.epoch < epoch - 1:
             return "expired-token"

@@ -56,8 +56,8 @@ class Stakeholder(KeyHolder):
 
     def round_share(self, epoch: int, uuid_r: bytes) -> np.ndarray:
         return lthash.element(
-            b"round/" + self.name.encode(), prf(self._round_key, epoch.to_bytes(4, "little"),
-                                                uuid_r)
+            b"round/" + self.name.encode(),
+            prf(self._round_key, epoch.to_bytes(4, "little"), uuid_r),
         )
 
     def attest(self, epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
@@ -95,8 +95,9 @@ def compose(shares: list[np.ndarray]) -> lthash.LtHash:
     return h
 
 
-def enroll(uuid: bytes, sign_pub: bytes, kx_pub: bytes, mnf: Stakeholder,
-           gov: Stakeholder) -> Credential:
+def enroll(
+    uuid: bytes, sign_pub: bytes, kx_pub: bytes, mnf: Stakeholder, gov: Stakeholder
+) -> Credential:
     """The interactive enrollment: each stakeholder adds its own shares; secrets stay put."""
     chal = compose([mnf.chal_share(uuid, sign_pub, kx_pub), gov.chal_share(uuid, sign_pub, kx_pub)])
     resp = compose([mnf.resp_share(uuid, sign_pub, kx_pub), gov.resp_share(uuid, sign_pub, kx_pub)])
@@ -148,7 +149,9 @@ def issue_epoch(
     out = []
     for s in (mnf, gov):
         payload = DistributionPayload(
-            shares[s.name].astype("<u2").tobytes(), s.enroll_key, round_pub,
+            shares[s.name].astype("<u2").tobytes(),
+            s.enroll_key,
+            round_pub,
             s.attest(epoch, uuid_r, round_pub),
         )
         info = b"dist/" + s.name.encode() + epoch.to_bytes(4, "little")

@@ -227,7 +227,8 @@ class LinkKeys(KeyHolder):
         try:
             shared = own.exchange(X25519PublicKey.from_public_bytes(peer_pub))
             k: bytes | None = hkdf(
-                shared, b"conclave/v1/link/" + a[1].encode() + b"|" + b[1].encode(),
+                shared,
+                b"conclave/v1/link/" + a[1].encode() + b"|" + b[1].encode(),
                 salt=a[0] + b[0],
             )
         except ValueError:

@@ -52,12 +52,19 @@ class ConclaveProtocol:
     EPOCH_BASE = 2  # epochs issued before time 0, so an archive of old tokens exists
     RENEW_AT = 0.9
 
-    def __init__(self, t: int | None = None, token_lifetime_s: float = 30.0,
-                 channel_config: ChannelConfig | None = None) -> None:
+    def __init__(
+        self,
+        t: int | None = None,
+        token_lifetime_s: float = 30.0,
+        channel_config: ChannelConfig | None = None,
+    ) -> None:
         if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
             raise ConfigError("t", f"must be a non-negative integer or None, got {t!r}")
-        if not (isinstance(token_lifetime_s, int | float) and math.isfinite(token_lifetime_s)
-                and token_lifetime_s > 0):
+        if not (
+            isinstance(token_lifetime_s, int | float)
+            and math.isfinite(token_lifetime_s)
+            and token_lifetime_s > 0
+        ):
             raise ConfigError("token_lifetime_s", f"must be > 0, got {token_lifetime_s!r}")
         if channel_config is not None and not isinstance(channel_config, ChannelConfig):
             raise ConfigError("channel_config", "must be a ChannelConfig")
@@ -108,13 +115,15 @@ class ConclaveProtocol:
     def _ensure_epochs(self, upto: int, round: int, tx: Transcript) -> None:
         while self._issued < upto:
             self._issued += 1
-            for sender, data in issue_epoch(self.mnf, self.gov, self._issued, self.rsu.kx_pub,
-                                            self.rng):
+            for sender, data in issue_epoch(
+                self.mnf, self.gov, self._issued, self.rsu.kx_pub, self.rng
+            ):
                 tx.append((round, sender, self.rsu.name, data))
                 self.rsu.receive_distribution(data)
 
-    def _renew(self, name: str, epoch: int, time: float, round: int, hooks: tuple,
-               tx: Transcript) -> bool:
+    def _renew(
+        self, name: str, epoch: int, time: float, round: int, hooks: tuple, tx: Transcript
+    ) -> bool:
         m = self.members[name]
         cred = m.credential
         for f in hooks:
@@ -128,8 +137,9 @@ class ConclaveProtocol:
         return m.accept_response(resp, nonce, self.stakeholder_pubs, self.verifier)
 
     # --- one round -----------------------------------------------------------------------
-    def run_round(self, round: int, time: float, reports: dict[str, SensingReport],
-                  faults: tuple = ()) -> ProtocolOutcome:
+    def run_round(
+        self, round: int, time: float, reports: dict[str, SensingReport], faults: tuple = ()
+    ) -> ProtocolOutcome:
         """Authenticate and agree on this round's reports (participants absent from
         ``reports`` sit the round out). Transmit-stage faults act through their hooks."""
         from conclave_env.protocol.round import RoundRunner
@@ -140,14 +150,22 @@ class ConclaveProtocol:
             if name not in self.members:
                 raise ConfigError("reports", f"unknown participant {name!r}")
             if rep.sender != name or rep.round != round:
-                raise ConfigError("reports", f"report of {name!r} has sender {rep.sender!r}, "
-                                  f"round {rep.round} (expected {name!r}, {round})")
+                raise ConfigError(
+                    "reports",
+                    f"report of {name!r} has sender {rep.sender!r}, "
+                    f"round {rep.round} (expected {name!r}, {round})",
+                )
         names = tuple(sorted(reports))
         t = self.t
         cfg = BoscoConfig.make(max(1, len(names)), t)
         hooks = {
-            n: tuple(f for f in faults if getattr(f, "stage", None) == Stage.TRANSMIT
-                     and isinstance(f, TransmitHooks) and f.active(n, time))
+            n: tuple(
+                f
+                for f in faults
+                if getattr(f, "stage", None) == Stage.TRANSMIT
+                and isinstance(f, TransmitHooks)
+                and f.active(n, time)
+            )
             for n in names
         }
         tx: Transcript = []

@@ -149,11 +149,20 @@ def w_report(w: Writer, rep: SensingReport) -> None:
     k = len(tr)
     if k > MAX_TRACKS:
         raise ProtocolError(f"{k} tracks over limit {MAX_TRACKS}")
-    block = np.concatenate((
-        (time,), _flat(rep.pose, (3,)), _flat(rep.pose_cov, (2, 2)), (speed,),
-        _flat(tr.position, (k, 2)), _flat(tr.covariance, (k, 2, 2)), _flat(tr.velocity, (k, 2)),
-        _flat(tr.size, (k, 2)), _flat(tr.heading, (k,)), _flat(tr.confidence, (k,)),
-    )).astype(_F8, copy=False)
+    block = np.concatenate(
+        (
+            (time,),
+            _flat(rep.pose, (3,)),
+            _flat(rep.pose_cov, (2, 2)),
+            (speed,),
+            _flat(tr.position, (k, 2)),
+            _flat(tr.covariance, (k, 2, 2)),
+            _flat(tr.velocity, (k, 2)),
+            _flat(tr.size, (k, 2)),
+            _flat(tr.heading, (k,)),
+            _flat(tr.confidence, (k,)),
+        )
+    ).astype(_F8, copy=False)
     if not np.isfinite(block).all():
         raise ProtocolError("non-finite value in report")
     if k and not _unit(block[-k:]):
@@ -189,8 +198,9 @@ def r_report(r: Reader) -> SensingReport:
     if k and not _unit(parts[-1]):
         raise ProtocolError("confidence outside [0, 1]")
     head = vals[:_HEAD_F64].tolist()
-    return SensingReport(sender, rnd, head[0], vals[1:4], vals[4:8].reshape(2, 2), head[8],
-                         TrackSet(*parts))
+    return SensingReport(
+        sender, rnd, head[0], vals[1:4], vals[4:8].reshape(2, 2), head[8], TrackSet(*parts)
+    )
 
 
 # --- Bosco value lists --------------------------------------------------------------------

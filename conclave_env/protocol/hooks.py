@@ -38,12 +38,14 @@ class TransmitHooks:
         """The credential ``agent`` presents this round (E10 swaps in a forged one)."""
         return credential
 
-    def tamper_token(self, agent: str, token: RoundToken,
-                     archive: Mapping[int, RoundToken]) -> RoundToken:
+    def tamper_token(
+        self, agent: str, token: RoundToken, archive: Mapping[int, RoundToken]
+    ) -> RoundToken:
         """The round token ``agent`` presents (E11 picks an old one from its archive)."""
         return token
 
-    def tamper_outgoing(self, sender: str, receiver: str, packet: bytes,
-                        history: PacketHistory) -> bytes | None:
+    def tamper_outgoing(
+        self, sender: str, receiver: str, packet: bytes, history: PacketHistory
+    ) -> bytes | None:
         """The packet actually put on the sender->receiver link; None drops it (E12, E13)."""
         return packet

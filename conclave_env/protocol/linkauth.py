@@ -56,6 +56,7 @@ class LinkAuth:
         def tag(receiver: str, frame: bytes) -> bytes:
             k = self.link_mac(sender, receiver)
             return NO_KEY_TAG if k is None else k.tag(frame)
+
         return tag
 
     def link_frames(self: RoundRunner, template: Message, receivers: list[str]) -> list[bytes]:
@@ -67,15 +68,15 @@ class LinkAuth:
             out.append(head + (NO_KEY_TAG if k is None else k.tag(head)))
         return out
 
-    def link_frame(self: RoundRunner, pkt: bytes, kind: type, p: str, q: str,
-                   delivered: bool) -> Message | None:
+    def link_frame(
+        self: RoundRunner, pkt: bytes, kind: type, p: str, q: str, delivered: bool
+    ) -> Message | None:
         """Check a MAC'd frame on the p->q link: as the RSU witness sees it (format and
         freshness; it cannot check a tag meant for someone else) and, if ``delivered``, as the
         receiver sees it (tag included). Returns the message if the receiver accepts it.
         Both share one parse and one set of format checks."""
         msg = self.p.decoder.lookup(pkt)
-        if (type(msg) is not kind or msg.sender != p or msg.round != self.round
-                or msg.receiver != q):
+        if type(msg) is not kind or msg.sender != p or msg.round != self.round or msg.receiver != q:
             self._blame_frame(msg, kind, p, q, delivered)
             return None
         if not delivered or msg.tag == NO_KEY_TAG:
@@ -94,8 +95,7 @@ class LinkAuth:
             return None
         return msg
 
-    def _blame_frame(self: RoundRunner, msg, kind: type, p: str, q: str,
-                     delivered: bool) -> None:
+    def _blame_frame(self: RoundRunner, msg, kind: type, p: str, q: str, delivered: bool) -> None:
         """Evidence for a frame that is undecodable, of the wrong type, or not fresh from p."""
         rsu = self.rsu.name
         if type(msg) is not kind:
@@ -107,8 +107,9 @@ class LinkAuth:
             if delivered:
                 self.note(p, "replay", q, f"{kind.__name__} not fresh from {p}")
 
-    def send_all(self: RoundRunner, a: str, receivers: list[str], frames: list[bytes],
-                 sent: Sent) -> list[tuple[str, bytes]] | zip:
+    def send_all(
+        self: RoundRunner, a: str, receivers: list[str], frames: list[bytes], sent: Sent
+    ) -> list[tuple[str, bytes]] | zip:
         """Put a's frames on the air (through its transmit faults); (receiver, packet) pairs."""
         if not self.hooks.get(a):
             self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
@@ -122,8 +123,14 @@ class LinkAuth:
                 out.append((q, pkt))
         return out
 
-    def link_phase(self: RoundRunner, kind: type, build, send_time: dict[str, float],
-                   deadline: float, to_rsu: bool) -> dict[str, list[tuple[float, int, tuple]]]:
+    def link_phase(
+        self: RoundRunner,
+        kind: type,
+        build,
+        send_time: dict[str, float],
+        deadline: float,
+        to_rsu: bool,
+    ) -> dict[str, list[tuple[float, int, tuple]]]:
         """Send one MAC'd frame per link from every participant; return what each receiver
         accepts in time, as (arrival, sender index, entries) (the entries tuple is shared by
         every copy of a sender's frame: no per-frame object outlives the check).
@@ -168,8 +175,12 @@ class LinkAuth:
             row, t0 = delays[ia], send_time[a]
             first = lookup(frames[0])
             entries = None  # the common entries if the sender's own frames pass the witness
-            if (type(first) is kind and first.sender == a and first.round == rnd
-                    and first.receiver == receivers[0]):
+            if (
+                type(first) is kind
+                and first.sender == a
+                and first.round == rnd
+                and first.receiver == receivers[0]
+            ):
                 entries = first.entries
             for j, q, pkt in self._put_on_air(a, receivers, frames, sent):
                 arr = t0 + row[cols[j]]
@@ -228,13 +239,16 @@ class LinkAuth:
         table = self._link_table = []
         for a, (rs, cols, enc, keys) in zip(names, rows, strict=True):
             rkeys = [self.link_mac(q, a) for q in rs]
-            same = [k is not None and r is not None and k.key == r.key
-                    for k, r in zip(keys, rkeys, strict=True)]
+            same = [
+                k is not None and r is not None and k.key == r.key
+                for k, r in zip(keys, rkeys, strict=True)
+            ]
             table.append((rs, cols, enc, keys, rkeys, same))
         return table
 
-    def _put_on_air(self: RoundRunner, a: str, receivers: list[str], frames: list[bytes],
-                    sent: Sent):
+    def _put_on_air(
+        self: RoundRunner, a: str, receivers: list[str], frames: list[bytes], sent: Sent
+    ):
         """``send_all`` with each packet's receiver position: (j, receiver, packet)."""
         if not self.hooks.get(a):
             self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))

@@ -75,15 +75,19 @@ def link_head(code: int, name: bytes, common: bytes) -> bytes:
     return _HEADER_PACK(MAGIC, VERSION, code, length) + name + common
 
 
-def link_heads(template: EchoMessage | VoteMessage | BaMessage,
-               receivers: list[str]) -> list[bytes]:
+def link_heads(
+    template: EchoMessage | VoteMessage | BaMessage, receivers: list[str]
+) -> list[bytes]:
     """The frame of ``template`` to each receiver without its tag (what the tag covers)."""
     code, common = link_common(template)
     return [link_head(code, _name_bytes(r), common) for r in receivers]
 
 
-def encode_link(template: EchoMessage | VoteMessage | BaMessage, receivers: list[str],
-                tag_for: Callable[[str, bytes], bytes]) -> list[bytes]:
+def encode_link(
+    template: EchoMessage | VoteMessage | BaMessage,
+    receivers: list[str],
+    tag_for: Callable[[str, bytes], bytes],
+) -> list[bytes]:
     """``encode(replace(template, receiver=r, tag=tag_for(r, frame)))`` for each receiver r,
     where ``frame`` is the encoded frame without its tag (what the tag authenticates)."""
     out = []

@@ -36,9 +36,18 @@ if TYPE_CHECKING:
 class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
     """State of one round; ``run()`` executes every phase and returns the outcome."""
 
-    def __init__(self, proto: ConclaveProtocol, round: int, time: float, epoch: int,
-                 names: tuple[str, ...], reports: dict[str, SensingReport], hooks: dict,
-                 cfg: BoscoConfig, tx: Transcript) -> None:
+    def __init__(
+        self,
+        proto: ConclaveProtocol,
+        round: int,
+        time: float,
+        epoch: int,
+        names: tuple[str, ...],
+        reports: dict[str, SensingReport],
+        hooks: dict,
+        cfg: BoscoConfig,
+        tx: Transcript,
+    ) -> None:
         self.p = proto
         self.round, self.time, self.epoch = round, time, epoch
         self.names, self.reports, self.hooks, self.cfg, self.tx = names, reports, hooks, cfg, tx
@@ -78,8 +87,9 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             def reseal(msg: Message) -> bytes:
                 return seal(msg, lambda d: sign(key, b"sensing", d))[0]
 
-            h = self._hist[sender] = PacketHistory(self.round, self.time, self.p.last_transcript,
-                                                   self.names, reseal)
+            h = self._hist[sender] = PacketHistory(
+                self.round, self.time, self.p.last_transcript, self.names, reseal
+            )
         return h
 
     def emit(self, p: str, q: str, pkt: bytes) -> bytes | None:
@@ -149,8 +159,14 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
                 if v and a not in rejected:
                     agreed[a] = self.by_digest[self.values[v]]
         return ProtocolOutcome(
-            agreed=agreed, rejected=rejected, evidence=self.ev.notes, transcript=self.tx,
-            one_step=not self.ba_senders, n=self.n, t=cfg.t,
-            weakly_one_step=cfg.weakly_one_step, strongly_one_step=cfg.strongly_one_step,
+            agreed=agreed,
+            rejected=rejected,
+            evidence=self.ev.notes,
+            transcript=self.tx,
+            one_step=not self.ba_senders,
+            n=self.n,
+            t=cfg.t,
+            weakly_one_step=cfg.weakly_one_step,
+            strongly_one_step=cfg.strongly_one_step,
             ba_senders=self.ba_senders,
         )

@@ -83,8 +83,9 @@ class RoadsideUnit(KeyHolder):
     _KEYS = ("kx_key",)
     _KEY_MAPS = ("round_keys",)
 
-    def __init__(self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator,
-                 verifier: Verifier) -> None:
+    def __init__(
+        self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator, verifier: Verifier
+    ) -> None:
         self.kx_key = X25519PrivateKey.from_private_bytes(rng.bytes(32))
         self.kx_pub = x_pub(self.kx_key)
         self.stakeholder_pubs = stakeholder_pubs
@@ -107,8 +108,9 @@ class RoadsideUnit(KeyHolder):
             return False
         if not isinstance(msg, RoundDistribution) or msg.stakeholder not in self.stakeholder_pubs:
             return False
-        if not self.verifier.verify(self.stakeholder_pubs[msg.stakeholder], b"dist",
-                                    frame_digest(data), msg.signature):
+        if not self.verifier.verify(
+            self.stakeholder_pubs[msg.stakeholder], b"dist", frame_digest(data), msg.signature
+        ):
             return False
         info = b"dist/" + msg.stakeholder.encode() + msg.epoch.to_bytes(4, "little")
         plain = open_from(self.kx_key, msg.eph_pub, msg.aead_nonce, msg.ciphertext, info)
@@ -121,8 +123,9 @@ class RoadsideUnit(KeyHolder):
         if not isinstance(payload, DistributionPayload):
             return False
         d = attestation_digest(msg.epoch, msg.uuid_r, payload.round_pub)
-        if not self.verifier.verify(self.stakeholder_pubs[msg.stakeholder], b"attest", d,
-                                    payload.attestation):
+        if not self.verifier.verify(
+            self.stakeholder_pubs[msg.stakeholder], b"attest", d, payload.attestation
+        ):
             return False
         parts = self._pending.setdefault(msg.epoch, {})
         parts[msg.stakeholder] = (msg.uuid_r, payload)
@@ -133,8 +136,9 @@ class RoadsideUnit(KeyHolder):
             if u1 != u2 or ed_pub(key) != p1.round_pub or p1.round_pub != p2.round_pub:
                 return False
             self.round_keys[msg.epoch] = key
-            self.epoch_keys[msg.epoch] = EpochKey(msg.epoch, u1, p1.round_pub, p1.attestation,
-                                                  p2.attestation)
+            self.epoch_keys[msg.epoch] = EpochKey(
+                msg.epoch, u1, p1.round_pub, p1.attestation, p2.attestation
+            )
             self.enroll_keys = {MNF: p1.enroll_key, GOV: p2.enroll_key}
             del self._pending[msg.epoch]
         return True
@@ -145,18 +149,27 @@ class RoadsideUnit(KeyHolder):
         if len(self.enroll_keys) != 2:
             return False
         c = req.credential
-        chal = compose([enrollment_share(s, self.enroll_keys[s], b"chal", c.uuid, c.sign_pub,
-                                         c.kx_pub) for s in (MNF, GOV)])
+        chal = compose(
+            [
+                enrollment_share(s, self.enroll_keys[s], b"chal", c.uuid, c.sign_pub, c.kx_pub)
+                for s in (MNF, GOV)
+            ]
+        )
         if not hmac.compare_digest(chal.to_bytes(), c.chal):
             return False
-        resp = compose([enrollment_share(s, self.enroll_keys[s], b"resp", c.uuid, c.sign_pub,
-                                         c.kx_pub) for s in (MNF, GOV)])
+        resp = compose(
+            [
+                enrollment_share(s, self.enroll_keys[s], b"resp", c.uuid, c.sign_pub, c.kx_pub)
+                for s in (MNF, GOV)
+            ]
+        )
         resp_c = hashlib.sha256(b"conclave/v1/resp" + resp.to_bytes()).digest()
         expect = hmac.digest(resp_c, proof_digest(req), "sha256")
         return hmac.compare_digest(expect, req.proof)
 
-    def handle_renewal(self, data: bytes, time: float, epoch: int,
-                       rng: np.random.Generator) -> bytes | None:
+    def handle_renewal(
+        self, data: bytes, time: float, epoch: int, rng: np.random.Generator
+    ) -> bytes | None:
         """Answer a renewal request (granted or denied); None when no round key exists."""
         key = self.round_keys.get(epoch)
         if key is None:
@@ -183,12 +196,22 @@ class RoadsideUnit(KeyHolder):
             self.registry[c.uuid] = req.name
             self.names[req.name] = c.uuid
             self.kx_pubs[req.name] = c.kx_pub
-            tok = RoundToken(req.name, epoch, c.uuid, c.sign_pub, c.kx_pub,
-                             hashlib.sha256(c.chal).digest(), time, bytes(64))
-            tok = RoundToken(**{**tok.__dict__, "signature": sign(key, b"token",
-                                                                  token_digest(tok))})
-            keys = tuple(self.epoch_keys[e] for e in (epoch - 1, epoch, epoch + 1)
-                         if e in self.epoch_keys)
+            tok = RoundToken(
+                req.name,
+                epoch,
+                c.uuid,
+                c.sign_pub,
+                c.kx_pub,
+                hashlib.sha256(c.chal).digest(),
+                time,
+                bytes(64),
+            )
+            tok = RoundToken(
+                **{**tok.__dict__, "signature": sign(key, b"token", token_digest(tok))}
+            )
+            keys = tuple(
+                self.epoch_keys[e] for e in (epoch - 1, epoch, epoch + 1) if e in self.epoch_keys
+            )
             bundle = encode(TokenBundle(tok, keys, self.kx_pub))
             nonce = rng.bytes(12)
             eph_pub, ct = seal_to(c.kx_pub, bundle, _resp_info(req), rng.bytes(32), nonce)
@@ -220,18 +243,21 @@ class Member(KeyHolder):
     def sign_pub(self) -> bytes:
         return ed_pub(self.sign_key)
 
-    def renewal_request(self, credential: Credential, epoch: int, time: float,
-                        rng: np.random.Generator) -> tuple[bytes, bytes]:
+    def renewal_request(
+        self, credential: Credential, epoch: int, time: float, rng: np.random.Generator
+    ) -> tuple[bytes, bytes]:
         """A signed request with a fresh nonce and a proof of Resp_c: (bytes, nonce)."""
-        req = RenewalRequest(self.name, credential.public, epoch, rng.bytes(16), time,
-                             bytes(32), bytes(64))
+        req = RenewalRequest(
+            self.name, credential.public, epoch, rng.bytes(16), time, bytes(32), bytes(64)
+        )
         proof = hmac.digest(credential.resp, proof_digest(req), "sha256")
         req = RenewalRequest(**{**req.__dict__, "proof": proof})
         data, _ = seal(req, lambda d: sign(self.sign_key, b"renew-req", d))
         return data, req.nonce
 
-    def accept_response(self, data: bytes, nonce: bytes, stakeholder_pubs: dict[str, bytes],
-                        verifier: Verifier) -> bool:
+    def accept_response(
+        self, data: bytes, nonce: bytes, stakeholder_pubs: dict[str, bytes], verifier: Verifier
+    ) -> bool:
         """Decrypt and check a renewal response; store the token and the attested keys."""
         try:
             resp = decode(data)
@@ -239,8 +265,13 @@ class Member(KeyHolder):
             return False
         if not isinstance(resp, RenewalResponse) or not resp.granted or resp.nonce != nonce:
             return False
-        plain = open_from(self.kx_key, resp.eph_pub, resp.aead_nonce, resp.ciphertext,
-                          b"renew/" + self.name.encode() + nonce)
+        plain = open_from(
+            self.kx_key,
+            resp.eph_pub,
+            resp.aead_nonce,
+            resp.ciphertext,
+            b"renew/" + self.name.encode() + nonce,
+        )
         if plain is None:
             return False
         try:
@@ -249,8 +280,9 @@ class Member(KeyHolder):
             return False
         if not isinstance(bundle, TokenBundle):
             return False
-        keys = {k.epoch: k for k in bundle.epoch_keys if epoch_key_ok(k, stakeholder_pubs,
-                                                                       verifier)}
+        keys = {
+            k.epoch: k for k in bundle.epoch_keys if epoch_key_ok(k, stakeholder_pubs, verifier)
+        }
         ek = keys.get(resp.epoch)
         tok = bundle.token
         if ek is None or tok.epoch != resp.epoch or tok.name != self.name:

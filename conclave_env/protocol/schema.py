@@ -183,5 +183,3 @@ Message = (
     | RoundDistribution
     | DistributionPayload
 )
-
-

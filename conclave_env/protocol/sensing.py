@@ -84,11 +84,13 @@ class SensingPhase:
         for a, ds in rsu_valid.items():
             if len(ds) > 1:
                 note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")
-        self.echo_send = {q: (max(arrive[q], default=0.0) if len(acc[q]) == n else deadline)
-                          for q in names}
+        self.echo_send = {
+            q: (max(arrive[q], default=0.0) if len(acc[q]) == n else deadline) for q in names
+        }
 
-    def sensing_check(self: RoundRunner, pkt: bytes, p: str, observer: str,
-                      pubs: Mapping[int, bytes]) -> tuple | None:
+    def sensing_check(
+        self: RoundRunner, pkt: bytes, p: str, observer: str, pubs: Mapping[int, bytes]
+    ) -> tuple | None:
         """Would ``observer`` (holding round keys ``pubs``) accept ``pkt`` from the link of
         ``p``? (message, digest) if so; otherwise the rejection is noted and None returned."""
         got, why = self.sensing_verdict(pkt, p, observer, pubs)
@@ -96,8 +98,9 @@ class SensingPhase:
             self.note(p, *why)
         return got
 
-    def sensing_verdict(self: RoundRunner, pkt: bytes, p: str, observer: str,
-                        pubs: Mapping[int, bytes]) -> tuple:
+    def sensing_verdict(
+        self: RoundRunner, pkt: bytes, p: str, observer: str, pubs: Mapping[int, bytes]
+    ) -> tuple:
         """``sensing_check`` without noting: ((message, digest), None) if ``observer`` accepts
         ``pkt``, else (None, (reason, observer, detail)), the note to make."""
         memo = self._sensing_memo.get(id(pkt))
@@ -107,8 +110,11 @@ class SensingPhase:
             digest = b""
             if ok:
                 sealed = self._sealed.get(id(pkt))
-                digest = (sealed[1] if sealed is not None and sealed[0] is pkt
-                          else hashlib.sha256(pkt[:-64]).digest())
+                digest = (
+                    sealed[1]
+                    if sealed is not None and sealed[0] is pkt
+                    else hashlib.sha256(pkt[:-64]).digest()
+                )
             memo = (pkt, msg if ok else None, digest)
             self._sensing_memo[id(pkt)] = memo
         _, msg, digest = memo

@@ -33,16 +33,38 @@ class VotingPhases:
         t_echo = cc.sensing_timeout_s + cc.echo_timeout_s
         got = self.link_phase(
             EchoMessage,
-            lambda a: EchoMessage(self.round, a, "", tuple(
-                zip(names, [values[v] for v in own[a].tolist()], strict=True)), b""),
-            self.echo_send, t_echo, False)
+            lambda a: EchoMessage(
+                self.round,
+                a,
+                "",
+                tuple(zip(names, [values[v] for v in own[a].tolist()], strict=True)),
+                b"",
+            ),
+            self.echo_send,
+            t_echo,
+            False,
+        )
         vote_send = self.bosco(got, own, t_echo)
         got = self.link_phase(
             VoteMessage,
-            lambda a: VoteMessage(self.round, a, "", tuple(
-                zip(names, [values[v] for v in self.val[a].tolist()], self.dec[a].tolist(),
-                    strict=True)), b""),
-            vote_send, t_echo + cc.vote_timeout_s, True)
+            lambda a: VoteMessage(
+                self.round,
+                a,
+                "",
+                tuple(
+                    zip(
+                        names,
+                        [values[v] for v in self.val[a].tolist()],
+                        self.dec[a].tolist(),
+                        strict=True,
+                    )
+                ),
+                b"",
+            ),
+            vote_send,
+            t_echo + cc.vote_timeout_s,
+            True,
+        )
         rsu_votes = {}
         for _, ia, entries in got[self.rsu.name]:
             ids = self.entry_ids(entries, names)
@@ -52,8 +74,9 @@ class VotingPhases:
             rsu_votes[ia] = (ids, np.array([e[2] for e in entries], bool))
         self.ba_directive(rsu_votes)
 
-    def bosco(self: RoundRunner, got: dict, own: dict[str, np.ndarray],
-              t_echo: float) -> dict[str, float]:
+    def bosco(
+        self: RoundRunner, got: dict, own: dict[str, np.ndarray], t_echo: float
+    ) -> dict[str, float]:
         """Each receiver's Bosco step on its first n - t echoes; returns when it votes."""
         names, n, quorum = self.names, self.n, self.cfg.quorum
         self.val, self.dec, vote_send = {}, {}, {}
@@ -84,8 +107,9 @@ class VotingPhases:
             full.append((q, picks))
         if full:
             table = np.stack(rows)
-            val, dec = bosco_steps(table[np.array([p for _, p in full])],
-                                   np.stack([own[q] for q, _ in full]), self.cfg)
+            val, dec = bosco_steps(
+                table[np.array([p for _, p in full])], np.stack([own[q] for q, _ in full]), self.cfg
+            )
             for i, (q, _) in enumerate(full):
                 self.val[q], self.dec[q] = val[i], dec[i]
         return vote_send
@@ -104,13 +128,19 @@ class VotingPhases:
         if not keys or not senders:
             return  # no directive by the deadline means: everyone decided in one step
         e = max(keys)
-        data, digest = seal(BaStart(self.round, e, senders, bytes(64)),
-                            lambda d: sign(self.rsu.round_keys[e], b"ba-start", d))
+        data, digest = seal(
+            BaStart(self.round, e, senders, bytes(64)),
+            lambda d: sign(self.rsu.round_keys[e], b"ba-start", d),
+        )
         for q in names:
             self.tx.append((self.round, self.rsu.name, q, data))
             msg = self.decode(data)
             pub = self.p.members[q].round_pubs.get(e)
-            if (isinstance(msg, BaStart) and pub is not None and msg.round == self.round
-                    and self.p.verifier.verify(pub, b"ba-start", digest, msg.signature)):
+            if (
+                isinstance(msg, BaStart)
+                and pub is not None
+                and msg.round == self.round
+                and self.p.verifier.verify(pub, b"ba-start", digest, msg.signature)
+            ):
                 self.ba_set[q] = msg.senders
         self.ba_senders = senders

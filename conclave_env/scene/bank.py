@@ -107,9 +107,11 @@ def record_bank(
     todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
     with tqdm(
-        total=len(todo), desc="recording scene bank", unit="scene",
+        total=len(todo),
+        desc="recording scene bank",
+        unit="scene",
         disable=not show_progress or not todo,
-    ) as bar:  # fmt: skip
+    ) as bar:
         if workers == 1:
             for k in todo:
                 _record_to_file(spec, k, out)

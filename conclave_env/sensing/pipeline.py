@@ -178,10 +178,15 @@ class SensingPipeline:
         )
         # occlusion once per round, at the report time, from each participant's position
         vis = visible_fraction(
-            true_pose[None, :, 0:2], window.position[last][None], window.length[last][None],
-            window.width[last][None], window.heading[last][None], window.valid[last][None],
-            own_col_f[last][None], cfg.n_rays,
-        )[0]  # fmt: skip
+            true_pose[None, :, 0:2],
+            window.position[last][None],
+            window.length[last][None],
+            window.width[last][None],
+            window.heading[last][None],
+            window.valid[last][None],
+            own_col_f[last][None],
+            cfg.n_rays,
+        )[0]
         frame_ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[
             None, :
         ]
@@ -209,9 +214,18 @@ class SensingPipeline:
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
         reports = self._local_fusion(
-            round_index, time, window, sensed, cov * fusion_scale[None, :, None, None, None],
-            detect, believed, loc_err, loc_cov, speed, rng,
-        )  # fmt: skip
+            round_index,
+            time,
+            window,
+            sensed,
+            cov * fusion_scale[None, :, None, None, None],
+            detect,
+            believed,
+            loc_err,
+            loc_cov,
+            speed,
+            rng,
+        )
         return RoundSensing(reports, detections, true_pose, believed, present, window)
 
     def _local_fusion(

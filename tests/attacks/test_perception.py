@@ -18,11 +18,17 @@ from conclave_env.stages import Fault, ReportContext, Stage
 
 HOOKS = ("sensor_yaw_offset", "localization_scale", "fusion_covariance_scale", "tamper_report")
 EXPECTED_HOOK = {
-    "E1": "sensor_yaw_offset", "E2": "sensor_yaw_offset", "E3": "sensor_yaw_offset",
-    "E4": "tamper_report", "E5": "tamper_report", "E6": "tamper_report",
-    "E7": "localization_scale", "E8": "fusion_covariance_scale", "E9": "tamper_report",
+    "E1": "sensor_yaw_offset",
+    "E2": "sensor_yaw_offset",
+    "E3": "sensor_yaw_offset",
+    "E4": "tamper_report",
+    "E5": "tamper_report",
+    "E6": "tamper_report",
+    "E7": "localization_scale",
+    "E8": "fusion_covariance_scale",
+    "E9": "tamper_report",
     "E14": "tamper_report",
-}  # fmt: skip
+}
 CTX = ReportContext(np.zeros(2), 15.0, np.array([-20.0, 2.0, 0.0]))
 
 
@@ -30,10 +36,17 @@ def report(sender: str = "cav_1", k: int = 12, seed: int = 0) -> SensingReport:
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-30, 30, (k, 2))
     A = rng.normal(0, 0.3, (k, 2, 2))
-    tracks = TrackSet(pos, A @ A.transpose(0, 2, 1) + 0.05 * np.eye(2), rng.normal(0, 5, (k, 2)),
-                      np.tile([4.5, 1.8], (k, 1)), rng.uniform(-3, 3, k), rng.uniform(0.5, 1, k))
-    return SensingReport(sender, 3, 3.0, np.array([-20.0, 2.1, 0.05]), np.diag([0.04, 0.03]),
-                         8.0, tracks)  # fmt: skip
+    tracks = TrackSet(
+        pos,
+        A @ A.transpose(0, 2, 1) + 0.05 * np.eye(2),
+        rng.normal(0, 5, (k, 2)),
+        np.tile([4.5, 1.8], (k, 1)),
+        rng.uniform(-3, 3, k),
+        rng.uniform(0.5, 1, k),
+    )
+    return SensingReport(
+        sender, 3, 3.0, np.array([-20.0, 2.1, 0.05]), np.diag([0.04, 0.03]), 8.0, tracks
+    )
 
 
 def make(fid: str, severity: float, target=("cav_1",)) -> Fault:
@@ -58,14 +71,22 @@ def hook_changes(fault: Fault) -> set[str]:
 
 def test_catalogue_metadata() -> None:
     assert set(PERCEPTION_FAULTS) == {f"E{i}" for i in (1, 2, 3, 4, 5, 6, 7, 8, 9, 14)}
-    classes = {"E1": "sensor_extrinsics", "E4": "injection_removal", "E7": "software",
-               "E14": "communication"}  # fmt: skip
+    classes = {
+        "E1": "sensor_extrinsics",
+        "E4": "injection_removal",
+        "E7": "software",
+        "E14": "communication",
+    }
     for fid, cls in PERCEPTION_FAULTS.items():
         assert issubclass(cls, Fault) and cls.name and cls.unit
         lo, hi = cls.severity_range
         assert lo < hi
-        assert cls.fault_class in ("sensor_extrinsics", "injection_removal", "software",
-                                   "communication")  # fmt: skip
+        assert cls.fault_class in (
+            "sensor_extrinsics",
+            "injection_removal",
+            "software",
+            "communication",
+        )
         if fid in classes:
             assert cls.fault_class == classes[fid]
         with pytest.raises(ValueError, match="severity"):
@@ -78,15 +99,21 @@ def test_each_fault_acts_only_through_its_hook_and_target(fid: str) -> None:
     lo, hi = PERCEPTION_FAULTS[fid].severity_range
     fault = make(fid, min(hi, 0.9 if hi <= 1 else 5.0))
     assert hook_changes(fault) == {EXPECTED_HOOK[fid]}
-    stage = {"sensor_yaw_offset": Stage.SENSE, "localization_scale": Stage.LOCALIZE,
-             "fusion_covariance_scale": Stage.LOCAL_FUSION, "tamper_report": Stage.REPORT}
+    stage = {
+        "sensor_yaw_offset": Stage.SENSE,
+        "localization_scale": Stage.LOCALIZE,
+        "fusion_covariance_scale": Stage.LOCAL_FUSION,
+        "tamper_report": Stage.REPORT,
+    }
     assert fault.stage == stage[EXPECTED_HOOK[fid]]
     other = make(fid, fault.severity, target=("cav_2",))
     assert hook_changes(other) == set()  # not its target
     assert make(fid, 0.0).fault_id == fid and hook_changes(make(fid, 0.0)) <= (
-        {"tamper_report"} if fid == "E6" else set())  # fmt: skip
+        {"tamper_report"} if fid == "E6" else set()
+    )
     assert fault.target == ("cav_1",) and PERCEPTION_FAULTS[fid](fid, "cav_1", 0.0, 0.0).target == (
-        "cav_1",)  # fmt: skip
+        "cav_1",
+    )
 
 
 def test_yaw_shifts() -> None:
@@ -130,8 +157,9 @@ def test_malicious_insertion_adds_one_plausible_ghost() -> None:
     r = report()
     sl, sc = cfg.cav_localization.sigmas(np.array(r.speed))
     r = replace(r, pose_cov=oriented_covariance(sl, sc, np.array(r.pose[2])))
-    f = MaliciousInsertion("E6", ("cav_1",), 1.0, 0.0, sensors=cfg.cav_sensors,
-                           localization=cfg.cav_localization)  # fmt: skip
+    f = MaliciousInsertion(
+        "E6", ("cav_1",), 1.0, 0.0, sensors=cfg.cav_sensors, localization=cfg.cav_localization
+    )
     for seed in range(5):
         out = f.tamper_report(r, np.random.default_rng(seed), CTX)
         assert len(out.tracks) == len(r.tracks) + 1
@@ -143,8 +171,9 @@ def test_malicious_insertion_adds_one_plausible_ghost() -> None:
         # realistic: no better than the registered models allow (passes the minimums)
         ghost_only = out.with_tracks(g)
         meas = build_measurements({"cav_1": ghost_only}, cfg.participants())
-        floor = AccuracyFloor(cfg.participants(), {"cav": cfg.cav_localization,
-                                                   "cis": cfg.cis_localization})  # fmt: skip
+        floor = AccuracyFloor(
+            cfg.participants(), {"cav": cfg.cav_localization, "cis": cfg.cis_localization}
+        )
         assert not floor.violations(meas).any()
         assert out.with_tracks(r.tracks).equals(r)
     assert make("E6", 0.0).tamper_report(r, np.random.default_rng(0), CTX) is r

@@ -81,9 +81,15 @@ def test_partial_occlusion_fraction():
     sensor = np.zeros((1, 2))
     centers = np.array([[10.0, 1.0], [30.0, 0.0]])
     frac = visible_fraction(
-        sensor, centers, np.array([5.0, 5.0]), np.array([2.0, 2.0]), np.zeros(2),
-        np.ones(2, bool), np.array([-1]), n_rays=64,
-    )  # fmt: skip
+        sensor,
+        centers,
+        np.array([5.0, 5.0]),
+        np.array([2.0, 2.0]),
+        np.zeros(2),
+        np.ones(2, bool),
+        np.array([-1]),
+        n_rays=64,
+    )
     assert frac[0, 0] == 1.0
     assert 0.1 < frac[0, 1] < 0.9
 
@@ -105,9 +111,12 @@ def test_outside_fov_or_range_not_detected():
 
 def test_fov_helper_edges():
     mask, _, _ = in_fov_and_range(
-        np.zeros((1, 2)), np.zeros(1), np.radians([90.0]), np.array([10.0]),
+        np.zeros((1, 2)),
+        np.zeros(1),
+        np.radians([90.0]),
+        np.array([10.0]),
         np.array([[5.0, 4.9], [5.0, 5.1], [11.0, 0.0]]),
-    )  # fmt: skip
+    )
     assert mask.tolist() == [[True, False, False]]
 
 

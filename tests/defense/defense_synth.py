@@ -43,9 +43,11 @@ class SyntheticScene:
         self.p_detect = p_detect
         cis_positions = ((14.0, 14.0), (-14.0, -14.0), (14.0, -14.0), (-14.0, 14.0)) * 8
         self.config = config or ScenarioConfig.create(
-            n_cavs=n_cavs, n_cis=n_cis, max_vehicles=max(n_vehicles, n_cavs + 1),
-            cis_positions=cis_positions[:max(n_cis, 2)],
-        )  # fmt: skip
+            n_cavs=n_cavs,
+            n_cis=n_cis,
+            max_vehicles=max(n_vehicles, n_cavs + 1),
+            cis_positions=cis_positions[: max(n_cis, 2)],
+        )
         self.participants = self.config.participants()
         self.layout = SensorLayout.of(self.participants)
         self.n_cavs, self.n_cis = n_cavs, n_cis
@@ -122,9 +124,15 @@ class SyntheticScene:
         own = np.full(n_p, -1)
         own[: self.n_cavs] = np.arange(self.n_cavs)
         vis = visible_fraction(
-            pose[:, 0:2], truth, self.size[:, 0], self.size[:, 1], self.direction,
-            np.ones(n_v, bool), own, self.config.n_rays,
-        )  # fmt: skip
+            pose[:, 0:2],
+            truth,
+            self.size[:, 0],
+            self.size[:, 1],
+            self.direction,
+            np.ones(n_v, bool),
+            own,
+            self.config.n_rays,
+        )
         sp = pose[lay.owner]
         rel = truth[None] - sp[:, None, 0:2]  # (S, V, 2)
         dist = np.hypot(rel[..., 0], rel[..., 1])
@@ -132,11 +140,12 @@ class SyntheticScene:
         axis = (sp[:, 2] + lay.mount + yaw)[:, None]
         off = np.abs((bearing - axis + np.pi) % (2 * np.pi) - np.pi)
         det = (
-            (off <= lay.fov[:, None] / 2) & (dist <= lay.range_m[:, None])
+            (off <= lay.fov[:, None] / 2)
+            & (dist <= lay.range_m[:, None])
             & (vis[lay.owner] >= self.config.min_visibility)
             & (own[lay.owner][:, None] != np.arange(n_v))
             & (rng.random((n_s, n_v)) < self.p_detect)
-        )  # fmt: skip
+        )
         seen = bearing - yaw[:, None]
         sa = lay.b_d[:, None] + lay.x_d[:, None] * dist
         sc2 = lay.b_r[:, None] + lay.x_r[:, None] * dist
@@ -163,15 +172,18 @@ class SyntheticScene:
             k = seen_p[p]
             nk = int(k.sum())
             tracks = TrackSet(
-                z_p[p, k], C[p, k] + loc_cov[p], self.velocity[k] + rng.normal(0, 0.3, (nk, 2)),
+                z_p[p, k],
+                C[p, k] + loc_cov[p],
+                self.velocity[k] + rng.normal(0, 0.3, (nk, 2)),
                 np.abs(self.size[k] + rng.normal(0, 0.1, (nk, 2))),
                 self.direction[k] + rng.normal(0, np.radians(2), nk),
                 np.clip(0.95 - 0.4 * d_p[p, k] / rng_max[p] + rng.normal(0, 0.03, nk), 0.05, 1),
             )
             believed = pose[p].copy()
             believed[0:2] += loc_err[p]
-            rep = SensingReport(name, round_index, self.time, believed, loc_cov[p].copy(),
-                                float(speed[p]), tracks)  # fmt: skip
+            rep = SensingReport(
+                name, round_index, self.time, believed, loc_cov[p].copy(), float(speed[p]), tracks
+            )
             ctx = ReportContext(np.zeros(2), 15.0, pose[p].copy())
             for f in active:
                 if f.stage == Stage.REPORT and name in f.target:
@@ -193,14 +205,14 @@ def run(stage, scene: SyntheticScene, rounds: int, faults=(), rng=None, start_ro
 # --- controlled static scenes for unit tests -------------------------------------------------
 
 
-
 def omni_sensor(range_m: float = 100.0):
     """A 360-degree LIDAR-like SensorSpec with the full-scale LIDAR error model."""
     from conclave_env.config import LIDAR
     from conclave_env.defense.base import SensorSpec
 
-    return SensorSpec("lidar", 360.0, range_m, 0.0, LIDAR.rate_hz, LIDAR.b_d, LIDAR.x_d, LIDAR.b_r,
-                      LIDAR.x_r)  # fmt: skip
+    return SensorSpec(
+        "lidar", 360.0, range_m, 0.0, LIDAR.rate_hz, LIDAR.b_d, LIDAR.x_d, LIDAR.b_r, LIDAR.x_r
+    )
 
 
 def ring_participants(n: int, radius: float = 30.0, kind: str = "cis", range_m: float = 100.0):
@@ -261,10 +273,21 @@ def static_reports(
             R = np.concatenate([R, np.tile(typical, (len(g), 1, 1))])
         nk = len(z)
         conf = (confidence or {}).get(info.name, 0.9)
-        tracks = TrackSet(z, R, np.zeros((nk, 2)), np.tile([4.5, 1.8], (nk, 1)),
-                          np.zeros(nk), np.full(nk, conf, dtype=float))  # fmt: skip
+        tracks = TrackSet(
+            z,
+            R,
+            np.zeros((nk, 2)),
+            np.tile([4.5, 1.8], (nk, 1)),
+            np.zeros(nk),
+            np.full(nk, conf, dtype=float),
+        )
         out[info.name] = SensingReport(
-            info.name, round_index, float(round_index if time is None else time), poses[p].copy(),
-            loc**2 * np.eye(2), 0.0, tracks,
-        )  # fmt: skip
+            info.name,
+            round_index,
+            float(round_index if time is None else time),
+            poses[p].copy(),
+            loc**2 * np.eye(2),
+            0.0,
+            tracks,
+        )
     return out

@@ -111,8 +111,9 @@ def test_existence_vote_removes_a_ghost() -> None:
     stage = ConclaveTrust(accuracy_ratio=0.0)
     stage.reset(infos, rng)
     for k in range(4):
-        out = stage.score(k, float(k), static_reports(rng, infos, poses, GRID, k,
-                                                      extra={"cis_0": ghost}))  # fmt: skip
+        out = stage.score(
+            k, float(k), static_reports(rng, infos, poses, GRID, k, extra={"cis_0": ghost})
+        )
         assert len(out.fused) == len(GRID)
         assert np.linalg.norm(out.fused.position - ghost, axis=1).min() > 5.0
         assert out.contributors[:, 0].sum() == len(GRID)  # cis_0's real reports still count
@@ -127,8 +128,9 @@ def test_below_minimum_accuracy_is_left_out() -> None:
     stage = ConclaveTrust(accuracy_ratio=0.0)
     stage.reset(infos, rng)
     for k in range(3):
-        out = stage.score(k, float(k), static_reports(rng, infos, poses, GRID, k,
-                                                      cov_scale={"cis_2": 0.05}))  # fmt: skip
+        out = stage.score(
+            k, float(k), static_reports(rng, infos, poses, GRID, k, cov_scale={"cis_2": 0.05})
+        )
     assert out.reasons["cis_2"] == "below-minimum-accuracy"
     assert out.flagged["cis_2"] and out.excluded["cis_2"]
     assert not out.contributors[:, 2].any()
@@ -145,8 +147,11 @@ def test_score_appears_after_min_frames_and_flags_online() -> None:
     shift = 1.5 * rel / np.linalg.norm(rel, axis=1)[:, None]  # ~5 sigma along the line of sight
     outs = []
     for k in range(30):
-        outs.append(stage.score(k, float(k), static_reports(rng, infos, poses, GRID, k,
-                                                            offset={"cis_3": shift})))  # fmt: skip
+        outs.append(
+            stage.score(
+                k, float(k), static_reports(rng, infos, poses, GRID, k, offset={"cis_3": shift})
+            )
+        )
     first = outs[0].trust
     assert all(np.isnan(v) for v in first.values())
     count_at_score = [k for k, o in enumerate(outs) if np.isfinite(o.trust["cis_0"])][0]

@@ -44,10 +44,15 @@ def test_visible_fraction_equals_dense(seed: int) -> None:
         k = min(n_s, n)
         c[..., :k, :] = sxy[..., :k, :]
     args = (
-        sxy, c, rng.uniform(0.5, 12, lead + (n,)), rng.uniform(0.5, 4, lead + (n,)),
-        rng.uniform(-4, 4, lead + (n,)), rng.random(lead + (n,)) < 0.9,
-        rng.integers(-1, n, lead + (n_s,)), int(rng.choice([4, 8, 16])),
-    )  # fmt: skip
+        sxy,
+        c,
+        rng.uniform(0.5, 12, lead + (n,)),
+        rng.uniform(0.5, 4, lead + (n,)),
+        rng.uniform(-4, 4, lead + (n,)),
+        rng.random(lead + (n,)) < 0.9,
+        rng.integers(-1, n, lead + (n_s,)),
+        int(rng.choice([4, 8, 16])),
+    )
     assert np.array_equal(visible_fraction(*args), dense_visible_fraction(*args))
 
 

@@ -23,8 +23,9 @@ def test_combined_update_equals_sequential_filterpy_ukf() -> None:
     x0 = np.array([[-9.5, 0.3, 1.0, -0.5]])
     P0 = np.diag([2.0, 1.5, 1.0, 1.0])[None] + 0.2
     fu._append(x0, P0, np.array([[4.5, 1.8]]), np.zeros(1))
-    assoc = Association(np.zeros(3, int), np.arange(3), np.ones(3), np.zeros(3, int),
-                        np.ones(3, bool))  # fmt: skip
+    assoc = Association(
+        np.zeros(3, int), np.arange(3), np.ones(3), np.zeros(3, int), np.ones(3, bool)
+    )
     x, P = fu.update(meas, assoc, np.ones(3), np.ones(3, bool))
     sp = MerweScaledSigmaPoints(4, alpha=1.0, beta=2.0, kappa=0.0)
     f = UnscentedKalmanFilter(4, 2, 1.0, hx=lambda s: s[:2], fx=lambda s, dt: s, points=sp)
@@ -83,7 +84,8 @@ def test_cav_own_pose_is_fused_with_the_others_view_of_it() -> None:
     stage = NoTrust()
     stage.reset(infos, rng)
     for k in range(3):
-        out = stage.score(k, float(k), static_reports(rng, infos, poses, cav_pose[None, 0:2], k,
-                                                      detect=seen))  # fmt: skip
+        out = stage.score(
+            k, float(k), static_reports(rng, infos, poses, cav_pose[None, 0:2], k, detect=seen)
+        )
     assert len(out.fused) == 1
     assert out.contributors[0].all()  # the CAV's pose and the four views of it

@@ -20,8 +20,9 @@ def one_round(stage, rounds: int = 1):
     rng = np.random.default_rng(0)
     stage.reset(infos, rng)
     for k in range(rounds):
-        out = stage.score(k, float(k), static_reports(
-            rng, infos, poses, OBJ, k, detect=DETECT, confidence=CONF))  # fmt: skip
+        out = stage.score(
+            k, float(k), static_reports(rng, infos, poses, OBJ, k, detect=DETECT, confidence=CONF)
+        )
     return out
 
 
@@ -66,8 +67,9 @@ def test_original_rule_own_vehicle_and_default() -> None:
     rng = np.random.default_rng(1)
     stage.reset(infos, rng)
     detect = np.array([[False], [True], [True]])
-    reports = static_reports(rng, infos, poses, poses[:1, 0:2], 0, detect=detect,
-                             confidence={"cis_0": 0.8, "cis_1": 0.5})  # fmt: skip
+    reports = static_reports(
+        rng, infos, poses, poses[:1, 0:2], 0, detect=detect, confidence={"cis_0": 0.8, "cis_1": 0.5}
+    )
     out = stage.score(0, 0.0, reports)
     # cis_0's detection of the CAV: cis_1 (0.5) and the CAV rating itself (1 with certainty 1)
     assert out.trust["cis_0"] == pytest.approx((0.5 + 1.0) / 2)

@@ -32,8 +32,11 @@ def filterpy_update(x, P, z, R, pts: MerweWeights):
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**31), alpha=st.sampled_from([1.0, 0.5, 0.3]),
-       kappa=st.sampled_from([0.0, -1.0, 1.0]))  # fmt: skip
+@given(
+    seed=st.integers(0, 2**31),
+    alpha=st.sampled_from([1.0, 0.5, 0.3]),
+    kappa=st.sampled_from([0.0, -1.0, 1.0]),
+)
 def test_ukf_update_matches_filterpy(seed: int, alpha: float, kappa: float) -> None:
     pts = MerweWeights(alpha=alpha, beta=2.0, kappa=kappa)
     x, P, z, R = random_case(seed, 6)

@@ -22,9 +22,12 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def tiny_spec(**kw) -> CampaignSpec:
     args = dict(
-        faults=["E2", "E10"], defenses=["conclave", "trupercept"], runs=1,
-        severities={"E2": [5.0], "E10": [1.0]}, start_range=(40, 45),
-    )  # fmt: skip
+        faults=["E2", "E10"],
+        defenses=["conclave", "trupercept"],
+        runs=1,
+        severities={"E2": [5.0], "E10": [1.0]},
+        start_range=(40, 45),
+    )
     args.update(kw)
     return CampaignSpec.create("quick", **args)
 
@@ -58,8 +61,13 @@ def test_summary_schema(reference):
     assert conclave["faults"]["E10"]["detected"] == 1  # rejected by the protocol
     assert conclave["faults"]["E10"]["mttd_s"] <= 2.0
     assert summary["defenses"]["trupercept"]["faults"]["E10"]["detected"] == 0  # it trusts the wire
-    for name in ("report.md", "ttd_per_fault.png", "detection_vs_severity.png",
-                 "trust_traces.png", "threshold_sweep.png"):  # fmt: skip
+    for name in (
+        "report.md",
+        "ttd_per_fault.png",
+        "detection_vs_severity.png",
+        "trust_traces.png",
+        "threshold_sweep.png",
+    ):
         assert (reference / name).stat().st_size > 0
     header = (reference / "results.csv").read_text().splitlines()[0].split(",")
     assert header == COLUMNS
@@ -102,8 +110,9 @@ def test_refuses_to_mix_campaigns(reference, small_bank):
     with pytest.raises(ConfigError.__mro__[1]):  # ConclaveError
         run_campaign(tiny_spec(), reference, workers=1, bank=small_bank, progress=False)
     with pytest.raises(ConfigError.__mro__[1], match="another campaign"):
-        run_campaign(tiny_spec(seed=5), reference, workers=1, bank=small_bank, resume=True,
-                     progress=False)  # fmt: skip
+        run_campaign(
+            tiny_spec(seed=5), reference, workers=1, bank=small_bank, resume=True, progress=False
+        )
 
 
 @pytest.mark.parametrize(
@@ -143,9 +152,25 @@ def test_paper_protocol_has_1100_tests_per_defense():
 
 def test_cli_tiny_campaign(small_bank, tmp_path):
     out = tmp_path / "cli"
-    cmd = [sys.executable, str(ROOT / "conclave_cli.py"), "eval", "--faults", "E10",
-           "--defenses", "conclave,trupercept", "--runs", "1", "--severities", "E10=1",
-           "--out", str(out), "--bank", str(small_bank), "--workers", "1"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        str(ROOT / "conclave_cli.py"),
+        "eval",
+        "--faults",
+        "E10",
+        "--defenses",
+        "conclave,trupercept",
+        "--runs",
+        "1",
+        "--severities",
+        "E10=1",
+        "--out",
+        str(out),
+        "--bank",
+        str(small_bank),
+        "--workers",
+        "1",
+    ]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     # the quick protocol's starts (120-150 s) + 60 s fit the 215 s test bank
     done = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)

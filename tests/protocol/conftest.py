@@ -20,11 +20,22 @@ def make_reports(names, rnd: int, rng: np.random.Generator, k: int = 3) -> dict:
     out = {}
     for name in names:
         tracks = TrackSet(
-            rng.normal(size=(k, 2)) * 30, np.tile(np.eye(2), (k, 1, 1)) * rng.random(),
-            rng.normal(size=(k, 2)), np.ones((k, 2)) * 4.5, rng.normal(size=k), rng.random(k),
+            rng.normal(size=(k, 2)) * 30,
+            np.tile(np.eye(2), (k, 1, 1)) * rng.random(),
+            rng.normal(size=(k, 2)),
+            np.ones((k, 2)) * 4.5,
+            rng.normal(size=k),
+            rng.random(k),
         )
-        out[name] = SensingReport(name, rnd, float(rnd), rng.normal(size=3), np.eye(2) * 0.3,
-                                  float(rng.random() * 10), tracks)
+        out[name] = SensingReport(
+            name,
+            rnd,
+            float(rnd),
+            rng.normal(size=3),
+            np.eye(2) * 0.3,
+            float(rng.random() * 10),
+            tracks,
+        )
     return out
 
 

@@ -27,8 +27,12 @@ def accepted(sc: Scenario, pkt: bytes, link: str, rnd: int, observer: str = "cav
     if not isinstance(msg, SensingMessage):
         return False
     p = sc.proto
-    return p.checker.check(msg, frame_digest(pkt), link, rnd, p.epoch(float(rnd)),
-                           p.members[observer].round_pubs) is None
+    return (
+        p.checker.check(
+            msg, frame_digest(pkt), link, rnd, p.epoch(float(rnd)), p.members[observer].round_pubs
+        )
+        is None
+    )
 
 
 def sensing_frames(sc: Scenario, rnd: int) -> dict[str, bytes]:
@@ -44,8 +48,7 @@ def test_credential_minted_without_a_stakeholder_is_rejected(with_mnf, with_gov)
     data, _ = m.renewal_request(forged, sc.proto.epoch(0.0), 0.0, np.random.default_rng(5))
     req = decode(data)
     assert not sc.proto.rsu.credential_ok(req)
-    genuine, _ = m.renewal_request(m.credential, sc.proto.epoch(0.0), 0.0,
-                                   np.random.default_rng(6))
+    genuine, _ = m.renewal_request(m.credential, sc.proto.epoch(0.0), 0.0, np.random.default_rng(6))
     assert sc.proto.rsu.credential_ok(decode(genuine))
 
     @dataclass
@@ -74,8 +77,10 @@ def test_lthash_is_homomorphic_and_domain_bound():
 def test_stakeholder_withdrawal_means_no_round_key():
     sc = Scenario()
     sc.proto.gov.withdrawn = True
-    assert issue_epoch(sc.proto.mnf, sc.proto.gov, 99, sc.proto.rsu.kx_pub,
-                       np.random.default_rng(0)) == []
+    assert (
+        issue_epoch(sc.proto.mnf, sc.proto.gov, 99, sc.proto.rsu.kx_pub, np.random.default_rng(0))
+        == []
+    )
     # without new epochs, tokens age out: nobody is accepted once the slack epoch is over
     out = sc.proto.run_round(200, 200.0, {})
     assert out.n == 0
@@ -147,9 +152,17 @@ def test_expired_token_rejected_previous_epoch_accepted():
     old = replace(msg, token=m.archive[cur - 2])
     assert accepted(sc, _resign(sc, "cav_1", prev), "cav_1", 0)
     assert not accepted(sc, _resign(sc, "cav_1", old), "cav_1", 0)
-    assert sc.proto.checker.check(decode(_resign(sc, "cav_1", old)),
-                                  frame_digest(_resign(sc, "cav_1", old)), "cav_1", 0, cur,
-                                  m.round_pubs) == "expired-token"
+    assert (
+        sc.proto.checker.check(
+            decode(_resign(sc, "cav_1", old)),
+            frame_digest(_resign(sc, "cav_1", old)),
+            "cav_1",
+            0,
+            cur,
+            m.round_pubs,
+        )
+        == "expired-token"
+    )
 
 
 def test_replayed_and_reidentified_messages_rejected():
@@ -175,10 +188,12 @@ def test_sybil_duplicate_identity():
     sc = Scenario()
     m = sc.proto.members["cav_0"]
     sybil = replace(m, name="cav_9")  # same enrollment (UUID, keys), second name
-    data, _ = sybil.renewal_request(m.credential, sc.proto.epoch(0.0), 0.0,
-                                    np.random.default_rng(1))
-    resp = decode(sc.proto.rsu.handle_renewal(data, 0.0, sc.proto.epoch(0.0),
-                                              np.random.default_rng(2)))
+    data, _ = sybil.renewal_request(
+        m.credential, sc.proto.epoch(0.0), 0.0, np.random.default_rng(1)
+    )
+    resp = decode(
+        sc.proto.rsu.handle_renewal(data, 0.0, sc.proto.epoch(0.0), np.random.default_rng(2))
+    )
     assert not resp.granted
 
 
@@ -209,8 +224,7 @@ def link_accepted(pkt: bytes, sender: str, receiver: str) -> bool:
     from conclave_env.protocol.round import RoundRunner
 
     sc = _FLIP_SC
-    runner = RoundRunner(sc.proto, 1, 1.0, sc.proto.epoch(1.0), tuple(sc.names), {}, {},
-                         None, [])
+    runner = RoundRunner(sc.proto, 1, 1.0, sc.proto.epoch(1.0), tuple(sc.names), {}, {}, None, [])
     kind = type(decode(_LINKS[0][2]))
     try:
         kind = type(decode(pkt))
@@ -242,11 +256,14 @@ def test_bit_flips_in_renewal_and_distribution_rejected(kind):
         bad = bytes(b)
         if kind == 6:
             msg = decode(d)
-            assert sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng) in (None,) or \
-                not decode(sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng)).granted
+            assert (
+                sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng) in (None,)
+                or not decode(sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng)).granted
+            )
         elif kind == 7:
             m = sc.proto.members[q]
-            assert not m.accept_response(bad, decode(d).nonce, sc.proto.stakeholder_pubs,
-                                         sc.proto.verifier)
+            assert not m.accept_response(
+                bad, decode(d).nonce, sc.proto.stakeholder_pubs, sc.proto.verifier
+            )
         else:
             assert not sc.proto.rsu.receive_distribution(bad)

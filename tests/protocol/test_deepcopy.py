@@ -26,9 +26,16 @@ FAULTS = (None, "E10", "E11", "E12", "E13")
 def _outcome(out) -> tuple:
     """Everything a round's ProtocolOutcome says, in comparable form (reports by digest)."""
     return (
-        {n: report_digest(r) for n, r in out.agreed.items()}, out.rejected, out.evidence,
-        list(out.transcript), out.one_step, out.n, out.t, out.weakly_one_step,
-        out.strongly_one_step, out.ba_senders,
+        {n: report_digest(r) for n, r in out.agreed.items()},
+        out.rejected,
+        out.evidence,
+        list(out.transcript),
+        out.one_step,
+        out.n,
+        out.t,
+        out.weakly_one_step,
+        out.strongly_one_step,
+        out.ba_senders,
     )
 
 
@@ -86,10 +93,14 @@ def test_copy_holds_its_own_keys_and_state(warmed):
         assert cm.kx_key.public_key().public_bytes_raw() == m.kx_key.public_key().public_bytes_raw()
     assert set(c.rsu.round_keys) == set(base.rsu.round_keys)
     for e, k in base.rsu.round_keys.items():
-        assert c.rsu.round_keys[e].public_key().public_bytes_raw() == \
-            k.public_key().public_bytes_raw()
-    for orig, cp in ((base.verifier, c.verifier), (base.checker, c.checker),
-                     (base.link_keys, c.link_keys)):
+        assert (
+            c.rsu.round_keys[e].public_key().public_bytes_raw() == k.public_key().public_bytes_raw()
+        )
+    for orig, cp in (
+        (base.verifier, c.verifier),
+        (base.checker, c.checker),
+        (base.link_keys, c.link_keys),
+    ):
         for name in type(orig)._SHALLOW:  # caches copied as plain dicts: equal, not shared
             assert getattr(cp, name) == getattr(orig, name)
             assert getattr(cp, name) is not getattr(orig, name)
@@ -113,6 +124,7 @@ def test_pickle_round_trip_continues_identically(warmed):
 
 
 # --- the whole environment ------------------------------------------------------------------
+
 
 def _same(x, y) -> bool:
     if isinstance(x, dict):

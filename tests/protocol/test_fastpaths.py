@@ -62,8 +62,12 @@ def _same(data: bytes) -> None:
 
 
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(range(len(_LINKS))), st.integers(0, 1 << 20), st.integers(0, 255),
-       st.sampled_from("sdi"))
+@given(
+    st.sampled_from(range(len(_LINKS))),
+    st.integers(0, 1 << 20),
+    st.integers(0, 255),
+    st.sampled_from("sdi"),
+)
 def test_cached_link_decode_matches_decode_on_mutations(i, pos, val, op):
     b = bytearray(_LINKS[i])
     p = pos % len(b)
@@ -100,23 +104,33 @@ def _outcomes(faults, rounds: int = 5, **kw):
     out = []
     for r in range(rounds):
         o = sc.step(r, faults(sc.names))
-        out.append((o.transcript, o.rejected, o.evidence, sorted(o.agreed), o.ba_senders,
-                    [o.agreed[a].tracks.position.tobytes() for a in sorted(o.agreed)]))
+        out.append(
+            (
+                o.transcript,
+                o.rejected,
+                o.evidence,
+                sorted(o.agreed),
+                o.ba_senders,
+                [o.agreed[a].tracks.position.tobytes() for a in sorted(o.agreed)],
+            )
+        )
     return out
 
 
-@pytest.mark.parametrize("faults", [
-    lambda names: (),
-    lambda names: (ByzantineDrop("E12", ("cav_0",), 0.5, 1.0),),
-    lambda names: (UnauthorizedUser("E10", ("cis_0",), 0.0, 0.0),),
-    lambda names: (ExpiredToken("E11", ("cav_1",), 0.0, 0.0),),
-    lambda names: (Replay("E13", ("cav_3",), 0.0, 1.0, victim="cav_0"),),
-])
+@pytest.mark.parametrize(
+    "faults",
+    [
+        lambda names: (),
+        lambda names: (ByzantineDrop("E12", ("cav_0",), 0.5, 1.0),),
+        lambda names: (UnauthorizedUser("E10", ("cis_0",), 0.0, 0.0),),
+        lambda names: (ExpiredToken("E11", ("cav_1",), 0.0, 0.0),),
+        lambda names: (Replay("E13", ("cav_3",), 0.0, 1.0, victim="cav_0"),),
+    ],
+)
 @pytest.mark.parametrize("kw", [{}, {"channel_config": ChannelConfig(loss=0.2, jitter_s=0.03)}])
 def test_shortcuts_for_unmodified_frames_match_reference_checks(faults, kw):
     """Frames sent exactly as built skip the per-frame parse and the receiver's tag recompute
     (the witness's verdict and the sender's MAC stand for them); same outcome either way."""
     fast = _outcomes(faults, **kw)
-    slow = _outcomes(lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)),
-                     **kw)
+    slow = _outcomes(lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)), **kw)
     assert fast == slow

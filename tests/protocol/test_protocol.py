@@ -39,8 +39,9 @@ def test_outcome_and_transcript():
 def test_same_seed_same_transcript_bytes():
     def run(seed):
         sc = Scenario(seed=seed, k=2, channel_config=ChannelConfig(loss=0.1))
-        return [sc.step(r, (ByzantineDrop("E12", ("cav_0",), 0.3, 2.0),)).transcript
-                for r in range(35)], sc.proto.setup_transcript
+        return [
+            sc.step(r, (ByzantineDrop("E12", ("cav_0",), 0.3, 2.0),)).transcript for r in range(35)
+        ], sc.proto.setup_transcript
 
     assert run(5) == run(5)
     assert run(5)[1] != run(6)[1]
@@ -62,14 +63,17 @@ def _attack(fid, start=3.0, rounds=12, target=("cav_1",), **kw):
     return first
 
 
-@pytest.mark.parametrize("fid,reason,kw", [
-    ("E10", "invalid-credential", {}),
-    ("E11", "expired-token", {}),
-    ("E12", "missing", {}),
-    ("E13", "replay", {}),
-    ("E13", "replay", {"mode": "own"}),
-    ("E13", "replay", {"victim": "cis_1"}),
-])
+@pytest.mark.parametrize(
+    "fid,reason,kw",
+    [
+        ("E10", "invalid-credential", {}),
+        ("E11", "expired-token", {}),
+        ("E12", "missing", {}),
+        ("E13", "replay", {}),
+        ("E13", "replay", {"mode": "own"}),
+        ("E13", "replay", {"victim": "cis_1"}),
+    ],
+)
 def test_transmit_faults_reject_target_only(fid, reason, kw):
     first = _attack(fid, **kw)
     assert set(first) == {"cav_1"}
@@ -131,8 +135,14 @@ def test_lossy_channel_never_blames_honest():
 
 
 def test_reasons_vocabulary():
-    assert set(REASONS) == {"invalid-credential", "expired-token", "replay", "equivocation",
-                            "missing", "malformed"}
+    assert set(REASONS) == {
+        "invalid-credential",
+        "expired-token",
+        "replay",
+        "equivocation",
+        "missing",
+        "malformed",
+    }
 
 
 @dataclass

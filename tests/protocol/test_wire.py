@@ -18,8 +18,9 @@ from tests.protocol.conftest import Scenario
 _SC = Scenario(seed=3)
 for _r in range(3):
     _SC.step(_r)
-SAMPLES: list[bytes] = list({d for *_, d in (_SC.proto.setup_transcript
-                                               + list(_SC.proto.last_transcript))})
+SAMPLES: list[bytes] = list(
+    {d for *_, d in (_SC.proto.setup_transcript + list(_SC.proto.last_transcript))}
+)
 KINDS = sorted({d[3] for d in SAMPLES})
 
 
@@ -36,10 +37,17 @@ def test_every_message_type_present_and_round_trips():
 
 def _report(values: np.ndarray, k: int) -> SensingReport:
     v = values
-    tracks = TrackSet(v[:2 * k].reshape(k, 2), v[:4 * k].reshape(k, 2, 2), v[:2 * k].reshape(k, 2),
-                      v[:2 * k].reshape(k, 2), v[:k], np.clip(np.abs(v[:k]), 0, 1))
-    return SensingReport("cav_0", 7, float(v[0]), v[:3].copy(), v[:4].reshape(2, 2), float(v[1]),
-                         tracks)
+    tracks = TrackSet(
+        v[: 2 * k].reshape(k, 2),
+        v[: 4 * k].reshape(k, 2, 2),
+        v[: 2 * k].reshape(k, 2),
+        v[: 2 * k].reshape(k, 2),
+        v[:k],
+        np.clip(np.abs(v[:k]), 0, 1),
+    )
+    return SensingReport(
+        "cav_0", 7, float(v[0]), v[:3].copy(), v[:4].reshape(2, 2), float(v[1]), tracks
+    )
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False, allow_subnormal=True, width=64)
@@ -90,25 +98,37 @@ def test_nan_bad_utf8_bad_shapes_rejected():
     data = bytearray(_sensing())
     msg = decode(bytes(data))
     rep = msg.report
-    nan_rep = SensingReport(rep.sender, rep.round, rep.time, np.array([np.nan, 0, 0]),
-                            rep.pose_cov, rep.speed, rep.tracks)
+    nan_rep = SensingReport(
+        rep.sender,
+        rep.round,
+        rep.time,
+        np.array([np.nan, 0, 0]),
+        rep.pose_cov,
+        rep.speed,
+        rep.tracks,
+    )
     with pytest.raises(ProtocolError):
-        encode(SensingMessage(msg.round, msg.sender, msg.credential, msg.token, nan_rep,
-                              msg.signature))
+        encode(
+            SensingMessage(msg.round, msg.sender, msg.credential, msg.token, nan_rep, msg.signature)
+        )
     good = encode(msg)
     pose_at = good.index(np.asarray(rep.pose, "<f8").tobytes())
-    bad = good[:pose_at] + struct.pack("<d", float("nan")) + good[pose_at + 8:]
+    bad = good[:pose_at] + struct.pack("<d", float("nan")) + good[pose_at + 8 :]
     with pytest.raises(ProtocolError):
         decode(bad)
     name_at = 8 + 4 + 1  # round u32, then the sender's length byte
-    bad = good[:name_at] + b"\xff\xfe" + good[name_at + 2:]
+    bad = good[:name_at] + b"\xff\xfe" + good[name_at + 2 :]
     with pytest.raises(ProtocolError):
         decode(bad)
-    wrong_shape = SensingReport(rep.sender, rep.round, rep.time, np.zeros(4), rep.pose_cov,
-                                rep.speed, rep.tracks)
+    wrong_shape = SensingReport(
+        rep.sender, rep.round, rep.time, np.zeros(4), rep.pose_cov, rep.speed, rep.tracks
+    )
     with pytest.raises(ProtocolError):
-        encode(SensingMessage(msg.round, msg.sender, msg.credential, msg.token, wrong_shape,
-                              msg.signature))
+        encode(
+            SensingMessage(
+                msg.round, msg.sender, msg.credential, msg.token, wrong_shape, msg.signature
+            )
+        )
 
 
 def test_cached_decoder_matches_decode():
@@ -137,13 +157,17 @@ def _only_protocol_error(data: bytes) -> None:
 @given(st.binary(max_size=600))
 def test_decode_random_bytes(data):
     _only_protocol_error(data)
-    _only_protocol_error(b"CV\x01" + data[:1] + struct.pack("<I", max(0, len(data) - 1))
-                         + data[1:])
+    _only_protocol_error(b"CV\x01" + data[:1] + struct.pack("<I", max(0, len(data) - 1)) + data[1:])
 
 
-mutation = st.tuples(st.sampled_from(range(len(SAMPLES))), st.lists(
-    st.tuples(st.integers(0, 1 << 20), st.integers(0, 255), st.sampled_from("sdi")),
-    min_size=1, max_size=4))
+mutation = st.tuples(
+    st.sampled_from(range(len(SAMPLES))),
+    st.lists(
+        st.tuples(st.integers(0, 1 << 20), st.integers(0, 255), st.sampled_from("sdi")),
+        min_size=1,
+        max_size=4,
+    ),
+)
 
 
 def _mutate(data: bytes, ops) -> bytes:
@@ -153,7 +177,7 @@ def _mutate(data: bytes, ops) -> bytes:
         if op == "s" and b:
             b[p % len(b)] = val
         elif op == "d" and b:
-            del b[p % len(b): p % len(b) + 1 + val % 8]
+            del b[p % len(b) : p % len(b) + 1 + val % 8]
         else:
             b[p:p] = bytes([val]) * (1 + val % 4)
     return bytes(b)

@@ -35,8 +35,15 @@ def bank(tmp_path_factory):
 
 
 def _train(bank, out, **kw):
-    args = dict(timesteps=64, seed=0, out=out, bank=bank, max_rounds=ROUNDS, progress=False,
-                algo_kwargs=TINY)  # fmt: skip
+    args = dict(
+        timesteps=64,
+        seed=0,
+        out=out,
+        bank=bank,
+        max_rounds=ROUNDS,
+        progress=False,
+        algo_kwargs=TINY,
+    )
     args.update(kw)
     return train_attacker(**args)
 
@@ -68,8 +75,9 @@ def test_tiny_run_saves_a_loadable_model(trained, bank):
     assert meta["status"] == "done" and meta["timesteps_done"] == 64
     assert meta["config"]["algorithm"] == "PPO" and meta["config"]["max_rounds"] == ROUNDS
     assert len(meta["episodes"]) == 64 // ROUNDS
-    assert all(np.isfinite(e["reward"]) and 0 <= e["caught_fraction"] <= 1
-               for e in meta["episodes"])  # fmt: skip
+    assert all(
+        np.isfinite(e["reward"]) and 0 <= e["caught_fraction"] <= 1 for e in meta["episodes"]
+    )
     assert meta["checkpoints"] and all((out / c["path"]).is_file() for c in meta["checkpoints"])
     assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporaries
     actions = _first_episode_actions(trained, bank)
@@ -78,8 +86,9 @@ def test_tiny_run_saves_a_loadable_model(trained, bank):
 
 
 def test_evaluate_reports_learned_and_honest(trained, bank):
-    r = evaluate_attacker(trained, "conclave", "cav_1", episodes=1, seed=5, bank=bank,
-                          max_rounds=ROUNDS)  # fmt: skip
+    r = evaluate_attacker(
+        trained, "conclave", "cav_1", episodes=1, seed=5, bank=bank, max_rounds=ROUNDS
+    )
     for name in ("learned", "honest"):
         s = r[name]
         assert s["rounds"] == ROUNDS and 0 <= s["caught_fraction"] <= 1
