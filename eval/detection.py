@@ -31,9 +31,16 @@ class DetectionResult:
 
 
 def deviation(scores: np.ndarray, baseline: float, higher_is_worse: bool) -> np.ndarray:
-    """Each score's ratio to the baseline in the direction of distrust."""
+    """Each score's ratio to the baseline in the direction of distrust (``baseline`` > 0).
+
+    A falling score that reaches 0 is the largest distrust there is: its deviation is +inf
+    (not NaN), so it crosses every threshold. Missing scores (NaN) stay NaN.
+    """
+    scores = np.asarray(scores, float)
+    if higher_is_worse:
+        return scores / baseline
     with np.errstate(divide="ignore", invalid="ignore"):
-        return scores / baseline if higher_is_worse else baseline / scores
+        return np.where(scores <= 0, np.inf, baseline / scores)
 
 
 def detect(
@@ -63,12 +70,11 @@ def detect(
     dev = np.full(times.shape, np.nan)
     if np.isfinite(baseline) and baseline > 0:
         dev = deviation(scores, baseline, higher_is_worse)
-    dev = np.where(np.isfinite(dev), dev, np.nan)
-    crossed = window & (dev >= threshold)
+    crossed = window & (dev >= threshold)  # NaN (no score) never crosses
     rej = window & rejected
     hits = crossed | rej
     in_window = dev[window]
-    peak = float(np.nanmax(in_window)) if np.isfinite(in_window).any() else float("nan")
+    peak = float(np.nanmax(in_window)) if (~np.isnan(in_window)).any() else float("nan")
     if rej.any():
         peak = float("inf")
     if not hits.any():
