@@ -7,6 +7,18 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# CI runs `pytest --hypothesis-profile=ci`: the same examples on every run (derandomized, no
+# example database), so a red CI is reproducible; locally the default profile explores.
+settings.register_profile(
+    "ci",
+    derandomize=True,
+    database=None,
+    deadline=None,
+    print_blob=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 
 # never build the default (large) bank from a test: point the cache at a throwaway folder
 os.environ.setdefault("CONCLAVE_CACHE", tempfile.mkdtemp(prefix="conclave-test-cache-"))

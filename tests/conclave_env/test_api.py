@@ -34,7 +34,39 @@ def test_agent_names_and_contract_infos(small_bank):
         assert obs[agent] in env.observation_space(agent)
         fused = info["fused"]
         assert fused["position"].shape[1:] == (2,) and fused["covariance"].shape[1:] == (2, 2)
-        assert "truth" not in str(obs[agent].dtype)
+
+
+def test_ground_truth_never_reaches_observations(small_bank):
+    """Two episodes that differ only in hidden truth (cav_1 is faulty, but its faults never
+    activate) give identical observations; and what an agent observes of its own pose is its
+    belief, not the true pose the infos carry."""
+    import attacks
+
+    late = 10_000.0  # after the episode: the faults never act
+    faults = [
+        attacks.make(f, "cav_1", s, late)
+        for f, s in [("E2", 5), ("E6", 1), ("E7", 100), ("E10", 1), ("E14", 5)]
+    ]
+    honest = conclave_env.parallel_env(bank=small_bank, max_rounds=6)
+    hidden = conclave_env.parallel_env(bank=small_bank, max_rounds=6, faults=faults)
+    obs_a, info_a = honest.reset(seed=3)
+    obs_b, info_b = hidden.reset(seed=3)
+    steps = 0
+    while honest.agents:
+        for agent in honest.possible_agents:
+            np.testing.assert_array_equal(obs_a[agent], obs_b[agent])
+        zeros = {a: np.zeros(10, np.float32) for a in honest.agents}
+        obs_a, _, _, _, info_a = honest.step(zeros)
+        obs_b, _, _, _, info_b = hidden.step(zeros)
+        steps += 1
+        # the truth differs, and the infos say so
+        assert info_b["cav_1"]["truth"]["faulty"] and not info_a["cav_1"]["truth"]["faulty"]
+        for agent in ("cav_0", "cav_1", "cav_2", "cav_3"):
+            true_xy = np.float32(np.array(info_a[agent]["truth"]["true_pose"][:2]) / 100.0)
+            assert not np.array_equal(obs_a[agent][0:2], true_xy)  # localization error shows
+    for agent in honest.possible_agents:
+        np.testing.assert_array_equal(obs_a[agent], obs_b[agent])
+    assert steps == 6
 
 
 def test_truncates_at_max_rounds(small_bank):

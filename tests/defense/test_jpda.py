@@ -51,22 +51,34 @@ def test_marginals_equal_brute_force(g) -> None:
     np.testing.assert_allclose(beta, brute_force(row, col, ratio, n_r, n_c), rtol=1e-9, atol=1e-12)
 
 
+def brute_force_unassigned(row, col, ratio, n_rows, n_cols):
+    """P(track missed) per row and P(clutter) per column, by enumerating the joint events."""
+    w = {(int(r), int(c)): float(x) for r, c, x in zip(row, col, ratio, strict=True)}
+    missed, clutter, total = np.zeros(n_rows), np.zeros(n_cols), 0.0
+    options = [[None] + [r for r in range(n_rows) if (r, c) in w] for c in range(n_cols)]
+    for choice in itertools.product(*options):
+        used = [r for r in choice if r is not None]
+        if len(used) != len(set(used)):
+            continue
+        weight = np.prod([w[(r, c)] for c, r in enumerate(choice) if r is not None])
+        total += weight
+        missed[[r for r in range(n_rows) if r not in used]] += weight
+        clutter[[c for c, r in enumerate(choice) if r is None]] += weight
+    return missed / total, clutter / total
+
+
 @settings(max_examples=100, deadline=None)
-@given(graphs(6, 6))
-def test_marginals_sum_to_one(g) -> None:
-    """Per track: associations + missed = 1; per measurement: associations + clutter = 1."""
+@given(graphs(5, 5))
+def test_marginals_and_their_complements_are_event_probabilities(g) -> None:
+    """1 - row sum is P(track missed), 1 - column sum is P(clutter): both counted independently."""
     row, col, ratio, n_r, n_c = g
     beta = association_marginals(row, col, ratio, n_r, n_c)
     assert (beta >= 0).all() and (beta <= 1 + 1e-12).all()
     by_row = np.bincount(row, weights=beta, minlength=n_r)
     by_col = np.bincount(col, weights=beta, minlength=n_c)
-    missed = 1 - by_row
-    clutter = 1 - by_col
-    assert (missed >= -1e-12).all() and (clutter >= -1e-12).all()
-    np.testing.assert_allclose(by_row + missed, 1.0)
-    # the complements are the probabilities of the "missed" and "clutter" events themselves
-    bf = brute_force(row, col, ratio, n_r, n_c)
-    np.testing.assert_allclose(1 - np.bincount(row, weights=bf, minlength=n_r), missed, atol=1e-9)
+    missed, clutter = brute_force_unassigned(row, col, ratio, n_r, n_c)
+    np.testing.assert_allclose(1 - by_row, missed, atol=1e-9)
+    np.testing.assert_allclose(1 - by_col, clutter, atol=1e-9)
 
 
 def test_numpy_enumeration_path_matches_brute_force() -> None:
@@ -100,8 +112,23 @@ def test_large_cluster_is_bounded_and_consistent() -> None:
     ratio = rng.uniform(0.1, 10, row.size)
     beta = association_marginals(row, col, ratio, 12, 12)
     assert (beta >= 0).all()
+    # probabilities of disjoint events: no track and no measurement is assigned more than once
     assert (np.bincount(row, weights=beta) <= 1 + 1e-9).all()
-    assert (np.bincount(col, weights=beta) <= 1 + 0.05).all()
+    assert (np.bincount(col, weights=beta) <= 1 + 1e-9).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(graphs(7, 7))
+def test_lbp_marginals_are_probabilities_from_both_sides(g) -> None:
+    """LBP normalises on the track side; at its fixed point the measurement side sums to <= 1 too,
+    and it stays close to the exact marginals."""
+    row, col, ratio, n_r, n_c = g
+    lbp = cluster_marginals(row, col, ratio, max_exact=0)
+    assert (lbp >= 0).all()
+    assert (np.bincount(row, weights=lbp) <= 1 + 1e-9).all()
+    assert (np.bincount(col, weights=lbp) <= 1 + 1e-6).all()
+    exact = association_marginals(row, col, ratio, n_r, n_c, max_exact=99, max_events=10**7)
+    assert np.abs(lbp - exact).max() < 0.2
 
 
 def test_components() -> None:
