@@ -61,7 +61,7 @@ def conclave_rounds(scene: str, rounds: int, bank: Path | None, defense: str = "
         t = time.perf_counter()
         env.step(zeros)
         times.append(time.perf_counter() - t)
-        vehicles.append(int(env._last.window.valid[-1].sum()))
+        vehicles.append(int(env.unwrapped.pending_round.window.valid[-1].sum()))
     total = sum(times)
     return {
         "rounds_per_s": rounds / total,

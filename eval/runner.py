@@ -48,14 +48,12 @@ class Trace:
 
     def record_no_trust(self, env) -> None:
         """Fuse this round's agreed reports without trust and score that picture too."""
-        verdict, judged = env._last_verdict, env._judged
         if self.shadow is None:  # the defense fuses without trust itself: its picture is it
             self.rmse_no_trust.append(self.rmse[-1])
             return
-        window = judged.window
-        out = self.shadow.score(env.round - 1, float(window.times[-1]), verdict.agreed)
-        seen = judged.detections.detected.any(axis=(0, 1)) & window.valid[-1]
-        err = picture_error(out.fused, window.position[-1], seen)
+        record = env.unwrapped.last_round
+        out = self.shadow.score(record.round, record.time, record.agreed)
+        err = picture_error(out.fused, record.truth.position[-1], record.seen)
         self.rmse_no_trust.append(err.rmse_m)
 
     def record(self, infos: dict) -> None:
@@ -79,7 +77,7 @@ class Trace:
 
 def _step(env, trace: Trace, zeros: dict, policies: dict | None = None, start: float = 0.0) -> None:
     actions = zeros
-    if policies and float(env._last.window.times[-1]) >= start:
+    if policies and float(env.unwrapped.pending_round.window.times[-1]) >= start:
         obs = env.observe()
         actions = dict(zeros)
         for agent, policy in policies.items():

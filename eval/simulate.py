@@ -51,7 +51,9 @@ def simulate(
     sq_err, matched, ghosts, missed, vehicles = 0.0, 0, 0, 0, 0
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in names}
     for _ in tqdm(range(rounds), desc="simulating", unit="round", disable=not progress):
-        sensing = env._last
+        _, _, _, _, infos = env.step(zeros)
+        record = env.unwrapped.last_round
+        sensing = record.sensing
         d = sensing.detections
         owner = d.sensor_owner
         per_sensor = d.detected.sum(axis=(0, 2))
@@ -63,10 +65,9 @@ def simulate(
             tracks[p] += len(sensing.reports[name].tracks)
         loc_err += np.hypot(*(sensing.believed_pose[:, :2] - sensing.true_pose[:, :2]).T)
         vehicles += int(sensing.window.valid[-1].sum())
-        _, _, _, _, infos = env.step(zeros)
         pic = infos[names[0]]["picture"]
         if pic["rmse_m"] is not None:
-            n = env._last_error.matched
+            n = record.error.matched
             sq_err += pic["rmse_m"] ** 2 * n
             matched += n
         ghosts += pic["ghosts"]

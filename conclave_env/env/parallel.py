@@ -10,12 +10,12 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from conclave_env.config import ScenarioConfig
-from conclave_env.defense import Defense, RoundInput, Verdict, make_defense
+from conclave_env.defense import Defense, RoundInput, make_defense
 from conclave_env.env.actions import ACTION_SIZE, apply_action, validate_action
 from conclave_env.env.observation import build_observations, observation_space
-from conclave_env.env.outcome import PictureError, attacker_reward, picture_error
+from conclave_env.env.outcome import attacker_reward, picture_error
+from conclave_env.env.record import RoundRecord
 from conclave_env.errors import ConfigError
-from conclave_env.report import SensingReport
 from conclave_env.scene.bank import BankScene, BankSpec, SceneBank
 from conclave_env.scene.highway import INTERSECTION_CENTER, INTERSECTION_RADIUS, LiveScene
 from conclave_env.scene.truth import TruthWindow
@@ -80,10 +80,8 @@ class ConclaveParallelEnv(ParallelEnv):
         self._renderer = None
         self.np_random: np.random.Generator | None = None
         self.agents: list[str] = []
-        self._last: RoundSensing | None = None
-        self._last_verdict: Verdict | None = None
-        self._last_error: PictureError | None = None
-        self._sent: dict[str, SensingReport] = {}
+        self._pending: RoundSensing | None = None  # sensed and observed, judged at next step
+        self._record: RoundRecord | None = None  # the last judged round
         episode_s = max_rounds * self.config.round_s
         if scene == "bank":
             spec = self._bank().spec
@@ -164,13 +162,10 @@ class ConclaveParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self.defense.reset(self.config.participants(), self.np_random.spawn(1)[0])
         self._sensing = SensingPipeline(self.config)
-        self._last_verdict = None
-        self._last_error = None
-        self._last = self._sense_round()
-        self._sent = {}  # what each participant sent last round (overheard; replay uses it)
-        self._judged = self._last
+        self._record = None
+        self._pending = self._sense_round()
         obs = build_observations(
-            self.config.agent_names, self._last.reports, None, 0.0, self.config.observed_tracks
+            self.config.agent_names, self._pending.reports, None, 0.0, self.config.observed_tracks
         )
         self._observations = obs
         infos = {a: self._info(a) for a in self.agents}
@@ -191,8 +186,10 @@ class ConclaveParallelEnv(ParallelEnv):
                 "actions", f"actions for unknown or finished agents {sorted(unknown)}"
             )
         checked = {a: validate_action(a, actions[a]) for a in self.agents if a in actions}
-        sensing = self._last
+        sensing = self._pending
         time = float(sensing.window.times[-1])
+        # what each participant sent last round (overheard; replay uses it)
+        previous = self._record.sent if self._record is not None else {}
         reports = {}
         for p, name in enumerate(self.config.agent_names):
             report = sensing.reports[name]
@@ -204,16 +201,15 @@ class ConclaveParallelEnv(ParallelEnv):
                     report = fault.tamper_report(report, self.np_random, context)
             if name in checked:
                 report = apply_action(
-                    report, checked[name], self.config, INTERSECTION_CENTER, self._sent
+                    report, checked[name], self.config, INTERSECTION_CENTER, previous
                 )
             reports[name] = report
         transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
         verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
         window = sensing.window
-        seen = sensing.detections.detected.any(axis=(0, 1))
-        error = picture_error(verdict.fused, window.position[-1], seen & window.valid[-1])
-        self._last_verdict, self._last_error, self._sent = verdict, error, reports
-        self._judged = sensing
+        seen = sensing.detections.detected.any(axis=(0, 1)) & window.valid[-1]
+        error = picture_error(verdict.fused, window.position[-1], seen)
+        self._record = RoundRecord(self.round, time, sensing, reports, verdict, error, seen)
         rewards = {}
         for a in self.agents:
             v = verdict.participants[a]
@@ -223,8 +219,8 @@ class ConclaveParallelEnv(ParallelEnv):
         truncated = self.round >= self.max_rounds
         obs_reports = dict(sensing.reports)
         if not truncated:
-            self._last = self._sense_round()
-            obs_reports = self._last.reports
+            self._pending = self._sense_round()
+            obs_reports = self._pending.reports
         obs = build_observations(
             self.config.agent_names,
             obs_reports,
@@ -240,10 +236,11 @@ class ConclaveParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _info(self, agent: str) -> dict:
-        sensing = self._last
+        record = self._record
+        sensing = self._pending if record is None else record.sensing
         p = self.possible_agents.index(agent)
         time = float(sensing.window.times[-1])
-        verdict = self._last_verdict
+        verdict = record.verdict if record is not None else None
         v = verdict.participants[agent] if verdict is not None else None
         faults = [f.fault_id for f in self.faults if agent in f.target]
         active = [f.fault_id for f in self.faults if f.active(agent, time)]
@@ -261,14 +258,13 @@ class ConclaveParallelEnv(ParallelEnv):
                 "true_pose": sensing.true_pose[p].tolist(),
             },
         }
-        if self._last_error is not None:
+        if record is not None:
             info["picture"] = {
-                "rmse_m": _number(self._last_error.rmse_m),
-                "ghosts": self._last_error.ghosts,
-                "missed": self._last_error.missed,
+                "rmse_m": _number(record.error.rmse_m),
+                "ghosts": record.error.ghosts,
+                "missed": record.error.missed,
             }
-        if self._last_verdict is not None:
-            fused = self._last_verdict.fused  # the same arrays for every agent: no copies
+            fused = record.verdict.fused  # the same arrays for every agent: no copies
             info["fused"] = {
                 "position": fused.position,
                 "covariance": fused.covariance,
@@ -285,9 +281,22 @@ class ConclaveParallelEnv(ParallelEnv):
         """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up)."""
         self.faults = tuple(self._check_faults(faults))
 
+    @property
+    def last_round(self) -> RoundRecord | None:
+        """The public record of the last judged round; None after reset() until the first step."""
+        return self._record
+
+    @property
+    def pending_round(self) -> RoundSensing | None:
+        """What was sensed for the round the next step() judges (observations come from it).
+
+        None before the first reset() and once the episode has ended.
+        """
+        return self._pending if self.agents else None
+
     def transcript(self) -> list[tuple[int, str, str, bytes]]:
         """The last round's wire log: (round, sender, receiver, bytes) tuples."""
-        return list(self._last_verdict.transcript) if self._last_verdict else []
+        return list(self._record.transcript) if self._record is not None else []
 
     def render(self):
         if self.render_mode is None:
@@ -296,8 +305,10 @@ class ConclaveParallelEnv(ParallelEnv):
 
         if self._renderer is None:
             self._renderer = Renderer(self.config)
-        sent = self._sent or self._judged.reports  # before the first step: the sensed reports
-        return self._renderer.frame(self._judged, sent, self._last_verdict)
+        record = self._record
+        if record is None:  # before the first step: the sensed reports, no verdict
+            return self._renderer.frame(self._pending, self._pending.reports, None)
+        return self._renderer.frame(record.sensing, record.sent, record.verdict)
 
     def close(self) -> None:
         if self._scene is not None:

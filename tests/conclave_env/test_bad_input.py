@@ -100,6 +100,8 @@ def test_out_of_range_actions_are_clipped(small_bank):
 
 
 def test_zero_action_leaves_report_unchanged(env):
-    before = env._last.reports["cav_1"]
+    before = env.unwrapped.pending_round.reports["cav_1"]
     env.step({a: np.zeros(10) for a in env.agents})
-    assert env._sent["cav_1"] is before
+    record = env.unwrapped.last_round
+    assert record.sensing.reports["cav_1"] is before
+    assert record.sent["cav_1"] is before
