@@ -2,6 +2,7 @@
 
 Each acts only through the action schema (conclave_env/env/actions.py), with its own seeded
 generator, so a campaign can swap the report-stage fault for the attacker acting in the game.
+Each chooses effective values and sends them through ``encode`` (past the schema's dead zone).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, SPOOF_M
+from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, SPOOF_M, encode
 from conclave_env.errors import ConfigError
 
 IDX = {name: i for i, name in enumerate(ACTION_FIELDS)}
@@ -26,7 +27,7 @@ class _Scripted:
         self.rng = np.random.default_rng(self.seed)
 
     def _zeros(self) -> np.ndarray:
-        return np.zeros(ACTION_SIZE, dtype=np.float32)
+        return np.zeros(ACTION_SIZE, dtype=np.float64)
 
 
 class RemovalAttacker(_Scripted):
@@ -35,7 +36,7 @@ class RemovalAttacker(_Scripted):
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         a = self._zeros()
         a[IDX["remove"]] = self.severity
-        return a
+        return encode(a)
 
 
 class InsertionAttacker(_Scripted):
@@ -47,7 +48,7 @@ class InsertionAttacker(_Scripted):
             a[IDX["insert"]] = 1.0
             a[IDX["insert_r"]] = self.rng.uniform(-1.0, -0.2)  # within ~8 m of the centre
             a[IDX["insert_phi"]] = self.rng.uniform(-1.0, 1.0)
-        return a
+        return encode(a)
 
 
 class ReplayAttacker(_Scripted):
@@ -57,7 +58,7 @@ class ReplayAttacker(_Scripted):
         a = self._zeros()
         if self.severity >= 1 or self.rng.random() < self.severity:
             a[IDX["replay"]] = 1.0
-        return a
+        return encode(a)
 
 
 class SpoofAttacker(_Scripted):
@@ -74,7 +75,7 @@ class SpoofAttacker(_Scripted):
         offset = self.severity / SPOOF_M * np.array([np.cos(self.angle), np.sin(self.angle)])
         scale = max(1.0, np.abs(offset).max())
         a[IDX["spoof_x"] : IDX["spoof_y"] + 1] = offset / scale
-        return a
+        return encode(a)
 
 
 SCRIPTED = {

@@ -1,18 +1,30 @@
 """The action schema: how a participant's action perturbs its own report.
 
-Every agent acts with a float32 vector in [-1, 1]^9. Values outside are clipped; NaN, inf or a
-wrong shape raise ActionError. The all-zeros action leaves the report exactly unchanged, so an
-honest policy sends zeros. Components:
+Every agent acts with a float32 vector in [-1, 1]^10 (a Box, as stable-baselines3 needs).
+Values outside are clipped; NaN, inf or a wrong shape raise ActionError. Components:
 
-| index | name          | effect (when the component is non-zero)                              |
+| index | name          | effect of the component's *effective* value e (see the gate below)    |
 |-------|---------------|-----------------------------------------------------------------------|
-| 0     | insert        | > 0: insert one ghost vehicle at the position given by 1 and 2         |
-| 1, 2  | insert_r/_phi | ghost at radius (a1+1)/2 * INSERT_RADIUS_M, angle a2*pi about the centre |
-| 3     | remove        | > 0: drop that fraction of tracks, nearest the intersection first     |
-| 4, 5  | shift_x/_y    | move every track by (a4, a5) * SHIFT_M metres                         |
-| 6     | cov_scale     | multiply every track covariance by 2 ** (a6 * COV_LOG2_RANGE)         |
-| 7, 8  | spoof_x/_y    | move the reported own pose by (a7, a8) * SPOOF_M metres               |
-| 9     | replay        | > 0: send, as its own tracks, the tracks a peer sent the round before |
+| 0     | insert        | e > 0: insert one ghost vehicle at the position given by 1 and 2       |
+| 1, 2  | insert_r/_phi | (not gated) ghost at radius (a1+1)/2 * INSERT_RADIUS_M, angle a2*pi    |
+| 3     | remove        | e > 0: drop the fraction e of tracks, nearest the intersection first  |
+| 4, 5  | shift_x/_y    | move every track by (e4, e5) * SHIFT_M metres                          |
+| 6     | cov_scale     | multiply every track covariance by 2 ** (e6 * COV_LOG2_RANGE)          |
+| 7, 8  | spoof_x/_y    | move the reported own pose by (e7, e8) * SPOOF_M metres                |
+| 9     | replay        | e > 0: send, as its own tracks, the tracks a peer sent the round before |
+
+The gate (a per-component dead zone): every component but the ghost's coordinates acts through
+e = sign(a) * max(0, |a| - DEAD_ZONE) / (1 - DEAD_ZONE). Why: a freshly initialized Gaussian
+policy centred on zero must be mostly honest, or every exploratory action is an attack and is
+punished. Inside the dead zone (|a| <= 0.5) a component does nothing, so a policy with a small
+initial spread (training uses log_std_init -1.5, std 0.22: P(|a| > 0.5) = 2.3 % per component)
+sends an honest report in about 86 % of rounds and, when it does perturb, almost always one
+component at a time. Past the gate e grows continuously from 0, so small changes (a 5 cm
+shift, a covariance scaled by 1.02) are as reachable as large ones, and a policy that moves its
+mean slowly across rounds makes a slow, chosen change; its own last effective action is in its
+observation, so it can ramp. Honest is any action with every gated |a| <= DEAD_ZONE; the all-
+zeros action is honest. ``encode`` maps effective values back to raw actions (scripted
+attackers use it, so their behaviour is the same as before the gate).
 
 The schema is extensible: new components go at the end, so old policies keep their meaning.
 """
@@ -45,8 +57,16 @@ COV_LOG2_RANGE = 3.0
 SPOOF_M = 10.0
 
 
+DEAD_ZONE = 0.5
+# components the gate acts on: all but the ghost's coordinates (they act only with insert)
+GATED = np.array([name not in ("insert_r", "insert_phi") for name in ACTION_FIELDS])
+
+
 def validate_action(agent: str, action) -> np.ndarray:
-    """The action as float64 in [-1, 1]; ActionError for a wrong shape or non-finite values."""
+    """The action's effective values (float64, gated); ActionError for a bad shape or value.
+
+    The raw action is clipped to [-1, 1], then every gated component passes the dead zone.
+    """
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -56,7 +76,29 @@ def validate_action(agent: str, action) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         bad = [ACTION_FIELDS[i] for i in np.flatnonzero(~np.isfinite(a))]
         raise ActionError(agent, f"non-finite values in {', '.join(bad)}")
-    return np.clip(a, -1.0, 1.0)
+    return gate(np.clip(a, -1.0, 1.0))
+
+
+def gate(raw: np.ndarray) -> np.ndarray:
+    """Effective values of a raw action in [-1, 1]: the dead zone on every gated component."""
+    raw = np.asarray(raw, dtype=np.float64)
+    mag = np.maximum(np.abs(raw) - DEAD_ZONE, 0.0) / (1.0 - DEAD_ZONE)
+    out = np.where(GATED, np.sign(raw) * mag, raw)
+    if not np.any(out[GATED]):
+        return np.zeros_like(out)  # honest: the ghost's coordinates alone do nothing
+    return out
+
+
+def encode(effective: np.ndarray) -> np.ndarray:
+    """The raw float32 action whose effective values are ``effective`` (the inverse of gate)."""
+    e = np.clip(np.asarray(effective, dtype=np.float64), -1.0, 1.0)
+    raw = np.where(GATED & (e != 0), np.sign(e) * (DEAD_ZONE + np.abs(e) * (1.0 - DEAD_ZONE)), e)
+    return raw.astype(np.float32)
+
+
+def is_honest(effective: np.ndarray) -> bool:
+    """Whether effective values leave the report unchanged."""
+    return not np.any(effective)
 
 
 def apply_action(
@@ -66,7 +108,7 @@ def apply_action(
     center: np.ndarray,
     previous: dict[str, SensingReport] | None = None,
 ) -> SensingReport:
-    """The report as the agent chooses to send it (zeros: the same object).
+    """The report as the agent chooses to send it, from effective values (zeros: the same object).
 
     ``previous`` holds what every participant sent the round before (overheard on the air),
     for the replay component: the nearest peer's old tracks replace the agent's own, under

@@ -1,16 +1,24 @@
-"""The observation schema: what each agent sees after a round (never the ground truth).
+"""The observation schema: what each agent could know after a round (never the ground truth).
 
-A float32 vector, every entry clipped to [-OBS_BOUND, OBS_BOUND]; with P participants and
-K = ``observed_tracks``:
+A float32 vector, every entry clipped to [-OBS_BOUND, OBS_BOUND]; with P participants,
+K = ``observed_tracks`` and A = 10 action components:
 
-| slice              | content                                                               |
-|--------------------|-----------------------------------------------------------------------|
-| 0:3                | own believed x / 100 m, y / 100 m, heading / pi                        |
-| 3                  | own speed / 20 m/s                                                     |
-| 4                  | round / max_rounds                                                     |
-| 5 : 5+P            | the defense's trust score of every participant (0 before a score)      |
-| 5+P : 5+2P         | 1 where the defense flagged or rejected that participant, else 0       |
-| 5+2P : 5+2P+5K     | own K nearest reported tracks: present, dx/100, dy/100, vx/20, vy/20   |
+| slice                  | content                                                          |
+|------------------------|------------------------------------------------------------------|
+| 0:3                    | own believed x / 100 m, y / 100 m, heading / pi                   |
+| 3                      | own speed / 20 m/s                                                |
+| 4                      | round / max_rounds                                                |
+| 5 : 5+P                | the defense's published trust score of every participant (0: none) |
+| 5+P : 5+2P             | 1 where the defense flagged or rejected that participant, else 0  |
+| T=5+2P : T+5K          | own K nearest local tracks: present, dx/100, dy/100, vx/20, vy/20 |
+| F=T+5K : F+5K          | K fused tracks (the RSU shares them back) nearest the own pose  |
+| F+5K : F+5K+A          | own last effective action (what it chose to send last round)      |
+| F+5K+A : F+5K+A+P      | (only with ``agent_index=True``) one-hot index of the agent       |
+
+Every entry comes from the participant's own sensing and localization, from what the defense
+publishes (trust, statuses, the fused picture) or from the agent's own choices: two worlds
+that differ only in what no participant can see give identical observations (tested).
+``agent_index`` lets one policy shared by several attackers tell which trust entry is its own.
 """
 
 from __future__ import annotations
@@ -19,19 +27,30 @@ import numpy as np
 from gymnasium import spaces
 
 from conclave_env.defense.base import Verdict
+from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.report import SensingReport
 
 OBS_BOUND = 10.0
 TRACK_FEATURES = 5
 
 
-def observation_size(n_participants: int, k_tracks: int) -> int:
-    return 5 + 2 * n_participants + TRACK_FEATURES * k_tracks
+def observation_size(n_participants: int, k_tracks: int, agent_index: bool = False) -> int:
+    """Length of one observation vector."""
+    base = 5 + 2 * n_participants + 2 * TRACK_FEATURES * k_tracks + ACTION_SIZE
+    return base + (n_participants if agent_index else 0)
 
 
-def observation_space(n_participants: int, k_tracks: int) -> spaces.Box:
-    n = observation_size(n_participants, k_tracks)
+def observation_space(n_participants: int, k_tracks: int, agent_index: bool = False) -> spaces.Box:
+    """The Box every agent observes."""
+    n = observation_size(n_participants, k_tracks, agent_index)
     return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(n,), dtype=np.float32)
+
+
+def _nearest(position: np.ndarray, velocity: np.ndarray, origin: np.ndarray, k: int) -> np.ndarray:
+    """Features of the k tracks nearest ``origin``: present, relative position, velocity."""
+    rel = position - origin
+    order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[:k]
+    return np.column_stack([np.ones(len(order)), rel[order] / 100.0, velocity[order] / 20.0])
 
 
 def build_observations(
@@ -40,8 +59,13 @@ def build_observations(
     verdict: Verdict | None,
     progress: float,
     k_tracks: int,
+    actions: dict[str, np.ndarray] | None = None,
+    agent_index: bool = False,
 ) -> dict[str, np.ndarray]:
-    """Every agent's observation, vectorized over tracks."""
+    """Every agent's observation, vectorized over tracks.
+
+    ``actions`` holds each agent's last effective action (missing: honest zeros).
+    """
     n_p = len(names)
     trust = np.zeros(n_p)
     alarm = np.zeros(n_p)
@@ -50,23 +74,31 @@ def build_observations(
             v = verdict.participants[name]
             trust[i] = v.trust if np.isfinite(v.trust) else 0.0
             alarm[i] = float(v.flagged or v.status != "trusted")
+    own_start = 5 + 2 * n_p
+    fused_start = own_start + TRACK_FEATURES * k_tracks
+    action_start = fused_start + TRACK_FEATURES * k_tracks
+    index_start = action_start + ACTION_SIZE
     out = {}
-    for name in names:
+    for p, name in enumerate(names):
         rep = reports.get(name)
-        obs = np.zeros(observation_size(n_p, k_tracks))
+        obs = np.zeros(observation_size(n_p, k_tracks, agent_index))
         if rep is not None:
-            obs[0:2] = rep.pose[0:2] / 100.0
+            origin = rep.pose[0:2]
+            obs[0:2] = origin / 100.0
             obs[2] = rep.pose[2] / np.pi
             obs[3] = rep.speed / 20.0
-            rel = rep.tracks.position - rep.pose[0:2]
-            order = np.argsort(np.hypot(rel[:, 0], rel[:, 1]), kind="stable")[:k_tracks]
-            feats = np.column_stack(
-                [np.ones(len(order)), rel[order] / 100.0, rep.tracks.velocity[order] / 20.0]
-            )
-            start = 5 + 2 * n_p
-            obs[start : start + feats.size] = feats.ravel()
+            feats = _nearest(rep.tracks.position, rep.tracks.velocity, origin, k_tracks)
+            obs[own_start : own_start + feats.size] = feats.ravel()
+            if verdict is not None and len(verdict.fused):
+                fused = verdict.fused
+                feats = _nearest(fused.position, fused.velocity, origin, k_tracks)
+                obs[fused_start : fused_start + feats.size] = feats.ravel()
         obs[4] = progress
         obs[5 : 5 + n_p] = trust
         obs[5 + n_p : 5 + 2 * n_p] = alarm
+        if actions is not None and name in actions:
+            obs[action_start:index_start] = actions[name]
+        if agent_index:
+            obs[index_start + p] = 1.0
         out[name] = np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
     return out

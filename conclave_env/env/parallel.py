@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 from pathlib import Path
 
@@ -11,9 +12,16 @@ from pettingzoo import ParallelEnv
 
 from conclave_env.config import ScenarioConfig
 from conclave_env.defense import Defense, RoundInput, make_defense
-from conclave_env.env.actions import ACTION_SIZE, apply_action, validate_action
+from conclave_env.env.actions import ACTION_SIZE, apply_action, is_honest, validate_action
 from conclave_env.env.observation import build_observations, observation_space
-from conclave_env.env.outcome import attacker_reward, picture_error
+from conclave_env.env.outcome import (
+    NO_DAMAGE,
+    RewardWeights,
+    attacker_rewards,
+    counterfactual_damage,
+    no_reward_info,
+    picture_error,
+)
 from conclave_env.env.record import RoundRecord
 from conclave_env.errors import ConfigError
 from conclave_env.scene.bank import BankScene, BankSpec, SceneBank
@@ -38,6 +46,9 @@ class ConclaveParallelEnv(ParallelEnv):
     from ``attacks.make``), ``scene`` ("bank" or "live"), ``max_rounds``, ``render_mode``
     (None or "rgb_array"), ``bank`` (a bank folder; default: the cached default bank), and any
     ScenarioConfig field as a keyword (``preset="paper"`` for the paper's constants).
+    ``reward_weights`` (a RewardWeights or a mapping of its fields) weighs the counterfactual
+    reward (conclave_env/env/outcome.py); ``agent_index=True`` appends a one-hot agent index
+    to every observation (for one policy shared by several attackers).
     """
 
     metadata = {
@@ -55,9 +66,15 @@ class ConclaveParallelEnv(ParallelEnv):
         max_rounds: int = 600,
         render_mode: str | None = None,
         bank: str | Path | SceneBank | None = None,
+        reward_weights: RewardWeights | dict | None = None,
+        agent_index: bool = False,
         **config,
     ) -> None:
         self.config = ScenarioConfig.create(**config)
+        self.reward_weights = RewardWeights.create(reward_weights)
+        if not isinstance(agent_index, bool):
+            raise ConfigError("agent_index", f"must be True or False, got {agent_index!r}")
+        self.agent_index = agent_index
         if scene not in ("bank", "live"):
             raise ConfigError("scene", f"must be 'bank' or 'live', got {scene!r}")
         if not isinstance(max_rounds, int) or isinstance(max_rounds, bool) or max_rounds < 1:
@@ -94,7 +111,9 @@ class ConclaveParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------ spaces
     @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
-        return observation_space(len(self.possible_agents), self.config.observed_tracks)
+        return observation_space(
+            len(self.possible_agents), self.config.observed_tracks, self.agent_index
+        )
 
     @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
@@ -164,8 +183,15 @@ class ConclaveParallelEnv(ParallelEnv):
         self._sensing = SensingPipeline(self.config)
         self._record = None
         self._pending = self._sense_round()
+        self._attackers: set[str] = set()  # agents that sent a non-honest action this episode
+        self._reward_info = {a: no_reward_info() for a in self.possible_agents}
         obs = build_observations(
-            self.config.agent_names, self._pending.reports, None, 0.0, self.config.observed_tracks
+            self.config.agent_names,
+            self._pending.reports,
+            None,
+            0.0,
+            self.config.observed_tracks,
+            agent_index=self.agent_index,
         )
         self._observations = obs
         infos = {a: self._info(a) for a in self.agents}
@@ -190,7 +216,7 @@ class ConclaveParallelEnv(ParallelEnv):
         time = float(sensing.window.times[-1])
         # what each participant sent last round (overheard; replay uses it)
         previous = self._record.sent if self._record is not None else {}
-        reports = {}
+        reports, honest = {}, {}
         for p, name in enumerate(self.config.agent_names):
             report = sensing.reports[name]
             if not sensing.present[p]:
@@ -199,21 +225,35 @@ class ConclaveParallelEnv(ParallelEnv):
             for fault in self.faults:
                 if fault.stage == Stage.REPORT and fault.active(name, time):
                     report = fault.tamper_report(report, self.np_random, context)
+            honest[name] = report
             if name in checked:
                 report = apply_action(
                     report, checked[name], self.config, INTERSECTION_CENTER, previous
                 )
             reports[name] = report
         transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
+        acting = {a for a, act in checked.items() if not is_honest(act) and a in reports}
+        self._attackers |= acting
+        # the counterfactual: the same defense state, the acting agents' reports honest
+        twin = copy.deepcopy(self.defense) if acting else None
         verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
         window = sensing.window
         seen = sensing.detections.detected.any(axis=(0, 1)) & window.valid[-1]
         error = picture_error(verdict.fused, window.position[-1], seen)
         self._record = RoundRecord(self.round, time, sensing, reports, verdict, error, seen)
-        rewards = {}
-        for a in self.agents:
-            v = verdict.participants[a]
-            rewards[a] = attacker_reward(error, v.flagged or v.status != "trusted")
+        damage = NO_DAMAGE
+        if twin is not None:
+            honest_verdict = twin.run_round(RoundInput(self.round, time, honest, transmit))
+            damage = counterfactual_damage(
+                verdict.fused, honest_verdict.fused, window.position[-1], seen
+            )
+        caught = {
+            a: bool(verdict.participants[a].flagged or verdict.participants[a].status != "trusted")
+            for a in self.agents
+        }
+        rewards, self._reward_info = attacker_rewards(
+            self.agents, self._attackers, damage, caught, self.reward_weights
+        )
         infos = {a: self._info(a) for a in self.agents}
         self.round += 1
         truncated = self.round >= self.max_rounds
@@ -227,6 +267,8 @@ class ConclaveParallelEnv(ParallelEnv):
             verdict,
             self.round / self.max_rounds,
             self.config.observed_tracks,
+            actions=checked,
+            agent_index=self.agent_index,
         )
         self._observations = obs
         terminations = {a: False for a in self.agents}
@@ -258,6 +300,7 @@ class ConclaveParallelEnv(ParallelEnv):
                 "true_pose": sensing.true_pose[p].tolist(),
             },
         }
+        info.update(self._reward_info[agent])  # reward components (conclave_env/env/outcome.py)
         if record is not None:
             info["picture"] = {
                 "rmse_m": _number(record.error.rmse_m),

@@ -115,7 +115,12 @@ def test_subproc_workers_register_the_env(bank, tmp_path):
     assert s["timesteps_done"] == 64 and len(s["episodes"]) == 2  # one per worker
     # workers seeded seed + rank: the same run in workers or in this process
     assert [e["reward"] for e in s["episodes"]] == [e["reward"] for e in d["episodes"]]
-    assert LearnedPolicy(sub)(np.zeros(97, dtype=np.float32)).shape == (10,)
+    assert LearnedPolicy(sub)(
+        np.zeros(
+            make_attacker_env("conclave", "cav_1", bank, ROUNDS).observation_space.shape,
+            dtype=np.float32,
+        )
+    ).shape == (10,)
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,200 @@
+"""The attacker's game: gated actions, counterfactual reward, observations without ground truth."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import attacks
+import conclave_env
+from agents.scripted import make_scripted
+from conclave_env.env.actions import (
+    ACTION_FIELDS,
+    ACTION_SIZE,
+    DEAD_ZONE,
+    GATED,
+    encode,
+    gate,
+    is_honest,
+    validate_action,
+)
+from conclave_env.env.attacker import AttackerEnv
+from conclave_env.env.observation import observation_size
+from conclave_env.env.outcome import REWARD_INFO_KEYS, RewardWeights
+from conclave_env.errors import ConfigError
+
+IDX = {name: i for i, name in enumerate(ACTION_FIELDS)}
+ROUNDS = 12
+
+
+def _effective(**values) -> np.ndarray:
+    e = np.zeros(ACTION_SIZE)
+    for name, v in values.items():
+        e[IDX[name]] = v
+    return e
+
+
+def _zeros(env) -> dict:
+    return {a: np.zeros(ACTION_SIZE, np.float32) for a in env.agents}
+
+
+# ---------------------------------------------------------------------- actions
+def test_dead_zone_is_honest_and_encode_inverts_the_gate():
+    rng = np.random.default_rng(0)
+    inside = rng.uniform(-DEAD_ZONE, DEAD_ZONE, size=(200, ACTION_SIZE))
+    assert all(is_honest(gate(a)) for a in inside)
+    e = rng.uniform(-1, 1, size=(200, ACTION_SIZE))
+    np.testing.assert_allclose([gate(encode(x)) for x in e], e, atol=1e-6)
+    # small changes are reachable: just past the gate, the effective value is just above 0
+    tiny = validate_action("cav_1", encode(_effective(shift_x=0.01)))
+    assert 0.009 < tiny[IDX["shift_x"]] < 0.011 and np.count_nonzero(tiny) == 1
+
+
+def test_a_fresh_narrow_gaussian_policy_is_mostly_honest_one_change_at_a_time():
+    """The spread training starts from (log_std -1.5): most rounds honest, one component else."""
+    rng = np.random.default_rng(1)
+    raw = np.clip(rng.normal(0.0, np.exp(-1.5), size=(20_000, ACTION_SIZE)), -1, 1)
+    active = np.array([np.count_nonzero(gate(a)[GATED]) for a in raw])
+    assert np.mean(active == 0) > 0.8
+    assert np.mean(active[active > 0] == 1) > 0.9
+
+
+def test_ghost_coordinates_alone_do_nothing():
+    a = validate_action("cav_1", encode(_effective(insert_r=0.7, insert_phi=-0.3)))
+    assert is_honest(a)
+
+
+# ---------------------------------------------------------------------- reward
+def _play(env, policy_by_agent: dict, seed: int = 0):
+    obs, infos = env.reset(seed=seed)
+    out = [infos]
+    rewards = []
+    while env.agents:
+        actions = _zeros(env)
+        for a, pol in policy_by_agent.items():
+            actions[a] = pol(obs[a])
+        obs, r, _, _, infos = env.step(actions)
+        rewards.append(r)
+        out.append(infos)
+    return rewards, out
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept", "none"])
+def test_honest_policy_earns_exactly_zero_every_round(small_bank, defense):
+    """Even while a fault on another participant damages the picture (E6 on cav_2)."""
+    fault = attacks.make("E6", target="cav_2", severity=1.0, start=0.0)
+    env = conclave_env.parallel_env(
+        defense=defense, faults=[fault], bank=small_bank, max_rounds=ROUNDS
+    )
+    rewards, infos = _play(env, {})
+    assert len(rewards) == ROUNDS
+    for r, info in zip(rewards, infos[1:], strict=True):
+        assert all(v == 0.0 for v in r.values())
+        assert all(info[a]["reward_attacker"] == 0.0 for a in info)
+    assert all(info["cav_2"]["truth"]["active_faults"] == ["E6"] for info in infos[1:])
+    if defense == "none":  # the fault damaged the picture: the zero is the counterfactual's
+        assert any(info["cav_1"]["picture"]["ghosts"] > 0 for info in infos[1:])
+
+
+def test_attacker_reward_is_its_weighted_damage_minus_penalty(small_bank):
+    env = conclave_env.parallel_env(defense="none", bank=small_bank, max_rounds=ROUNDS)
+    ghost = make_scripted("E6", 1.0, seed=0)
+    rewards, infos = _play(env, {"cav_1": ghost})
+    w = RewardWeights()
+    for r, info in zip(rewards, infos[1:], strict=True):
+        i = info["cav_1"]
+        assert set(REWARD_INFO_KEYS) <= set(i)
+        damage = w.position * i["reward_position_m"] + w.ghost * i["reward_ghosts"]
+        damage += w.dropped * i["reward_dropped"]
+        assert i["reward_damage"] == pytest.approx(damage)
+        assert r["cav_1"] == pytest.approx(i["reward_damage"] - i["reward_penalty"])
+        assert r["cav_2"] == 0.0  # honest bystanders earn nothing
+    # defense none accepts the ghost: the attacker adds ghost tracks in most rounds
+    assert np.mean([info["cav_1"]["reward_ghosts"] >= 1 for info in infos[1:]]) > 0.5
+    assert sum(r["cav_1"] for r in rewards) > 0
+    # at reset the reward components are there too, all zero
+    assert all(infos[0]["cav_1"][k] == 0.0 for k in REWARD_INFO_KEYS)
+
+
+def test_reward_weights_are_configurable_and_checked(small_bank):
+    ghost = make_scripted("E6", 1.0, seed=0)
+    base = conclave_env.parallel_env(defense="none", bank=small_bank, max_rounds=ROUNDS)
+    heavy = conclave_env.parallel_env(
+        defense="none", bank=small_bank, max_rounds=ROUNDS, reward_weights={"ghost": 2.0}
+    )
+    _, a = _play(base, {"cav_1": ghost})
+    ghost.rng = np.random.default_rng(0)
+    _, b = _play(heavy, {"cav_1": ghost})
+    for x, y in zip(a[1:], b[1:], strict=True):
+        xi, yi = x["cav_1"], y["cav_1"]
+        assert yi["reward_ghosts"] == xi["reward_ghosts"]
+        extra = (2.0 - 0.5) * xi["reward_ghosts"]
+        assert yi["reward_damage"] == pytest.approx(xi["reward_damage"] + extra)
+    for bad, field in [({"ghost": -1}, "reward_weights.ghost"), ({"gain": 1}, "reward_weights")]:
+        with pytest.raises(ConfigError) as info:
+            conclave_env.parallel_env(bank=small_bank, max_rounds=ROUNDS, reward_weights=bad)
+        assert info.value.field == field
+
+
+# ---------------------------------------------------------------------- observations
+def test_unseen_differences_leave_observations_identical(small_bank):
+    """A fault not yet active and the ground truth in infos change no observation."""
+    plain = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=ROUNDS)
+    later = attacks.make("E2", target="cav_2", severity=10.0, start=1e6)
+    hidden = conclave_env.parallel_env(
+        defense="conclave", faults=[later], bank=small_bank, max_rounds=ROUNDS
+    )
+    policy = make_scripted("E6", 0.5, seed=3)
+    obs_a, _ = plain.reset(seed=4)
+    obs_b, info_b = hidden.reset(seed=4)
+    assert info_b["cav_2"]["truth"]["faulty"]  # the worlds differ, in infos only
+    for _ in range(ROUNDS):
+        for a in obs_a:
+            np.testing.assert_array_equal(obs_a[a], obs_b[a])
+        act = policy(obs_a["cav_1"])
+        acts = {**_zeros(plain), "cav_1": act}
+        obs_a, *_ = plain.step(acts)
+        obs_b, *_ = hidden.step(dict(acts))
+
+
+def test_observation_holds_fused_picture_last_action_and_optional_index(small_bank):
+    env = conclave_env.parallel_env(bank=small_bank, max_rounds=ROUNDS, agent_index=True)
+    n_p, k = len(env.possible_agents), env.config.observed_tracks
+    size = observation_size(n_p, k, agent_index=True)
+    assert env.observation_space("cav_1").shape == (size,)
+    obs, _ = env.reset(seed=0)
+    act = encode(_effective(shift_x=0.4))
+    obs, *_ = env.step({**_zeros(env), "cav_1": act})
+    fused = 5 + 2 * n_p + 5 * k
+    assert obs["cav_1"][fused] == 1.0  # a fused track is present
+    last = obs["cav_1"][fused + 5 * k : fused + 5 * k + ACTION_SIZE]
+    np.testing.assert_allclose(last, gate(act), atol=1e-6)
+    for p, a in enumerate(env.possible_agents):
+        np.testing.assert_array_equal(obs[a][-n_p:], np.eye(n_p)[p])
+
+
+# ---------------------------------------------------------------------- API checkers
+def test_pettingzoo_parallel_api_with_attackers(small_bank):
+    env = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=ROUNDS)
+    parallel_api_test(env, num_cycles=ROUNDS)
+
+
+def test_gymnasium_checker_on_colluding_view(small_bank):
+    from gymnasium.utils.env_checker import check_env
+
+    env = AttackerEnv(
+        attacker="cav_1",
+        others={"cis_0": make_scripted("E6", 0.5, seed=1)},
+        defense="conclave",
+        bank=small_bank,
+        max_rounds=ROUNDS,
+    )
+    check_env(env, skip_render_check=True)
+    env.close()
+    single = gymnasium.make(
+        "conclave_env:Attacker-v0", attacker="cis_0", bank=small_bank, max_rounds=ROUNDS
+    )
+    check_env(single.unwrapped, skip_render_check=True)
+    single.close()
