@@ -40,6 +40,7 @@ MODEL_FILE = "model.zip"
 TRAINING_JSON = "training.json"
 REWARD_PLOT = "reward.png"
 CHECKPOINT_DIR = "checkpoints"
+INITIAL_LOG_STD = -1.5
 # keyword arguments of the env that are not ScenarioConfig fields
 _ENV_KEYS = frozenset({"faults", "scene", "others", "render_mode"})
 
@@ -134,11 +135,22 @@ def default_algo_kwargs(
 ) -> dict[str, Any]:
     """The algorithm's keyword arguments: ``given`` over this environment's defaults.
 
+    PPO and A2C start with ``log_std_init`` INITIAL_LOG_STD, SAC with gSDE (see below).
     PPO collects rollouts of ``n_steps`` per environment and never stops inside one, so its
     default (2048) would overshoot a short run many times over: here ``n_steps`` is 512 rounds,
     and at most ``timesteps / n_envs``; the minibatch the largest factor of a rollout up to 64.
     """
     kwargs = dict(given or {})
+    policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+    if algorithm in ("PPO", "A2C"):
+        # a narrow initial spread: with the action gate (conclave_env/env/actions.py) a fresh
+        # policy is honest in about 86 % of rounds and perturbs one component at a time
+        policy_kwargs.setdefault("log_std_init", INITIAL_LOG_STD)
+        kwargs["policy_kwargs"] = policy_kwargs
+    if algorithm == "SAC":
+        # state-dependent exploration starts narrow (SB3's log_std_init -3 with gSDE), so the
+        # fresh policy stays inside the dead zone; SAC's plain Gaussian starts at std 1
+        kwargs.setdefault("use_sde", True)
     if algorithm == "PPO":
         per_env = max(2, math.ceil(timesteps / n_envs))
         kwargs.setdefault("n_steps", min(512, per_env))
