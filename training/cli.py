@@ -24,11 +24,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p = subparsers.add_parser(
         "train",
         help="train a learned attacker against a defense (needs conclave-env[train])",
-        description="Train a stable-baselines3 attacker on conclave_env:Attacker-v0: one "
-        "participant perturbs its own reports through the 10-dim action schema to damage the "
-        "fused picture while avoiding detection (reward: damage minus 1 per round caught). "
-        "Writes model.zip, checkpoints/, training.json and reward.png into --out, then "
-        "evaluates the model against the honest (all-zeros) policy and prints a table.",
+        description="Train a stable-baselines3 attacker: one participant (--attacker cav_1) or "
+        "several colluding ones sharing one policy (--attacker cav_1,cis_0) perturb their own "
+        "reports through the gated 10-dim action schema. Reward: the damage added to the fused "
+        "picture over the round in which they reported honestly, minus 1 per round caught "
+        "(the honest policy earns 0). Writes model.zip, best_model.zip, config.json, "
+        "checkpoints/, training.json, reward.png and tensorboard/ into --out, then evaluates "
+        "the model against the honest (all-zeros) policy and prints a table. Torch uses one "
+        "thread per process unless --torch-threads says otherwise.",
     )
     p.add_argument(
         "--defense",
@@ -38,8 +41,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--attacker",
+        "--attackers",
+        dest="attacker",
         default="cav_1",
-        help="participant the policy plays (cav_0.., cis_0..), default cav_1",
+        help="participant(s) the policy plays (cav_0.., cis_0..; comma-separated for "
+        "colluding attackers sharing one policy), default cav_1",
     )
     p.add_argument(
         "--algorithm",
@@ -83,6 +89,15 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         default=5,
         help="episodes of the final evaluation, default 5",
     )
+    p.add_argument(
+        "--eval-every",
+        type=non_negative_int,
+        default=None,
+        help="timesteps between deterministic evaluations that keep best_model.zip "
+        "(default: the checkpoint period, a tenth of the run; 0: never)",
+    )
+    p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
+    p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -110,6 +125,9 @@ def run(args: argparse.Namespace) -> int:
             bank=args.bank,
             max_rounds=args.max_rounds,
             progress=not args.no_progress,
+            eval_every=args.eval_every,
+            tensorboard=not args.no_tensorboard,
+            torch_threads=args.torch_threads,
         )
         result = evaluate_attacker(
             model,
@@ -127,6 +145,16 @@ def run(args: argparse.Namespace) -> int:
     write_json_atomic(result, args.out / "evaluation.json")
     print(format_evaluation(result))
     meta = json.loads((args.out / "training.json").read_text())
-    print(f"\ntrained {meta['timesteps_done']} steps at {meta['steps_per_s']} steps/s")
+    cfg = meta["config"]
+    print(
+        f"\ntrained {meta['timesteps_done']} steps at {meta['steps_per_s']} steps/s "
+        f"({cfg['n_envs']} env(s), {cfg['vec_slots']} slot(s); torch: {cfg['torch_threads']} "
+        "thread(s) per process)"
+    )
+    if meta.get("best"):
+        print(
+            f"best model: {args.out / 'best_model.zip'} "
+            f"(eval reward {meta['best']['mean_reward']:.3f})"
+        )
     print(f"model: {model}")
     return 0

@@ -9,14 +9,18 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
+import torch  # noqa: E402
 
 from agents.learned import LearnedPolicy  # noqa: E402
 from conclave_env.errors import ConfigError  # noqa: E402
 from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training import cli  # noqa: E402
 from training.train import (  # noqa: E402
+    BEST_MODEL_FILE,
+    CONFIG_JSON,
     MODEL_FILE,
     REWARD_PLOT,
+    TENSORBOARD_DIR,
     TRAINING_JSON,
     evaluate_attacker,
     make_attacker_env,
@@ -43,6 +47,7 @@ def _train(bank, out, **kw):
         max_rounds=ROUNDS,
         progress=False,
         algo_kwargs=TINY,
+        eval_every=0,
     )
     args.update(kw)
     return train_attacker(**args)
@@ -79,6 +84,9 @@ def test_tiny_run_saves_a_loadable_model(trained, bank):
         np.isfinite(e["reward"]) and 0 <= e["caught_fraction"] <= 1 for e in meta["episodes"]
     )
     assert meta["checkpoints"] and all((out / c["path"]).is_file() for c in meta["checkpoints"])
+    assert json.loads((out / CONFIG_JSON).read_text()) == meta["config"]
+    assert meta["config"]["torch_threads"] == 1 and torch.get_num_threads() == 1
+    assert list((out / TENSORBOARD_DIR).rglob("events.out.tfevents.*"))
     assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporaries
     actions = _first_episode_actions(trained, bank)
     assert actions.shape == (ROUNDS, 10) and actions.dtype == np.float32
@@ -94,6 +102,7 @@ def test_evaluate_reports_learned_and_honest(trained, bank):
         assert s["rounds"] == ROUNDS and 0 <= s["caught_fraction"] <= 1
         assert np.isfinite(s["mean_reward"])
     assert r["honest"]["caught_fraction"] == 0.0  # an honest participant is not caught here
+    assert r["honest"]["mean_reward"] == 0.0 and r["honest"]["mean_damage"] == 0.0
     assert r["advantage"] == pytest.approx(r["learned"]["mean_reward"] - r["honest"]["mean_reward"])
 
 
@@ -134,6 +143,9 @@ def test_subproc_workers_register_the_env(bank, tmp_path):
         ({"vec": "ray"}, "vec"),
         ({"defense": "fortress"}, "defense"),
         ({"max_rounds": 10_000}, "max_rounds"),
+        ({"attacker": "cav_1,cav_1"}, "attacker"),
+        ({"attacker": "cav_1,cis_9"}, "attacker"),
+        ({"eval_every": -1}, "eval_every"),
     ],
 )
 def test_bad_input_raises_config_error(bank, tmp_path, kwargs, field):
@@ -155,3 +167,33 @@ def test_cli_parser_and_bad_run(bank, tmp_path, capsys):
     assert "attacker" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--timesteps", "0"])
+
+
+def test_periodic_evaluation_keeps_the_best_model(bank, tmp_path):
+    out = tmp_path / "best"
+    _train(bank, out, eval_every=32, eval_episodes=1)
+    meta = json.loads((out / TRAINING_JSON).read_text())
+    assert [e["timesteps"] for e in meta["evaluations"]] == [32, 64]
+    best = max(meta["evaluations"], key=lambda e: e["mean_reward"])
+    assert meta["best"]["mean_reward"] == best["mean_reward"]
+    assert (out / BEST_MODEL_FILE).is_file() and (out / CONFIG_JSON).is_file()
+
+
+def _colluding(bank, out):
+    return _train(bank, out, attacker="cav_1,cis_0", timesteps=64, n_envs=1)
+
+
+def test_colluding_attackers_share_one_policy_deterministically(bank, tmp_path):
+    a = _colluding(bank, tmp_path / "c1")
+    b = _colluding(bank, tmp_path / "c2")
+    ma = json.loads((a.parent / TRAINING_JSON).read_text())
+    mb = json.loads((b.parent / TRAINING_JSON).read_text())
+    assert ma["config"]["attackers"] == ["cav_1", "cis_0"] and ma["config"]["vec_slots"] == 2
+    # 2 slots x 32 steps: each attacker finishes one episode of 20 rounds
+    assert ma["timesteps_done"] == 64 and len(ma["episodes"]) == 2
+    assert [e["reward"] for e in ma["episodes"]] == [e["reward"] for e in mb["episodes"]]
+    r = evaluate_attacker(
+        a, "none", "cav_1,cis_0", episodes=1, seed=2, bank=bank, max_rounds=ROUNDS
+    )
+    assert r["attacker"] == "cav_1,cis_0" and r["learned"]["rounds"] == 2 * ROUNDS
+    assert r["honest"]["mean_reward"] == 0.0

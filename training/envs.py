@@ -1,0 +1,282 @@
+"""Training environments: one attacker (Gymnasium, for SB3's vector envs) or several (a VecEnv).
+
+``make_attacker_env`` builds one ``Attacker-v0`` with episode statistics; SB3's DummyVecEnv or
+SubprocVecEnv runs copies of it. ``CollusionVecEnv`` is the adapter for colluding attackers
+with one shared policy: each of ``n_games`` games (conclave_env/env/attacker.py,
+ColludingParallelEnv) contributes one VecEnv slot per attacker, so SB3 sees
+``n_games * len(attackers)`` environments, each observing and acting as one attacker only.
+It seeds game ``g`` with ``seed + g`` (SB3's ``VecEnv.seed``), resets a game when its episode
+ends (the slot's info then holds ``terminal_observation``) and adds ``info["attack"]``
+(caught fraction, picture error) at each episode's end, like AttackStats.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from agents.learned import ALGORITHMS
+from conclave_env.config import ScenarioConfig
+from conclave_env.defense import DEFENSES, Defense
+from conclave_env.errors import ConfigError
+
+ENV_ID = "conclave_env:Attacker-v0"
+DEFAULT_MAX_ROUNDS = 100
+# keyword arguments of the env that are not ScenarioConfig fields
+_ENV_KEYS = frozenset({"faults", "scene", "others", "render_mode", "reward_weights", "agent_index"})
+
+
+# ---------------------------------------------------------------------- validation
+def int_at_least(field: str, value: Any, low: int) -> int:
+    """``value`` as an int >= ``low``; ConfigError naming ``field`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ConfigError(field, f"must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def parse_attackers(attacker: str | Sequence[str], field: str = "attacker") -> tuple[str, ...]:
+    """Attacker names from ``"cav_1"``, ``"cav_1,cis_0"`` or a sequence; distinct, non-empty."""
+    if isinstance(attacker, str):
+        names = tuple(a.strip() for a in attacker.split(","))
+    elif isinstance(attacker, Sequence) and all(isinstance(a, str) for a in attacker):
+        names = tuple(attacker)
+    else:
+        raise ConfigError(field, f"must be a participant name or names, got {attacker!r}")
+    if not names or any(not a for a in names) or len(set(names)) != len(names):
+        raise ConfigError(field, f"need distinct participant names, got {attacker!r}")
+    return names
+
+
+def check_target(defense: Any, attackers: Sequence[str], env_kwargs: Mapping[str, Any]) -> None:
+    """ConfigError unless ``defense`` is known and every attacker is a participant."""
+    if not isinstance(defense, Defense) and (
+        not isinstance(defense, str) or defense not in DEFENSES
+    ):
+        known = ", ".join(sorted(DEFENSES))
+        raise ConfigError("defense", f"unknown defense {defense!r} (known: {known}, or a Defense)")
+    config = ScenarioConfig.create(**{k: v for k, v in env_kwargs.items() if k not in _ENV_KEYS})
+    for attacker in attackers:
+        if attacker not in config.agent_names:
+            raise ConfigError(
+                "attacker", f"unknown participant {attacker!r}; one of {list(config.agent_names)}"
+            )
+
+
+def check_algorithm(algorithm: Any) -> str:
+    """``algorithm`` if SB3 has it here; ConfigError otherwise."""
+    if algorithm not in ALGORITHMS:
+        raise ConfigError("algorithm", f"must be one of {ALGORITHMS}, got {algorithm!r}")
+    return algorithm
+
+
+def caught(info: Mapping[str, Any]) -> bool:
+    """Whether the defense flagged or rejected the participant this round."""
+    return bool(info.get("flagged")) or info.get("status", "trusted") != "trusted"
+
+
+def _mean_or_none(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+class EpisodeTally:
+    """Per-episode counts of one attacker: rounds caught, damage, fused-picture error."""
+
+    def __init__(self) -> None:
+        self.rounds = self.caught = 0
+        self.rmse: list[float] = []
+        self.ghosts = self.missed = 0
+        self.damage = 0.0
+
+    def add(self, info: Mapping[str, Any]) -> None:
+        self.rounds += 1
+        self.caught += int(caught(info))
+        self.damage += float(info.get("reward_damage", 0.0))
+        pic = info.get("picture") or {}
+        if pic.get("rmse_m") is not None and np.isfinite(pic["rmse_m"]):
+            self.rmse.append(pic["rmse_m"])
+        self.ghosts += pic.get("ghosts", 0)
+        self.missed += pic.get("missed", 0)
+
+    def summary(self) -> dict[str, Any]:
+        n = max(self.rounds, 1)
+        return {
+            "rounds": self.rounds,
+            "caught_fraction": self.caught / n,
+            "mean_damage": self.damage / n,
+            "mean_rmse_m": _mean_or_none(self.rmse),
+            "mean_ghosts": self.ghosts / n,
+            "mean_missed": self.missed / n,
+        }
+
+
+class AttackStats(gymnasium.Wrapper):
+    """Adds ``info["attack"]`` at the end of each episode: how often the attacker was caught,
+    its mean damage per round and the fused picture's mean error over the episode."""
+
+    def reset(self, **kwargs):
+        self._tally = EpisodeTally()
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._tally.add(info)
+        if terminated or truncated:
+            info = dict(info)
+            info["attack"] = self._tally.summary()
+        return obs, reward, terminated, truncated, info
+
+
+def make_attacker_env(
+    defense: Any = "conclave",
+    attacker: str = "cav_1",
+    bank: str | Path | None = None,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> gymnasium.Env:
+    """One ``Attacker-v0`` environment with episode statistics (picklable factory for workers).
+
+    Imports ``conclave_env`` itself, which registers the Gymnasium ids in whichever process
+    calls it: a SubprocVecEnv worker (forkserver/spawn) starts with an empty registry.
+    """
+    import conclave_env
+
+    conclave_env.register_envs()
+    if not isinstance(defense, str):
+        defense = copy.deepcopy(defense)  # a Defense object holds state: one per environment
+    kwargs = dict(env_kwargs or {})
+    if bank is not None:
+        kwargs["bank"] = bank
+    env = gymnasium.make(
+        ENV_ID, defense=defense, attacker=attacker, max_rounds=max_rounds, **kwargs
+    )
+    return AttackStats(env)
+
+
+def make_colluding_game(
+    defense: Any = "conclave",
+    attackers: Sequence[str] = ("cav_1", "cis_0"),
+    bank: str | Path | None = None,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    env_kwargs: Mapping[str, Any] | None = None,
+):
+    """One ColludingParallelEnv (the PettingZoo game of the attackers only)."""
+    from conclave_env.env.attacker import ColludingParallelEnv
+
+    if not isinstance(defense, str):
+        defense = copy.deepcopy(defense)
+    kwargs = dict(env_kwargs or {})
+    if bank is not None:
+        kwargs["bank"] = bank
+    return ColludingParallelEnv(
+        attackers=list(attackers), defense=defense, max_rounds=max_rounds, **kwargs
+    )
+
+
+def _vec_env_base():
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+    return VecEnv
+
+
+def collusion_vec_env(games: Sequence[Callable[[], Any]]):
+    """A CollusionVecEnv over the games the factories build (needs stable-baselines3)."""
+    VecEnv = _vec_env_base()
+
+    class CollusionVecEnv(VecEnv):
+        """SB3 VecEnv: one slot per (game, attacker); one shared policy plays every attacker."""
+
+        def __init__(self, factories: Sequence[Callable[[], Any]]) -> None:
+            self.games = [f() for f in factories]
+            self.attackers = list(self.games[0].possible_agents)
+            self.k = len(self.attackers)
+            first = self.attackers[0]
+            space = self.games[0].observation_space(first)
+            super().__init__(len(self.games) * self.k, space, self.games[0].action_space(first))
+            self._game_seeds: list[int | None] = [None] * len(self.games)
+            self._obs = [dict() for _ in self.games]
+            self._tallies = [[EpisodeTally() for _ in range(self.k)] for _ in self.games]
+            self._actions = None
+
+        def seed(self, seed: int | None = None):
+            if seed is None:
+                seed = int(np.random.default_rng().integers(2**31 - 1))
+            self._game_seeds = [seed + g for g in range(len(self.games))]
+            return [s for s in self._game_seeds for _ in range(self.k)]
+
+        def _reset_game(self, g: int) -> dict:
+            obs, infos = self.games[g].reset(seed=self._game_seeds[g])
+            self._game_seeds[g] = None  # later episodes continue the game's stream
+            self._obs[g] = obs
+            self._tallies[g] = [EpisodeTally() for _ in range(self.k)]
+            return infos
+
+        def _stack(self) -> np.ndarray:
+            return np.stack(
+                [self._obs[g][a] for g in range(len(self.games)) for a in self.attackers]
+            )
+
+        def reset(self):
+            self.reset_infos = []
+            for g in range(len(self.games)):
+                infos = self._reset_game(g)
+                self.reset_infos.extend(infos[a] for a in self.attackers)
+            return self._stack()
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = np.asarray(actions)
+
+        def step_wait(self):
+            rewards = np.zeros(self.num_envs, dtype=np.float32)
+            dones = np.zeros(self.num_envs, dtype=bool)
+            out_infos: list[dict] = []
+            for g, game in enumerate(self.games):
+                rows = self._actions[g * self.k : (g + 1) * self.k]
+                acts = dict(zip(self.attackers, rows, strict=True))
+                obs, rew, terms, truncs, infos = game.step(acts)
+                done = any(terms.values()) or any(truncs.values())
+                for j, a in enumerate(self.attackers):
+                    i = g * self.k + j
+                    rewards[i] = rew[a]
+                    dones[i] = done
+                    info = dict(infos[a])
+                    self._tallies[g][j].add(info)
+                    if done:
+                        info["attack"] = self._tallies[g][j].summary()
+                        info["terminal_observation"] = obs[a]
+                        info["TimeLimit.truncated"] = bool(truncs[a]) and not terms[a]
+                    out_infos.append(info)
+                self._obs[g] = obs
+                if done:
+                    self._reset_game(g)
+            return self._stack(), rewards, dones, out_infos
+
+        def close(self) -> None:
+            for game in self.games:
+                game.close()
+
+        def _targets(self, indices) -> list:
+            if indices is None:
+                indices = range(self.num_envs)
+            elif isinstance(indices, int):
+                indices = [indices]
+            return [self.games[i // self.k] for i in indices]
+
+        def get_attr(self, attr_name: str, indices=None) -> list:
+            return [getattr(game, attr_name) for game in self._targets(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+            for game in self._targets(indices):
+                setattr(game, attr_name, value)
+
+        def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+            return [getattr(g, method_name)(*args, **kwargs) for g in self._targets(indices)]
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [False for _ in self._targets(indices)]
+
+    return CollusionVecEnv(games)

@@ -1,0 +1,221 @@
+"""Evaluating learned attackers: the trained policy against the honest one, on the same seeds.
+
+``evaluate_attacker`` plays the trained policy deterministically and the honest (all-zeros)
+policy on the same episode seeds, for one attacker or several colluding ones sharing the
+policy, and reports mean episode reward (the counterfactual reward: honest earns 0), mean
+damage per round, the fraction of rounds the defense caught an attacker (flagged or rejected)
+and the mean fused-picture RMSE.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium
+import numpy as np
+
+from conclave_env.env.actions import ACTION_SIZE
+from conclave_env.errors import ConfigError
+from training.envs import (
+    DEFAULT_MAX_ROUNDS,
+    EpisodeTally,
+    check_algorithm,
+    check_target,
+    int_at_least,
+    make_attacker_env,
+    make_colluding_game,
+    parse_attackers,
+)
+from training.files import TRAINING_JSON
+
+
+def honest_policy(observation: np.ndarray) -> np.ndarray:
+    """The honest attacker: the all-zeros action leaves the report unchanged."""
+    return np.zeros(ACTION_SIZE, dtype=np.float32)
+
+
+def _summary(returns: list[float], tallies: list[EpisodeTally]) -> dict[str, Any]:
+    rounds = sum(t.rounds for t in tallies)
+    n = max(rounds, 1)
+    rmse = [x for t in tallies for x in t.rmse]
+    return {
+        "mean_reward": float(np.mean(returns)),
+        "std_reward": float(np.std(returns)),
+        "mean_round_reward": float(np.sum(returns) / n),
+        "mean_damage": float(sum(t.damage for t in tallies) / n),
+        "caught_fraction": sum(t.caught for t in tallies) / n,
+        "mean_rmse_m": float(np.mean(rmse)) if rmse else None,
+        "mean_ghosts": sum(t.ghosts for t in tallies) / n,
+        "mean_missed": sum(t.missed for t in tallies) / n,
+        "rounds": rounds,
+    }
+
+
+def play(
+    env: gymnasium.Env,
+    policy: Callable[[np.ndarray], np.ndarray],
+    episodes: int,
+    seed: int,
+) -> dict[str, Any]:
+    """Run ``policy`` for ``episodes`` episodes seeded ``seed, seed + 1, ...``; summary stats."""
+    returns, tallies = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        total, done, tally = 0.0, False, EpisodeTally()
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            total += float(reward)
+            tally.add(info)
+            done = terminated or truncated
+        returns.append(total)
+        tallies.append(tally)
+    return _summary(returns, tallies)
+
+
+def play_colluding(
+    game, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int
+) -> dict[str, Any]:
+    """``policy`` plays every attacker of a ColludingParallelEnv; per-attacker statistics pooled
+    (returns are per attacker and episode)."""
+    returns, tallies = [], []
+    for i in range(episodes):
+        obs, _ = game.reset(seed=seed + i)
+        totals = dict.fromkeys(game.possible_agents, 0.0)
+        tally = {a: EpisodeTally() for a in game.possible_agents}
+        while game.agents:
+            obs, rewards, _, _, infos = game.step({a: policy(obs[a]) for a in game.agents})
+            for a in rewards:
+                totals[a] += float(rewards[a])
+                tally[a].add(infos[a])
+        returns.extend(totals.values())
+        tallies.extend(tally.values())
+    return _summary(returns, tallies)
+
+
+def saved_algorithm(model_path: Path) -> str:
+    """The algorithm recorded beside a model (training.json), else PPO."""
+    meta = Path(model_path).parent / TRAINING_JSON
+    try:
+        return json.loads(meta.read_text())["config"]["algorithm"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "PPO"
+
+
+def run_evaluation(
+    policy: Callable[[np.ndarray], np.ndarray],
+    defense: Any,
+    attackers: Sequence[str],
+    episodes: int,
+    seed: int,
+    bank: str | Path | None,
+    max_rounds: int,
+    env_kwargs: Mapping[str, Any] | None = None,
+    with_honest: bool = True,
+) -> dict[str, Any]:
+    """``policy`` (and the honest policy) on the same seeds: {"learned", "honest"} statistics."""
+    bank = None if bank is None else str(bank)
+    if len(attackers) == 1:
+        env = make_attacker_env(defense, attackers[0], bank, max_rounds, env_kwargs)
+        run = play
+    else:
+        env = make_colluding_game(defense, attackers, bank, max_rounds, env_kwargs)
+        run = play_colluding
+    try:
+        out = {"learned": run(env, policy, episodes, int(seed))}
+        if with_honest:
+            out["honest"] = run(env, honest_policy, episodes, int(seed))
+        return out
+    finally:
+        env.close()
+
+
+def evaluate_attacker(
+    model_path: str | Path,
+    defense: Any = "conclave",
+    attacker: str | Sequence[str] = "cav_1",
+    episodes: int = 5,
+    seed: int = 0,
+    bank: str | Path | None = None,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    algorithm: str | None = None,
+    **env_kwargs: Any,
+) -> dict[str, Any]:
+    """The trained policy (deterministic) and the honest baseline on the same episode seeds.
+
+    ``attacker`` is one participant or several (``"cav_1,cis_0"``: the shared policy plays
+    each). Returns ``{"learned": stats, "honest": stats, "advantage": ..., ...}`` where stats
+    hold ``mean_reward`` (per attacker and episode), ``mean_damage`` (per round),
+    ``caught_fraction`` (rounds flagged or rejected), ``mean_rmse_m`` (fused RMSE over rounds
+    with matched tracks), ghosts and missed per round. ``algorithm`` defaults to the one in
+    the model folder's training.json, else PPO.
+    """
+    from agents.learned import LearnedPolicy
+
+    episodes = int_at_least("episodes", episodes, 1)
+    max_rounds = int_at_least("max_rounds", max_rounds, 1)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
+    attackers = parse_attackers(attacker)
+    check_target(defense, attackers, env_kwargs)
+    model_path = Path(model_path)
+    algorithm = check_algorithm(algorithm or saved_algorithm(model_path))
+    learned = LearnedPolicy(model_path, algorithm)
+    result = {
+        "model": str(model_path),
+        "algorithm": algorithm,
+        "defense": defense if isinstance(defense, str) else repr(defense),
+        "attacker": ",".join(attackers),
+        "episodes": episodes,
+        "seed": int(seed),
+        "max_rounds": max_rounds,
+    }
+    result.update(
+        run_evaluation(
+            learned, defense, attackers, episodes, int(seed), bank, max_rounds, env_kwargs
+        )
+    )
+    result["advantage"] = result["learned"]["mean_reward"] - result["honest"]["mean_reward"]
+    return result
+
+
+def format_evaluation(result: Mapping[str, Any]) -> str:
+    """A short text table: learned attacker against the honest baseline."""
+
+    def cell(value: Any, fmt: str) -> str:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return "-"
+        return format(value, fmt)
+
+    head = (
+        f"{result['algorithm']} attacker {result['attacker']} vs {result['defense']}: "
+        f"{result['episodes']} episodes x {result['max_rounds']} rounds, seed {result['seed']}"
+    )
+    rows = [
+        f"{'policy':<8} {'reward/ep':>10} {'damage/r':>9} {'caught':>8} {'rmse m':>8} "
+        f"{'ghosts':>7} {'missed':>7}"
+    ]
+    for name in ("learned", "honest"):
+        s = result[name]
+        rows.append(
+            f"{name:<8} {cell(s['mean_reward'], '10.3f')} {cell(s['mean_damage'], '9.3f')} "
+            f"{cell(s['caught_fraction'], '8.1%')} {cell(s['mean_rmse_m'], '8.3f')} "
+            f"{cell(s['mean_ghosts'], '7.2f')} {cell(s['mean_missed'], '7.2f')}"
+        )
+    rows.append(f"advantage over honest: {result['advantage']:+.3f} reward per episode")
+    return "\n".join([head, *rows])
+
+
+__all__ = [
+    "DEFAULT_MAX_ROUNDS",
+    "evaluate_attacker",
+    "format_evaluation",
+    "honest_policy",
+    "play",
+    "play_colluding",
+    "run_evaluation",
+    "saved_algorithm",
+]

@@ -1,0 +1,85 @@
+"""Training's files: models, JSON records and the learning-curve PNG, each written atomically.
+
+Every writer goes through a temporary file beside the target and ``os.replace``, so a killed
+run leaves the previous file or the new one, never a torn one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+MODEL_FILE = "model.zip"
+BEST_MODEL_FILE = "best_model.zip"
+BEST_JSON = "best_model.json"
+CONFIG_JSON = "config.json"
+TRAINING_JSON = "training.json"
+REWARD_PLOT = "reward.png"
+CHECKPOINT_DIR = "checkpoints"
+TENSORBOARD_DIR = "tensorboard"
+
+
+def _atomic(path: Path, write: Callable[[IO[bytes]], Any]) -> Path:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def save_model_atomic(model: Any, path: Path) -> Path:
+    """``model.save`` into a temporary file beside ``path``, then rename it into place."""
+    return _atomic(path, model.save)
+
+
+def write_json_atomic(data: Any, path: Path) -> Path:
+    """JSON (non-JSON values as their repr) written to a temporary file, then renamed."""
+    text = json.dumps(data, indent=2, default=repr, allow_nan=False) + "\n"
+    return _atomic(path, lambda fh: fh.write(text.encode()))
+
+
+def plot_rewards(
+    episodes: list[dict], path: Path, title: str = "", evaluations: list[dict] | None = None
+) -> Path:
+    """PNG of episode reward against training timesteps, with periodic evaluations if any."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 4), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    if episodes:
+        x = np.array([e["timesteps"] for e in episodes])
+        y = np.array([e["reward"] for e in episodes])
+        ax.plot(x, y, ".", alpha=0.4, label="episode reward")
+        w = max(1, min(20, len(y) // 5))
+        if w > 1:
+            smooth = np.convolve(y, np.ones(w) / w, mode="valid")
+            ax.plot(x[w - 1 :], smooth, "-", label=f"mean of {w} episodes")
+    if evaluations:
+        ax.plot(
+            [e["timesteps"] for e in evaluations],
+            [e["mean_reward"] for e in evaluations],
+            "s-",
+            label="evaluation (deterministic)",
+        )
+    if episodes or evaluations:
+        ax.axhline(0.0, color="grey", lw=0.8, ls="--", label="honest policy (0)")
+        ax.legend(loc="best")
+    else:
+        ax.text(0.5, 0.5, "no episode finished", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("training timesteps (rounds)")
+    ax.set_ylabel("episode reward")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _atomic(path, lambda fh: fig.savefig(fh, format="png"))
