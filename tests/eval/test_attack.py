@@ -1,0 +1,97 @@
+"""``conclave attack``: attack discovery over defenses and players on shared seeds."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+from conclave_env.errors import ConfigError
+from eval.attack import pareto_front, players, run_attack
+
+ROUNDS = 8
+
+
+def test_pareto_front_keeps_only_unbeaten_points():
+    pts = [(0.0, 0.0), (0.0, 1.0), (0.5, 2.0), (0.5, 1.5), (1.0, 2.0), (1.0, 3.0)]
+    assert pareto_front(pts) == [1, 2, 5]
+
+
+def test_roster_covers_honest_random_faults_and_scripted():
+    names = [p.name for p in players("cav_1", ["E1", "E6", "E13"], n_steps=2)]
+    assert names[:2] == ["honest", "random"]
+    assert {"E1@1", "E1@10", "E6@0.1", "E6@1", "E13@1"} <= set(names)
+    assert {"scripted-E6@0.1", "scripted-E6@1", "scripted-E13@1"} <= set(names)
+    with pytest.raises(ConfigError) as info:
+        players("cav_1", ["E99"])
+    assert info.value.field == "faults"
+
+
+@pytest.fixture(scope="module")
+def model(small_bank, tmp_path_factory):
+    pytest.importorskip("stable_baselines3")
+    from training.train import train_attacker
+
+    out = tmp_path_factory.mktemp("attack-model")
+    return train_attacker(
+        defense="none",
+        attacker="cav_1",
+        timesteps=32,
+        bank=small_bank,
+        max_rounds=ROUNDS,
+        out=out,
+        progress=False,
+        eval_every=0,
+        tensorboard=False,
+        algo_kwargs={"n_steps": 32, "batch_size": 32, "n_epochs": 1},
+    )
+
+
+def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, model):
+    out = tmp_path / "attack"
+    summary = run_attack(
+        out,
+        defenses=("conclave", "none"),
+        faults=["E6", "E14"],
+        rounds=ROUNDS,
+        seeds=(0,),
+        models=[model],
+        bank=small_bank,
+        progress=False,
+    )
+    for name in ("results.csv", "summary.json", "report.md", "pareto.png", "damage_per_round.png"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    players_ = {r["player"] for r in rows}
+    assert len(rows) == 2 * len(players_)  # every player against both defenses
+    learned = [p for p in players_ if p.startswith("learned-")]
+    assert len(learned) == 1 and (out / f"actions_{learned[0]}.png").is_file()
+    for d in ("conclave", "none"):
+        honest = summary["defenses"][d]["honest"]
+        assert honest["mean_damage"] == 0.0 and honest["caught_fraction"] == 0.0
+    # defense none accepts ghosts: the insertion fault damages the picture, uncaught
+    e6 = summary["defenses"]["none"]["E6@0.6"]
+    assert e6["mean_damage"] > 0 and e6["caught_fraction"] == 0.0
+    assert any(b["pareto"] for b in summary["defenses"]["none"].values())
+    assert json.loads((out / "summary.json").read_text())["config"]["rounds"] == ROUNDS
+    assert "## conclave" in (out / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"defenses": ("fortress",)}, "defenses"),
+        ({"rounds": 1}, "rounds"),
+        ({"seeds": (-1,)}, "seeds"),
+        ({"models": ["/nonexistent/model.zip"]}, "models"),
+        ({"target": "cav_9"}, "target"),
+    ],
+)
+def test_bad_input_names_the_field(small_bank, tmp_path, kwargs, field):
+    args = {"faults": ["E6"], "rounds": ROUNDS, "bank": small_bank, "progress": False}
+    args.update(kwargs)
+    with pytest.raises(ConfigError) as info:
+        run_attack(tmp_path / "never", **args)
+    assert info.value.field == field
+    assert not (tmp_path / "never").exists()
