@@ -280,3 +280,29 @@ def collusion_vec_env(games: Sequence[Callable[[], Any]]):
             return [False for _ in self._targets(indices)]
 
     return CollusionVecEnv(games)
+
+
+def supersuit_vec_env(game_factory: Callable[[], Any], n_games: int = 1):
+    """SuperSuit's route to SB3: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``.
+
+    SuperSuit's ConcatVecEnv has no ``seed`` method, so ``PPO(..., seed=s)`` fails with
+    AttributeError; here ``seed(s)`` resets the games with seeds ``s, s + 1, ...`` instead
+    (later resets without a seed continue each game's stream: the run is reproducible).
+    Needs ``pip install supersuit``.
+    """
+    import supersuit as ss
+
+    venv = ss.concat_vec_envs_v1(
+        ss.pettingzoo_env_to_vec_env_v1(game_factory()),
+        n_games,
+        num_cpus=0,
+        base_class="stable_baselines3",
+    )
+    concat = venv.venv
+
+    def seed(seed: int | None = None):
+        concat.reset(seed=seed)
+        return [None if seed is None else seed + i for i in range(concat.num_envs)]
+
+    concat.seed = seed
+    return venv

@@ -1,0 +1,45 @@
+"""The docs/marl.md snippets, as written there: SuperSuit + SB3 for colluding attackers."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.vec_env import VecMonitor  # noqa: E402
+
+from conclave_env.env.attacker import ColludingParallelEnv  # noqa: E402
+from training.envs import supersuit_vec_env  # noqa: E402
+
+ROUNDS = 10
+
+
+def _train(bank, seed: int):
+    game = functools.partial(
+        ColludingParallelEnv,
+        attackers="cav_1,cis_0",
+        defense="none",
+        bank=bank,
+        max_rounds=ROUNDS,
+        agent_index=True,
+    )
+    venv = VecMonitor(supersuit_vec_env(game, n_games=2))  # 2 games x 2 attackers = 4 slots
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=seed, device="cpu")
+    model.learn(64)
+    params = np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+    venv.close()
+    return venv.num_envs, params
+
+
+def test_supersuit_shared_policy_trains_with_a_seed_reproducibly(small_bank):
+    n, first = _train(small_bank, seed=3)
+    _, again = _train(small_bank, seed=3)
+    _, other = _train(small_bank, seed=4)
+    assert n == 4
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
