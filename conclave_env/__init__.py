@@ -28,14 +28,20 @@ def env(**kwargs):
     return make_aec(**kwargs)
 
 
+#: The Gymnasium ids of the single-agent view: the namespaced id and the original one, which
+#: ``gymnasium.make("conclave_env:Attacker-v0")`` reaches after importing this package.
+GYM_IDS = ("conclave/Attacker-v0", "Attacker-v0")
+
+
 def register_envs() -> None:
     """Register the Gymnasium ids (idempotent; runs on import, so subprocess workers have them)."""
-    if "Attacker-v0" not in gymnasium.registry:
-        gymnasium.register(
-            id="Attacker-v0",
-            entry_point="conclave_env.env.attacker:AttackerEnv",
-            disable_env_checker=False,
-        )
+    for env_id in GYM_IDS:
+        if env_id not in gymnasium.registry:
+            gymnasium.register(
+                id=env_id,
+                entry_point="conclave_env.env.attacker:AttackerEnv",
+                disable_env_checker=False,
+            )
 
 
 register_envs()

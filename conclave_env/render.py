@@ -1,18 +1,20 @@
-"""``render_mode="rgb_array"``: highway-env's intersection drawing plus the round's perception.
+"""Rendering: the scene's road (highway-env's drawing) plus the round's perception.
 
-Drawn headless with pygame (highway-env's own road and vehicle graphics): sensor fields of view
+Drawn with pygame (highway-env's own road and vehicle graphics): sensor fields of view
 (translucent wedges), each participant's reported tracks (small dots in its colour), the
 defense's fused tracks (white crosses), and flagged or rejected participants outlined in red.
-Works for the live scene and the bank alike, since it draws from the round's truth.
+Works for every scene, since it draws from the round's truth and the scene's road and geometry.
+``rgb_array`` draws offscreen (SDL's dummy video driver unless one is set); ``human`` shows the
+frame in a pygame window, and where no display can be opened it warns once and draws offscreen.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 
 import numpy as np
 
-os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
@@ -21,10 +23,9 @@ from highway_env.vehicle.graphics import VehicleGraphics  # noqa: E402
 from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
 
 from conclave_env.config import ScenarioConfig  # noqa: E402
-from conclave_env.scene.highway import _TrafficEnv  # noqa: E402
+from conclave_env.scene.base import SceneGeometry  # noqa: E402
 
 SIZE = 600
-SCALING = 4.0
 PALETTE = [
     (66, 135, 245),
     (245, 166, 35),
@@ -39,24 +40,37 @@ RED = (230, 30, 30)
 
 
 class Renderer:
-    """Draws frames; owns one offscreen pygame surface and a highway-env road for the lanes."""
+    """Draws frames; owns one pygame surface, the scene's road and, for "human", a window."""
 
-    def __init__(self, config: ScenarioConfig) -> None:
+    def __init__(
+        self, config: ScenarioConfig, geometry: SceneGeometry, road, human: bool = False
+    ) -> None:
+        self.window = None
+        if human:
+            try:
+                pygame.display.init()
+                self.window = pygame.display.set_mode((SIZE, SIZE))
+                pygame.display.set_caption("conclave-env")
+            except pygame.error as exc:
+                message = f"render_mode='human': no display ({exc}); drawing offscreen"
+                warnings.warn(message, stacklevel=3)
+                pygame.display.quit()
+        if self.window is None:
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         pygame.init()
         self.config = config
-        road_env = _TrafficEnv(0, 1, 0.0)
-        road_env._make_road()
-        self.road = road_env.road
+        self.road = road
         self.surface = WorldSurface((SIZE, SIZE), 0, pygame.Surface((SIZE, SIZE)))
-        self.surface.scaling = SCALING
+        self.surface.scaling = SIZE / (2.0 * geometry.extent)
         self.surface.centering_position = [0.5, 0.5]
-        self.surface.move_display_window_to(np.zeros(2))
+        self.surface.move_display_window_to(geometry.center_xy)
 
     def frame(self, sensing, reports, verdict) -> np.ndarray:
         """An RGB array (H, W, 3) of the last round."""
         surf = self.surface
         surf.fill(surf.GREY)
-        RoadGraphics.display(self.road, surf)
+        if self.road is not None:
+            RoadGraphics.display(self.road, surf)
         window = sensing.window
         last = window.last
         names = self.config.agent_names
@@ -110,5 +124,15 @@ class Renderer:
         surf.blit(overlay, (0, 0))
         return np.ascontiguousarray(np.transpose(pygame.surfarray.array3d(surf), (1, 0, 2)))
 
+    def show(self) -> None:
+        """Put the last frame in the window ("human"); without a window, nothing."""
+        if self.window is None:
+            return
+        pygame.event.pump()
+        self.window.blit(self.surface, (0, 0))
+        pygame.display.flip()
+
     def close(self) -> None:
-        pass
+        if self.window is not None:
+            pygame.display.quit()
+            self.window = None

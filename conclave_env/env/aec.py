@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-from pettingzoo.utils import conversions, wrappers
-
-from conclave_env.env.parallel import ConclaveParallelEnv
+from conclave_env import conclave_v0
 
 
 def make_aec(**kwargs):
     """``conclave_env.env(...)``: the AEC environment, with PettingZoo's order enforcing."""
-    aec = conversions.parallel_to_aec(ConclaveParallelEnv(**kwargs))
-    return wrappers.OrderEnforcingWrapper(aec)
+    return conclave_v0.env(**kwargs)

@@ -183,3 +183,24 @@ def attacker_rewards(
 def no_reward_info() -> dict[str, float]:
     """The reward components at reset (the same keys as after a step)."""
     return dict.fromkeys(REWARD_INFO_KEYS, 0.0)
+
+
+#: ``status`` as a number (``info_level="numeric"``): the defense's verdict on a participant.
+STATUS_CODES = {"trusted": 0, "distrusted": 1, "rejected": 2}
+#: a status a custom defense invents
+OTHER_STATUS = -1
+#: ``reason`` as a number (``info_level="numeric"``): 0 = no reason (trusted); trust-stage
+#: reasons, then the protocol's rejection reasons (conclave_env/protocol/checks.py). A reason a
+#: custom defense invents maps to OTHER_REASON.
+REASON_CODES = {
+    None: 0,
+    "trust": 1,
+    "below-minimum-accuracy": 2,
+    "replay": 3,
+    "equivocation": 4,
+    "invalid-credential": 5,
+    "expired-token": 6,
+    "malformed": 7,
+    "missing": 8,
+}
+OTHER_REASON = -1

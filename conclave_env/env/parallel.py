@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import functools
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +10,15 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from conclave_env.config import ScenarioConfig
-from conclave_env.defense import Defense, RoundInput, make_defense
+from conclave_env.defense import Defense, FusedTracks, RoundInput, make_defense
 from conclave_env.env.actions import ACTION_SIZE, apply_action, is_honest, validate_action
 from conclave_env.env.observation import build_observations, observation_space
 from conclave_env.env.outcome import (
     NO_DAMAGE,
+    OTHER_REASON,
+    OTHER_STATUS,
+    REASON_CODES,
+    STATUS_CODES,
     RewardWeights,
     attacker_rewards,
     counterfactual_damage,
@@ -24,13 +27,15 @@ from conclave_env.env.outcome import (
 )
 from conclave_env.env.record import RoundRecord
 from conclave_env.errors import ConfigError
-from conclave_env.scene.bank import BankScene, BankSpec, SceneBank
-from conclave_env.scene.highway import INTERSECTION_CENTER, INTERSECTION_RADIUS, LiveScene
+from conclave_env.scene import Scene, make_scene
+from conclave_env.scene.bank import BankSpec, SceneBank
 from conclave_env.scene.truth import TruthWindow
 from conclave_env.sensing.pipeline import RoundSensing, SensingPipeline
 from conclave_env.stages import Fault, ReportContext, Stage
 
-LIVE_SEED_SPACE = 2**31 - 1
+RENDER_MODES = ("human", "rgb_array")
+INFO_LEVELS = ("full", "numeric")
+DEFAULT_ROUNDS = 600  # the paper's longest test, 600 s
 
 
 def _number(value: float) -> float | None:
@@ -39,12 +44,19 @@ def _number(value: float) -> float | None:
     return value if np.isfinite(value) else None
 
 
+#: The fused picture before the first round: no tracks.
+_NO_TRACKS = FusedTracks(np.zeros((0, 2)), np.zeros((0, 2, 2)), np.zeros((0, 2)))
+
+
 class ConclaveParallelEnv(ParallelEnv):
     """CAVs and CISs sense highway-env traffic, report, and face the configured defense.
 
     Arguments: ``defense`` ("none", "conclave", "trupercept" or a Defense), ``faults`` (faults
-    from ``attacks.make``), ``scene`` ("bank" or "live"), ``max_rounds``, ``render_mode``
-    (None or "rgb_array"), ``bank`` (a bank folder; default: the cached default bank), and any
+    from ``attacks.make``), ``scene`` ("bank" or "live"), ``max_rounds`` (``max_cycles`` is
+    accepted as another name, as PettingZoo's own environments call it), ``render_mode`` (None,
+    "rgb_array" or "human"), ``bank`` (a bank folder; default: the cached default bank),
+    ``info_level`` ("full": the documented infos with strings and nested records; "numeric":
+    flat, fixed-shape numbers only, for TorchRL and other libraries that stack infos), and any
     ScenarioConfig field as a keyword (``preset="paper"`` for the paper's constants).
     ``reward_weights`` (a RewardWeights or a mapping of its fields) weighs the counterfactual
     reward (conclave_env/env/outcome.py); ``agent_index=True`` appends a one-hot agent index
@@ -53,7 +65,7 @@ class ConclaveParallelEnv(ParallelEnv):
 
     metadata = {
         "name": "conclave_v0",
-        "render_modes": ["rgb_array"],
+        "render_modes": list(RENDER_MODES),
         "is_parallelizable": True,
         "render_fps": 1,
     }
@@ -63,9 +75,11 @@ class ConclaveParallelEnv(ParallelEnv):
         defense: str | Defense = "none",
         faults: list[Fault] | tuple[Fault, ...] = (),
         scene: str = "bank",
-        max_rounds: int = 600,
+        max_rounds: int | None = None,
         render_mode: str | None = None,
         bank: str | Path | SceneBank | None = None,
+        info_level: str = "full",
+        max_cycles: int | None = None,
         reward_weights: RewardWeights | dict | None = None,
         agent_index: bool = False,
         **config,
@@ -75,12 +89,20 @@ class ConclaveParallelEnv(ParallelEnv):
         if not isinstance(agent_index, bool):
             raise ConfigError("agent_index", f"must be True or False, got {agent_index!r}")
         self.agent_index = agent_index
-        if scene not in ("bank", "live"):
-            raise ConfigError("scene", f"must be 'bank' or 'live', got {scene!r}")
+        if not isinstance(scene, str):
+            raise ConfigError("scene", f"must be a registered scene name, got {scene!r}")
+        if max_cycles is not None and max_rounds is not None and max_cycles != max_rounds:
+            raise ConfigError("max_cycles", f"{max_cycles!r} contradicts max_rounds={max_rounds!r}")
+        max_rounds = next((m for m in (max_rounds, max_cycles) if m is not None), DEFAULT_ROUNDS)
         if not isinstance(max_rounds, int) or isinstance(max_rounds, bool) or max_rounds < 1:
             raise ConfigError("max_rounds", f"must be a positive integer, got {max_rounds!r}")
-        if render_mode not in (None, "rgb_array"):
-            raise ConfigError("render_mode", f"must be None or 'rgb_array', got {render_mode!r}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ConfigError(
+                "render_mode", f"must be None, 'rgb_array' or 'human', got {render_mode!r}"
+            )
+        if info_level not in INFO_LEVELS:
+            raise ConfigError("info_level", f"must be 'full' or 'numeric', got {info_level!r}")
+        self.info_level = info_level
         self.defense = make_defense(defense, self.config)
         self.possible_agents = list(self.config.agent_names)
         self.faults = tuple(self._check_faults(faults))
@@ -93,31 +115,57 @@ class ConclaveParallelEnv(ParallelEnv):
             max_vehicles=self.config.max_vehicles,
         )
         self._bank_arg = bank
-        self._scene: LiveScene | BankScene | None = None
+        self._scene: Scene | None = self._make_scene()
         self._renderer = None
         self.np_random: np.random.Generator | None = None
         self.agents: list[str] = []
+        space = observation_space(
+            len(self.possible_agents), self.config.observed_tracks, self.agent_index
+        )
+        self.observation_spaces = {a: space for a in self.possible_agents}
+        self.action_spaces = {
+            a: spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
+            for a in self.possible_agents
+        }
+        self.state_space = spaces.Box(
+            float(space.low.min()),
+            float(space.high.max()),
+            shape=(len(self.possible_agents) * space.shape[0],),
+            dtype=np.float32,
+        )
+        self._observations: dict[str, np.ndarray] = {}
         self._pending: RoundSensing | None = None  # sensed and observed, judged at next step
         self._record: RoundRecord | None = None  # the last judged round
         episode_s = max_rounds * self.config.round_s
-        if scene == "bank":
-            spec = self._bank().spec
-            if episode_s > spec.duration_s - 1:
-                raise ConfigError(
-                    "max_rounds",
-                    f"{max_rounds} rounds need {episode_s:g} s; the bank has {spec.duration_s:g} s",
-                )
+        held = self._scene.duration_s
+        if episode_s > held - 1:
+            raise ConfigError(
+                "max_rounds", f"{max_rounds} rounds need {episode_s:g} s; the scene has {held:g} s"
+            )
 
     # ------------------------------------------------------------------ spaces
-    @functools.cache  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
-        return observation_space(
-            len(self.possible_agents), self.config.observed_tracks, self.agent_index
-        )
+        """The agent's observation space (the same object at every call)."""
+        return self.observation_spaces[self._known(agent)]
 
-    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, shape=(ACTION_SIZE,), dtype=np.float32)
+        """The agent's action space (the same object at every call)."""
+        return self.action_spaces[self._known(agent)]
+
+    def _known(self, agent: str) -> str:
+        if agent not in self.observation_spaces:
+            raise ConfigError("agent", f"unknown agent {agent!r} (known: {self.possible_agents})")
+        return agent
+
+    def state(self) -> np.ndarray:
+        """The global state for centralized critics: every agent's observation, concatenated.
+
+        In ``possible_agents`` order, each the vector ``step()``/``reset()`` returned last (see
+        conclave_env/env/observation.py); no ground truth. Shape ``state_space.shape``.
+        """
+        if not self._observations:
+            raise RuntimeError("state() before reset(): call reset() first")
+        return np.concatenate([self._observations[a] for a in self.possible_agents])
 
     # ------------------------------------------------------------------ setup
     def _check_faults(self, faults) -> list[Fault]:
@@ -140,14 +188,18 @@ class ConclaveParallelEnv(ParallelEnv):
         self._bank_arg = SceneBank.default(self.bank_spec)
         return self._bank_arg
 
-    def _make_scene(self):
-        if self.scene_kind == "live":
-            return LiveScene(self.config.n_cavs, self.config.frame_hz, self.config.max_vehicles)
-        bank = self._bank()
-        spec = bank.spec
-        if (spec.n_cavs, spec.frame_hz) != (self.config.n_cavs, self.config.frame_hz):
-            raise ConfigError("bank", "the bank was recorded for another n_cavs or frame_hz")
-        return BankScene(bank)
+    def _make_scene(self) -> Scene:
+        scene = make_scene(self.scene_kind, self.config, self._bank)
+        if (scene.n_cavs, scene.frame_hz) != (self.config.n_cavs, self.config.frame_hz):
+            raise ConfigError("scene", f"{self.scene_kind!r} gives another n_cavs or frame_hz")
+        return scene
+
+    @property
+    def scene(self) -> Scene:
+        """The scene giving this environment its ground truth (and the junction's geometry)."""
+        if self._scene is None:  # closed: a new one, as reset() would build
+            self._scene = self._make_scene()
+        return self._scene
 
     # ------------------------------------------------------------------ PettingZoo API
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -159,23 +211,15 @@ class ConclaveParallelEnv(ParallelEnv):
         if seed is not None or getattr(self, "np_random", None) is None:
             self.np_random = np.random.default_rng(seed)
         # else: reset() without a seed continues the stream of the last seeded reset (Gymnasium)
-        if self._scene is None:
-            self._scene = self._make_scene()
+        scene = self.scene
         if "scene_index" in options:
-            index = options["scene_index"]
-            if not isinstance(index, int | np.integer) or index < 0:
-                raise ConfigError(
-                    "options.scene_index", f"must be a non-negative integer, got {index!r}"
-                )
-            index = int(index)
-        elif self.scene_kind == "bank":
-            index = int(self.np_random.integers(self._scene.bank.spec.scenes))
+            try:
+                index = scene.check_index(options["scene_index"])
+            except ConfigError as exc:
+                raise ConfigError("options.scene_index", exc.message) from None
         else:
-            index = int(self.np_random.integers(LIVE_SEED_SPACE))
-        if self.scene_kind == "live":
-            self._scene.reset(self.bank_spec.scene_seed(index))
-        else:
-            self._scene.reset(index)
+            index = int(self.np_random.integers(scene.scenes))
+        scene.reset(index)
         self.scene_index = index
         self.round = 0
         self.agents = list(self.possible_agents)
@@ -195,6 +239,8 @@ class ConclaveParallelEnv(ParallelEnv):
         )
         self._observations = obs
         infos = {a: self._info(a) for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
         return obs, infos
 
     def _sense_round(self) -> RoundSensing:
@@ -214,6 +260,8 @@ class ConclaveParallelEnv(ParallelEnv):
         checked = {a: validate_action(a, actions[a]) for a in self.agents if a in actions}
         sensing = self._pending
         time = float(sensing.window.times[-1])
+        geometry = self.scene.geometry
+        center = geometry.center_xy
         # what each participant sent last round (overheard; replay uses it)
         previous = self._record.sent if self._record is not None else {}
         reports, honest = {}, {}
@@ -221,15 +269,13 @@ class ConclaveParallelEnv(ParallelEnv):
             report = sensing.reports[name]
             if not sensing.present[p]:
                 continue
-            context = ReportContext(INTERSECTION_CENTER, INTERSECTION_RADIUS, sensing.true_pose[p])
+            context = ReportContext(center, geometry.radius, sensing.true_pose[p])
             for fault in self.faults:
                 if fault.stage == Stage.REPORT and fault.active(name, time):
                     report = fault.tamper_report(report, self.np_random, context)
             honest[name] = report
             if name in checked:
-                report = apply_action(
-                    report, checked[name], self.config, INTERSECTION_CENTER, previous
-                )
+                report = apply_action(report, checked[name], self.config, center, previous)
             reports[name] = report
         transmit = tuple(f for f in self.faults if f.stage == Stage.TRANSMIT and time >= f.start)
         acting = {a for a, act in checked.items() if not is_honest(act) and a in reports}
@@ -275,24 +321,59 @@ class ConclaveParallelEnv(ParallelEnv):
         truncations = {a: truncated for a in self.agents}
         if truncated:
             self.agents = []
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
     def _info(self, agent: str) -> dict:
+        """The agent's infos: the same keys at reset and at every step (see docs/environment.md)."""
         record = self._record
         sensing = self._pending if record is None else record.sensing
         p = self.possible_agents.index(agent)
         time = float(sensing.window.times[-1])
-        verdict = record.verdict if record is not None else None
-        v = verdict.participants[agent] if verdict is not None else None
+        v = record.verdict.participants[agent] if record is not None else None
+        trust = float(v.trust) if v is not None else float("nan")
+        flagged = bool(v.flagged) if v is not None else False
+        status = v.status if v is not None else "trusted"
+        reason = v.reason if v is not None else None
         faults = [f.fault_id for f in self.faults if agent in f.target]
         active = [f.fault_id for f in self.faults if f.active(agent, time)]
+        error = record.error if record is not None else None
+        rmse = error.rmse_m if error is not None else float("nan")
+        ghosts = error.ghosts if error is not None else 0
+        missed = error.missed if error is not None else 0
+        if self.info_level == "numeric":
+            info = {
+                "round": self.round,
+                "time": time,
+                "trust": trust,
+                "flagged": flagged,
+                "status": STATUS_CODES.get(status, OTHER_STATUS),
+                "reason": REASON_CODES.get(reason, OTHER_REASON),
+                "rmse_m": float(rmse),
+                "ghosts": ghosts,
+                "missed": missed,
+                "truth_faulty": bool(faults),
+                "truth_active": bool(active),
+                "truth_pose": sensing.true_pose[p].copy(),
+            }
+            info.update(self._reward_info[agent])  # reward components (numbers)
+            return info
+        # the same arrays for every agent: no copies
+        fused = record.verdict.fused if record is not None else _NO_TRACKS
         info = {
             "round": self.round,
             "time": time,
-            "trust": _number(v.trust) if v else None,
-            "flagged": bool(v.flagged) if v else False,
-            "status": v.status if v else "trusted",
-            "reason": v.reason if v else None,
+            "trust": _number(trust),
+            "flagged": flagged,
+            "status": status,
+            "reason": reason,
+            "picture": {"rmse_m": _number(rmse), "ghosts": ghosts, "missed": missed},
+            "fused": {
+                "position": fused.position,
+                "covariance": fused.covariance,
+                "velocity": fused.velocity,
+            },
             "truth": {
                 "faulty": bool(faults),
                 "faults": faults,
@@ -301,18 +382,6 @@ class ConclaveParallelEnv(ParallelEnv):
             },
         }
         info.update(self._reward_info[agent])  # reward components (conclave_env/env/outcome.py)
-        if record is not None:
-            info["picture"] = {
-                "rmse_m": _number(record.error.rmse_m),
-                "ghosts": record.error.ghosts,
-                "missed": record.error.missed,
-            }
-            fused = record.verdict.fused  # the same arrays for every agent: no copies
-            info["fused"] = {
-                "position": fused.position,
-                "covariance": fused.covariance,
-                "velocity": fused.velocity,
-            }
         return info
 
     # ------------------------------------------------------------------ extras
@@ -341,17 +410,32 @@ class ConclaveParallelEnv(ParallelEnv):
         """The last round's wire log: (round, sender, receiver, bytes) tuples."""
         return list(self._record.transcript) if self._record is not None else []
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
+        """The last round drawn: an (H, W, 3) uint8 array ("rgb_array"), or shown ("human").
+
+        "human" opens a pygame window and returns None; where no display is available, it
+        warns once and draws offscreen (docs/environment.md). Before reset(): RuntimeError.
+        """
         if self.render_mode is None:
             return None
+        if self._pending is None:
+            raise RuntimeError("render() before reset(): there is no round to draw yet")
         from conclave_env.render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.config)
+            scene = self.scene
+            self._renderer = Renderer(
+                self.config, scene.geometry, scene.road(), human=self.render_mode == "human"
+            )
         record = self._record
         if record is None:  # before the first step: the sensed reports, no verdict
-            return self._renderer.frame(self._pending, self._pending.reports, None)
-        return self._renderer.frame(record.sensing, record.sent, record.verdict)
+            frame = self._renderer.frame(self._pending, self._pending.reports, None)
+        else:
+            frame = self._renderer.frame(record.sensing, record.sent, record.verdict)
+        if self.render_mode == "human":
+            self._renderer.show()
+            return None
+        return frame
 
     def close(self) -> None:
         if self._scene is not None:

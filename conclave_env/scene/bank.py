@@ -9,22 +9,34 @@ recording leaves nothing half-written.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from conclave_env.errors import SceneError
-from conclave_env.scene.highway import LiveScene
+from conclave_env.errors import ConfigError, SceneError
+from conclave_env.scene.base import Scene, register_scene
+from conclave_env.scene.highway import (
+    DEFAULT_SPAWN_PROBABILITY,
+    INTERSECTION,
+    LiveScene,
+    intersection_road,
+    traffic_constants,
+)
 from conclave_env.scene.truth import TABLE_FIELDS, FrameTable
 
 BANK_FORMAT = 1
+HIGHWAY_ENV_VERSION = version("highway-env")
+#: maps a bank can be recorded on: name -> (geometry, road builder for drawing)
+MAPS = {"intersection": (INTERSECTION, intersection_road)}
 
 
 @dataclass(frozen=True)
@@ -38,12 +50,26 @@ class BankSpec:
     max_vehicles: int = 12
     base_seed: int = 20240623
     format: int = BANK_FORMAT
+    #: the map the traffic runs on (a key of MAPS)
+    scene: str = "intersection"
+    spawn_probability: float = DEFAULT_SPAWN_PROBABILITY
+    #: the highway-env version that recorded (or would record) the bank
+    highway_env: str = HIGHWAY_ENV_VERSION
 
     def key(self) -> str:
-        """A folder name that identifies this spec."""
+        """A folder name that identifies this spec and everything else that shapes the traffic.
+
+        Readable fields, then a digest of every spec field and the traffic constants of
+        conclave_env/scene/highway.py: another map, spawn rate, highway-env version, stall
+        limit or CAV entry point gives another folder, so a stale recording is never reused.
+        """
+        digest = hashlib.sha256(
+            json.dumps([asdict(self), traffic_constants()], sort_keys=True).encode()
+        ).hexdigest()[:12]
         return (
-            f"bank-v{self.format}-s{self.scenes}-d{int(self.duration_s)}-hz{self.frame_hz}"
-            f"-c{self.n_cavs}-m{self.max_vehicles}-seed{self.base_seed}"
+            f"bank-v{self.format}-{self.scene}-s{self.scenes}-d{int(self.duration_s)}"
+            f"-hz{self.frame_hz}-c{self.n_cavs}-m{self.max_vehicles}-seed{self.base_seed}"
+            f"-{digest}"
         )
 
     def scene_seed(self, index: int) -> int:
@@ -59,8 +85,16 @@ def cache_dir() -> Path:
 
 def record_scene(spec: BankSpec, index: int) -> FrameTable:
     """Run highway-env live for one scene of the bank and return every truth frame."""
-    scene = LiveScene(spec.n_cavs, spec.frame_hz, max_vehicles=spec.max_vehicles)
-    tables = [scene.reset(spec.scene_seed(index))]
+    if spec.scene not in MAPS:
+        raise SceneError(f"cannot record map {spec.scene!r} (known: {sorted(MAPS)})")
+    scene = LiveScene(
+        spec.n_cavs,
+        spec.frame_hz,
+        max_vehicles=spec.max_vehicles,
+        spawn_probability=spec.spawn_probability,
+        base_seed=spec.base_seed,
+    )
+    tables = [scene.reset(index)]
     for _ in range(int(round(spec.duration_s))):
         tables.append(scene.advance(spec.frame_hz))
     scene.close()
@@ -163,20 +197,25 @@ class SceneBank:
         return self._cache[index]
 
 
-class BankScene:
-    """Replays one recorded scene of a bank with the LiveScene interface."""
+class BankScene(Scene):
+    """Replays the recorded scenes of a bank through the Scene interface."""
 
     def __init__(self, bank: SceneBank) -> None:
+        if bank.spec.scene not in MAPS:
+            raise SceneError(f"{bank.folder}: unknown map {bank.spec.scene!r}")
         self.bank = bank
+        self.geometry, self._road = MAPS[bank.spec.scene]
         self.frame_hz = bank.spec.frame_hz
         self.n_cavs = bank.spec.n_cavs
+        self.scenes = bank.spec.scenes
+        self.duration_s = bank.spec.duration_s
         self._table: FrameTable | None = None
         self._frame = 0
         self.scene_index = 0
 
-    @property
-    def highway_env(self):
-        return None
+    def road(self):
+        """The map's highway-env road, for drawing its lanes."""
+        return self._road()
 
     @property
     def time(self) -> float:
@@ -184,7 +223,7 @@ class BankScene:
 
     def reset(self, scene_index: int) -> FrameTable:
         """Start replaying scene ``scene_index`` from its first frame."""
-        self.scene_index = scene_index % self.bank.spec.scenes
+        self.scene_index = self.check_index(scene_index)
         self._table = self.bank.scene(self.scene_index)
         self._frame = 0
         return self._table.slice(0, 1)
@@ -201,5 +240,12 @@ class BankScene:
         self._frame = stop
         return out
 
-    def close(self) -> None:
-        pass
+
+@register_scene("bank")
+def _bank(config, bank) -> BankScene:
+    """``scene="bank"``: the environment's bank (default: recorded on first use), replayed."""
+    bank = bank()
+    spec = bank.spec
+    if (spec.n_cavs, spec.frame_hz) != (config.n_cavs, config.frame_hz):
+        raise ConfigError("bank", "the bank was recorded for another n_cavs or frame_hz")
+    return BankScene(bank)

@@ -17,6 +17,7 @@ import warnings
 import gymnasium
 import numpy as np
 
+from conclave_env.scene.base import Scene, SceneGeometry, register_scene
 from conclave_env.scene.regulation import FastRegulatedRoad
 from conclave_env.scene.truth import FrameTable
 
@@ -25,10 +26,15 @@ with warnings.catch_warnings():
     from highway_env.envs.intersection_env import IntersectionEnv
     from highway_env.vehicle.behavior import IDMVehicle
 
-#: highway-env's intersection: the centre is the origin, approaches are 100 m long.
-INTERSECTION_CENTER = np.zeros(2)
-INTERSECTION_RADIUS = 20.0
+#: highway-env's intersection: the centre is the origin, approaches are 100 m long; the
+#: renderer draws the 150 m square around the centre.
+INTERSECTION = SceneGeometry(center=(0.0, 0.0), radius=20.0, extent=75.0)
 SIMULATION_HZ = 15
+#: Distinct live scenes: scene k runs highway-env with seed ``base_seed + k``.
+LIVE_SCENES = 2**31 - 1
+DEFAULT_SPAWN_PROBABILITY = 0.6
+#: IDM distance wanted (m) and comfort accelerations (m/s^2), set as intersection-v0 does.
+IDM_SETTINGS = (7, 6, -3)
 #: Longitudinal position on the incoming lane where a (re-)entering CAV starts, metres.
 CAV_ENTRY_LONGITUDINAL = 25.0
 #: Seconds a vehicle may stand still inside the junction before it is towed away.
@@ -77,9 +83,9 @@ class _TrafficEnv(IntersectionEnv):
 
     def _make_vehicles(self, n_vehicles: int = 10) -> None:
         vehicle_type = IDMVehicle
-        vehicle_type.DISTANCE_WANTED = 7
-        vehicle_type.COMFORT_ACC_MAX = 6
-        vehicle_type.COMFORT_ACC_MIN = -3
+        vehicle_type.DISTANCE_WANTED, vehicle_type.COMFORT_ACC_MAX, vehicle_type.COMFORT_ACC_MIN = (
+            IDM_SETTINGS
+        )
         for t in range(n_vehicles - 1):
             self._spawn_vehicle(np.linspace(0, 80, n_vehicles)[t])
         for _ in range(3 * SIMULATION_HZ):
@@ -178,21 +184,48 @@ class _TrafficEnv(IntersectionEnv):
         )
 
 
-class LiveScene:
-    """Ground truth from highway-env, advanced inside the environment, frame by frame."""
+def traffic_constants() -> dict:
+    """Everything in this module that shapes recorded traffic (a bank's cache key covers it)."""
+    return {
+        "simulation_hz": SIMULATION_HZ,
+        "cav_entry_longitudinal": CAV_ENTRY_LONGITUDINAL,
+        "stall_limit_s": STALL_LIMIT_S,
+        "idm": list(IDM_SETTINGS),
+    }
+
+
+def intersection_road():
+    """highway-env's intersection road (lanes only, no vehicles), for drawing."""
+    env = _TrafficEnv(0, 1, 0.0)
+    env._make_road()
+    road = env.road
+    env.close()
+    return road
+
+
+class LiveScene(Scene):
+    """Ground truth from highway-env, advanced inside the environment, frame by frame.
+
+    Scene ``k`` is highway-env's intersection seeded with ``base_seed + k``.
+    """
+
+    geometry = INTERSECTION
+    scenes = LIVE_SCENES
 
     def __init__(
         self,
         n_cavs: int,
         frame_hz: int,
         max_vehicles: int = 12,
-        spawn_probability: float = 0.6,
+        spawn_probability: float = DEFAULT_SPAWN_PROBABILITY,
+        base_seed: int = 0,
     ) -> None:
         if SIMULATION_HZ % frame_hz:
             raise ValueError(f"frame_hz must divide {SIMULATION_HZ}")
         self.n_cavs = n_cavs
         self.frame_hz = frame_hz
         self.max_vehicles = max_vehicles
+        self.base_seed = base_seed
         self._env = _TrafficEnv(n_cavs, max_vehicles, spawn_probability)
         self._sim_steps_per_frame = SIMULATION_HZ // frame_hz
         self.time = 0.0
@@ -203,9 +236,9 @@ class LiveScene:
         """The underlying highway-env environment (for rendering)."""
         return self._env
 
-    def reset(self, seed: int) -> FrameTable:
-        """Start new traffic from ``seed``; returns the frame at time 0."""
-        self._env.reset(seed=int(seed))
+    def reset(self, scene_index: int) -> FrameTable:
+        """Start new traffic from seed ``base_seed + scene_index``; returns the frame at time 0."""
+        self._env.reset(seed=self.base_seed + self.check_index(scene_index))
         self.time = 0.0
         self._frame = 0
         return self._snapshot()
@@ -253,5 +286,19 @@ class LiveScene:
             cav_ids[None],
         )
 
+    def road(self):
+        """The live highway-env road (its lanes; the renderer draws vehicles from the truth)."""
+        return self._env.road if self._env.road is not None else intersection_road()
+
     def close(self) -> None:
         self._env.close()
+
+
+@register_scene("live")
+def _live(config, bank) -> LiveScene:
+    """``scene="live"``: highway-env steps inside the environment, seeded like the bank."""
+    from conclave_env.scene.bank import BankSpec
+
+    return LiveScene(
+        config.n_cavs, config.frame_hz, config.max_vehicles, base_seed=BankSpec().base_seed
+    )

@@ -57,3 +57,60 @@ def test_fast_regulation_decides_like_highway_env():
             _TrafficEnv.fast_regulation = old
 
     assert run(True).equals(run(False))
+
+
+@pytest.mark.parametrize("kind", ["bank", "live"])
+def test_scene_index_past_the_last_scene_is_refused_alike(small_bank, kind):
+    import conclave_env
+    from conclave_env.errors import ConfigError
+
+    env = conclave_env.parallel_env(scene=kind, bank=small_bank, max_rounds=3)
+    last = env.unwrapped.scene.scenes - 1
+    assert last == (1 if kind == "bank" else 2**31 - 2)
+    env.reset(seed=0, options={"scene_index": last})
+    for bad in (last + 1, -1, 1.5):
+        with pytest.raises(ConfigError) as err:
+            env.reset(seed=0, options={"scene_index": bad})
+        assert err.value.field == "options.scene_index"
+
+
+def test_bank_key_covers_what_shapes_the_recording():
+    import dataclasses
+
+    from conclave_env.scene import bank as bank_module
+    from conclave_env.scene.bank import BankSpec
+
+    spec = BankSpec()
+    changed = [
+        dataclasses.replace(spec, scene="roundabout"),
+        dataclasses.replace(spec, spawn_probability=0.3),
+        dataclasses.replace(spec, highway_env="0.0.1"),
+        dataclasses.replace(spec, max_vehicles=20),
+        dataclasses.replace(spec, base_seed=1),
+    ]
+    keys = {spec.key()} | {s.key() for s in changed}
+    assert len(keys) == len(changed) + 1
+    assert spec.key() == BankSpec().key()  # stable for equal specs
+    old, before = bank_module.traffic_constants, spec.key()
+    try:  # a traffic constant of the live scene changes the key too
+        bank_module.traffic_constants = lambda: {**old(), "stall_limit_s": 6}
+        assert BankSpec().key() != before
+    finally:
+        bank_module.traffic_constants = old
+
+
+def test_env_and_renderer_take_geometry_from_the_scene(small_bank):
+    import conclave_env
+    from conclave_env import render
+    from conclave_env.env import parallel
+    from conclave_env.scene.base import SceneGeometry
+
+    assert "_TrafficEnv" not in vars(render) and "INTERSECTION" not in vars(parallel)
+    env = conclave_env.parallel_env(bank=small_bank, max_rounds=3, render_mode="rgb_array")
+    assert env.unwrapped.scene.geometry == SceneGeometry((0.0, 0.0), 20.0, 75.0)
+    env.reset(seed=0)
+    wide = env.render()
+    env.close()
+    env.unwrapped.scene.geometry = SceneGeometry((0.0, 0.0), 20.0, 150.0)  # zoom out
+    env.reset(seed=0)
+    assert env.render().shape == wide.shape and not np.array_equal(env.render(), wide)
