@@ -1,7 +1,18 @@
 """Minimum accuracy requirements (paper 3.4, ``enforceMinimums``).
 
 From the public registry, per participant: its sensors must reach a minimum range and FOV, and
-no report may claim to be more accurate than its registered models allow. The floor of a
+its reported error may not be larger than its registered sensors give (the paper's rule: "a
+possible attack vector would be to report its sensors as incredibly inaccurate"). The *ceiling*
+of a reported track's covariance is one frame of its least accurate registered sensor whose
+range reaches the track, at the farthest the object can have been during the round, plus the
+localization model at the reported speed; the ceiling of a pose covariance is the localization
+model. A track the local filter coasted through a missed frame may honestly exceed its ceiling
+(the prediction adds velocity uncertainty), so the test is on the report: the median, over its
+checked tracks, of the largest generalized eigenvalue of (reported, ceiling) above
+``ceiling_tolerance`` (or the pose's above it) violates the minimums.
+
+A *floor* is a documented addition (the paper names no rule against claiming too much
+accuracy): no report may claim to be more accurate than its registered models allow. The floor of a
 reported track's covariance is the best one round of every registered sensor could give at that
 distance and bearing (information sum of ``rate_hz x round_s`` frames of each sensor's
 parameterized covariance, as if the object stood still at the closest it can have been during the
@@ -32,10 +43,29 @@ DEFAULT_LOCALIZATION: dict[str, LocalizationModel] = {
 
 def min_generalized_eig(a: np.ndarray, floor: np.ndarray) -> np.ndarray:
     """Smallest eigenvalue of floor^-1 a for stacks of 2x2 SPD matrices."""
-    m = inv2(floor) @ a
+    return _generalized_eigs(a, floor)[0]
+
+
+def max_generalized_eig(a: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of ceiling^-1 a for stacks of 2x2 SPD matrices."""
+    return _generalized_eigs(a, ceiling)[1]
+
+
+def _generalized_eigs(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    m = inv2(b) @ a
     tr = m[..., 0, 0] + m[..., 1, 1]
     det = m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
-    return 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4 * det, 0.0)))
+    root = np.sqrt(np.maximum(tr * tr - 4 * det, 0.0))
+    return 0.5 * (tr - root), 0.5 * (tr + root)
+
+
+#: why a participant violates the minimums (``AccuracyFloor.check``)
+OK, REGISTRY, ABOVE_CEILING, BELOW_FLOOR = 0, 1, 2, 3
+REASONS = {
+    REGISTRY: "minimum-range-fov",
+    ABOVE_CEILING: "above-registered-error",
+    BELOW_FLOOR: "below-minimum-accuracy",
+}
 
 
 class AccuracyFloor:
@@ -49,6 +79,8 @@ class AccuracyFloor:
         tolerance: float = 0.9,
         min_range_m: float = 10.0,
         min_fov_deg: float = 60.0,
+        ceiling_tolerance: float = 2.0,
+        floor: bool = True,
     ) -> None:
         self.layout = SensorLayout.of(participants)
         loc = dict(DEFAULT_LOCALIZATION if localization is None else localization)
@@ -57,6 +89,8 @@ class AccuracyFloor:
         self.frames = np.maximum(1.0, self.layout.rate_hz * round_s)
         self.round_s = round_s
         self.tolerance = tolerance
+        self.ceiling_tolerance = ceiling_tolerance
+        self.use_floor = floor
         n = len(participants)
         max_range = np.zeros(n)
         np.maximum.at(max_range, self.layout.owner, self.layout.range_m)
@@ -104,12 +138,60 @@ class AccuracyFloor:
         info = (info1 * (self.frames * s_of_m)[..., None, None]).sum(1)
         return inv2(info) + loc_floor[rep]
 
+    def track_ceiling(self, meas: Measurements, rows: np.ndarray, loc: np.ndarray) -> np.ndarray:
+        """(K, 2, 2) one frame of the least accurate registered sensor reaching each track, at
+        the farthest the track can have been during the round, plus the localization model;
+        NaN where no registered sensor reaches it."""
+        lay = self.layout
+        rep = meas.reporter[rows]
+        rel = meas.z[rows] - meas.pose[rep, 0:2]
+        closing = np.hypot(*meas.velocity[rows].T) + np.abs(meas.speed[rep])
+        now = np.hypot(rel[:, 0], rel[:, 1])
+        d = (now + closing * self.round_s)[:, None]
+        theta = np.arctan2(rel[:, 1], rel[:, 0])[:, None]
+        cov = oriented_covariance(lay.b_d + lay.x_d * d, lay.b_r + lay.x_r * d, theta)  # (K, S)
+        reach = (lay.owner[None, :] == rep[:, None]) & (lay.range_m[None, :] >= now[:, None])
+        size = np.where(reach, cov[..., 0, 0] + cov[..., 1, 1], -np.inf)
+        worst = np.argmax(size, axis=1)
+        out = cov[np.arange(rows.size), worst] + loc[rep]
+        out[~reach.any(1)] = np.nan
+        return out
+
     def violations(self, meas: Measurements) -> np.ndarray:
-        """(P,) participants whose report claims better accuracy than the floors (or registry)."""
+        """(P,) participants whose report breaks the minimums (registry, ceiling or floor)."""
+        return self.check(meas) != OK
+
+    def check(self, meas: Measurements) -> np.ndarray:
+        """(P,) why each participant violates the minimums: ``OK``, ``REGISTRY``,
+        ``ABOVE_CEILING`` (the paper's rule) or ``BELOW_FLOOR`` (the addition)."""
         n_p = meas.present.shape[0]
-        bad = ~self.registry_ok & meas.present
+        why = np.full(n_p, OK)
         loc_floor = self.localization_floor(meas)
-        bad |= meas.present & (min_generalized_eig(meas.pose_cov, loc_floor) < self.tolerance)
+        # ceiling: the pose, and the median track of the report
+        high = meas.present & (
+            max_generalized_eig(meas.pose_cov, loc_floor) > self.ceiling_tolerance
+        )
+        checked = ~meas.is_pose
+        if checked.any():
+            sub = np.flatnonzero(checked)
+            ceil = self.track_ceiling(meas, sub, loc_floor)
+            ok = np.isfinite(ceil[:, 0, 0])
+            sub, ceil = sub[ok], ceil[ok]
+            ratio = max_generalized_eig(meas.R[sub], ceil)
+            rep = meas.reporter[sub]
+            for p in np.unique(rep):
+                if np.median(ratio[rep == p]) > self.ceiling_tolerance:
+                    high[p] = True
+        why[high] = ABOVE_CEILING
+        if self.use_floor:
+            why[self._below_floor(meas, loc_floor) & (why == OK)] = BELOW_FLOOR
+        why[~self.registry_ok & meas.present] = REGISTRY
+        why[~meas.present] = OK
+        return why
+
+    def _below_floor(self, meas: Measurements, loc_floor: np.ndarray) -> np.ndarray:
+        n_p = meas.present.shape[0]
+        bad = meas.present & (min_generalized_eig(meas.pose_cov, loc_floor) < self.tolerance)
         # the requirement holds within the registered range (tracks beyond it are not checked)
         tracks = ~meas.is_pose
         if tracks.any():

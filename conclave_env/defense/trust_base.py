@@ -28,7 +28,9 @@ class TrustOutcome:
 
     trust: dict[str, float]  # score per participant, NaN before a score exists
     flagged: dict[str, bool]  # the online decision (no ground truth, no fault start)
-    reasons: dict[str, str | None]  # "trust", "below-minimum-accuracy" or None
+    #: None, "trust", or why the minimums excluded it: "above-registered-error" (the paper's
+    #: enforceMinimums), "below-minimum-accuracy" (the floor), "minimum-range-fov" (registry)
+    reasons: dict[str, str | None]
     fused: FusedTracks
     track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     #: (m, P) whether participant p's curated report contributed to fused track i
@@ -148,6 +150,10 @@ class FusionTrustStage(TrustStage):
         """Participants left out of scoring and fusion this round."""
         return np.zeros(len(self.participants), dtype=bool)
 
+    def _exclusion_reason(self, p: int) -> str:
+        """Why participant ``p`` was left out this round (``_excluded``)."""
+        return "below-minimum-accuracy"
+
     def _weights(self) -> tuple[np.ndarray, np.ndarray]:
         """(covariance factor (P,), dropped from fusion (P,)) from the current scores."""
         n = len(self.participants)
@@ -232,8 +238,8 @@ class FusionTrustStage(TrustStage):
 
     def _reasons(self, flags: np.ndarray, excluded: np.ndarray) -> dict[str, str | None]:
         out: dict[str, str | None] = {}
-        for n, f, e in zip(self.names, flags, excluded, strict=True):
-            out[n] = "below-minimum-accuracy" if e else ("trust" if f else None)
+        for p, (n, f, e) in enumerate(zip(self.names, flags, excluded, strict=True)):
+            out[n] = self._exclusion_reason(p) if e else ("trust" if f else None)
         return out
 
 

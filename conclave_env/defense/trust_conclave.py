@@ -24,13 +24,20 @@ from conclave_env.config import LocalizationModel
 from conclave_env.defense.base import ParticipantInfo
 from conclave_env.defense.fusion import FusionParams
 from conclave_env.defense.measurements import Measurements
-from conclave_env.defense.minimums import AccuracyFloor
+from conclave_env.defense.minimums import OK, REASONS, AccuracyFloor
 from conclave_env.defense.online_flag import OnlineFlag
 from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer
 from conclave_env.sensing.covariance import inv2
 
 #: mean of sqrt(chi-square, 2 dof): the expected normalised distance of a calibrated report
 RAYLEIGH_MEAN = float(np.sqrt(np.pi / 2))
+#: SDS readings (docs/trust.md): "nees" (default), "distance", "authors" (paper-literal)
+SDS_READINGS = ("nees", "distance", "authors")
+
+
+def sigma_radius(cov: np.ndarray, axis: int) -> np.ndarray:
+    """Radius of the 1-sigma ellipse of 2x2 covariances along x (axis 0) or y (axis 1)."""
+    return 1.0 / np.sqrt(inv2(cov)[..., axis, axis])
 
 
 def hypot_sigma(cov: np.ndarray) -> np.ndarray:
@@ -77,12 +84,16 @@ class ConclaveTrust(FusionTrustStage):
         min_reporters: int = 3,
         accuracy_ratio: float = 3.0,
         accuracy_on: str = "variance",
+        sds: str = "nees",
+        under_reporter_scored: bool = True,
         min_voters: int = 3,
         localization: Mapping[str, LocalizationModel] | None = None,
         round_s: float = 1.0,
         min_accuracy_tolerance: float = 0.9,
         min_range_m: float = 10.0,
         min_fov_deg: float = 60.0,
+        ceiling_tolerance: float = 2.0,
+        floor: bool = True,
         fusion: FusionParams | None = None,
         min_visibility: float = 0.5,
         n_rays: int = 8,
@@ -91,7 +102,13 @@ class ConclaveTrust(FusionTrustStage):
         super().__init__(fusion, min_visibility, n_rays, warmup_s)
         if accuracy_on not in ("variance", "sigma"):
             raise ValueError(f"accuracy_on: 'variance' or 'sigma', got {accuracy_on!r}")
-        self.accuracy_on = accuracy_on
+        if sds not in SDS_READINGS:
+            raise ValueError(f"sds: must be one of {SDS_READINGS}, got {sds!r}")
+        self.accuracy_on, self.sds, self.under_reporter_scored = (
+            accuracy_on,
+            sds,
+            under_reporter_scored,
+        )
         self.buffer_size, self.min_frames, self.rho = buffer, min_frames, rho
         self.sds_max, self.flag_ratio, self.weight_from = sds_max, flag_ratio, weight_from
         self.min_reporters, self.accuracy_ratio, self.min_voters = (
@@ -100,7 +117,14 @@ class ConclaveTrust(FusionTrustStage):
             min_voters,
         )
         self.localization = localization
-        self.floor_args = (round_s, min_accuracy_tolerance, min_range_m, min_fov_deg)
+        self.floor_args = (
+            round_s,
+            min_accuracy_tolerance,
+            min_range_m,
+            min_fov_deg,
+            ceiling_tolerance,
+            floor,
+        )
 
     def _reset_scores(self) -> None:
         self.buffer = ScoreBuffer(len(self.participants), self.buffer_size)
@@ -113,7 +137,11 @@ class ConclaveTrust(FusionTrustStage):
         super().reset(participants, rng)
 
     def _excluded(self, meas: Measurements) -> np.ndarray:
-        return self.floor.violations(meas)
+        self._why = self.floor.check(meas)
+        return self._why != OK
+
+    def _exclusion_reason(self, p: int) -> str:
+        return REASONS[int(self._why[p])]
 
     def _scores(self) -> np.ndarray:
         cache = getattr(self, "_score_cache", None)
@@ -179,7 +207,14 @@ class ConclaveTrust(FusionTrustStage):
         Y_ref = Y[t] - np.where(own, Yi, 0.0)
         y_ref = y[t] - np.where(own[..., 0], yi, 0.0)
         n_ref = n_in[t] - fused_in
-        own_acc, fused_acc = hypot_sigma(meas.R[m]), hypot_sigma(st.P[t, 0:2, 0:2])
+        own_cov = meas.R[m]
+        if self.under_reporter_scored:
+            # the reporter's accuracy is what its registered sensors give at best, whatever it
+            # claims: an under-reporter must not exempt itself from the "3x" test
+            floor = self.floor.track_floor(meas, self.floor.localization_floor(meas), m)
+            larger = hypot_sigma(floor) > hypot_sigma(own_cov)
+            own_cov = np.where(larger[:, None, None], floor, own_cov)
+        own_acc, fused_acc = hypot_sigma(own_cov), hypot_sigma(st.P[t, 0:2, 0:2])
         if self.accuracy_on == "variance":
             own_acc, fused_acc = own_acc**2, fused_acc**2
         accurate = own_acc >= self.accuracy_ratio * fused_acc
@@ -187,9 +222,23 @@ class ConclaveTrust(FusionTrustStage):
         mc, tc, rc = m[count], t[count], r[count]
         P_ref = inv2(Y_ref[count])
         x_ref = np.einsum("mij,mj->mi", P_ref, y_ref[count])
-        nu = meas.z[mc] - x_ref
-        S = meas.R[mc] + P_ref
-        sds = np.sqrt(np.einsum("mi,mij,mj->m", nu, inv2(S), nu)) / RAYLEIGH_MEAN
+        if self.sds == "authors":
+            # the authors' code: ||z - x_hat|| over hypot(r_R) - hypot(r_P), x_hat and P the
+            # fused (preliminary) posterior; no frame where the expected distance is not positive
+            R, P = meas.R[mc], st.P[tc, 0:2, 0:2]
+            e_exp = np.hypot(sigma_radius(R, 0), sigma_radius(R, 1)) - np.hypot(
+                sigma_radius(P, 0), sigma_radius(P, 1)
+            )
+            pos = e_exp > 1e-9
+            mc, tc, rc = mc[pos], tc[pos], rc[pos]
+            sds = np.linalg.norm(meas.z[mc] - st.x[tc, 0:2], axis=1) / e_exp[pos]
+        else:
+            nu = meas.z[mc] - x_ref
+            S = meas.R[mc] + P_ref
+            d2 = np.einsum("mi,mij,mj->m", nu, inv2(S), nu)
+            # NEES / dof averages 1 for a calibrated reporter and rises as the variance ratio;
+            # the distance form (sqrt, Rayleigh-normalised) averages 1 and rises as its sqrt
+            sds = d2 / 2.0 if self.sds == "nees" else np.sqrt(d2) / RAYLEIGH_MEAN
         self.last_sds = sds
         self.last_sds_reporter = rc
         # --- missed detections of confirmed existing tracks with >= 3 reporters ----------

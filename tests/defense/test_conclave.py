@@ -22,16 +22,38 @@ def run_static(stage, infos, poses, rounds, rng, truth=GRID, **kw):
     return np.concatenate(sds), np.concatenate(who), outs
 
 
-def test_honest_calibrated_sds_averages_one() -> None:
+@pytest.mark.parametrize("reading", ["nees", "distance"])
+def test_honest_calibrated_sds_averages_one(reading: str) -> None:
     rng = np.random.default_rng(0)
     infos, poses = ring_participants(8)
-    stage = ConclaveTrust(accuracy_ratio=0.0)
+    stage = ConclaveTrust(accuracy_ratio=0.0, sds=reading)
     stage.reset(infos, rng)
     sds, _, outs = run_static(stage, infos, poses, 30, rng)
     assert sds.size > 1500
-    assert abs(sds.mean() - 1.0) < 0.04  # documented expectation: 1 (Rayleigh mean normalised)
-    assert abs(np.mean(sds**2) * RAYLEIGH_MEAN**2 / 2 - 1.0) < 0.08  # chi-square(2) / 2
+    assert abs(sds.mean() - 1.0) < 0.05  # documented expectation: 1
+    if reading == "nees":  # chi-square(2) / 2 is exponential: second moment 2
+        assert abs(np.mean(sds**2) / 2 - 1.0) < 0.12
+    else:  # Rayleigh / its mean: the square is chi-square(2) / 2 again
+        assert abs(np.mean(sds**2) * RAYLEIGH_MEAN**2 / 2 - 1.0) < 0.08
     assert not any(outs[-1].flagged.values())
+
+
+@pytest.mark.parametrize("factor", [0.5, 0.25])
+def test_nees_reading_rises_as_the_variance_ratio(factor: float) -> None:
+    """A reporter claiming ``factor`` x its true covariance R: NEES ~ (R + P) / (f R + P), with P
+    its reference's covariance, between the value at P = R / 7 (7 equal others) and 1 / f."""
+    out = {}
+    for reading in ("nees", "distance"):
+        rng = np.random.default_rng(4)
+        infos, poses = ring_participants(8)
+        stage = ConclaveTrust(accuracy_ratio=0.0, sds=reading, floor=False)
+        stage.reset(infos, rng)
+        sds, who, _ = run_static(stage, infos, poses, 25, rng, cov_scale={"cis_0": factor})
+        out[reading] = sds[who == 0].mean()
+    equal = (1 + 1 / 7) / (factor + 1 / 7)
+    assert 0.95 * equal <= out["nees"] <= 1 / factor
+    # the distance form rises only about as the square root
+    assert 0.95 * np.sqrt(equal) <= out["distance"] <= 1.1 * np.sqrt(out["nees"])
 
 
 @pytest.mark.parametrize("k", [1.0, 2.0, 4.0])
@@ -39,7 +61,7 @@ def test_shift_of_k_sigma_raises_sds_accordingly(k: float) -> None:
     """A report shifted by k of its own sigmas: SDS ~ E[Rice(k')] / sqrt(pi/2), k' ~ 0.94 k."""
     rng = np.random.default_rng(1)
     infos, poses = ring_participants(8)
-    stage = ConclaveTrust(accuracy_ratio=0.0)
+    stage = ConclaveTrust(accuracy_ratio=0.0, sds="distance")
     stage.reset(infos, rng)
     # shift cis_0's reports along its line of sight by k sigma_along
     rel = GRID - poses[0, 0:2]
@@ -161,3 +183,52 @@ def test_score_appears_after_min_frames_and_flags_online() -> None:
     assert last.excluded["cis_3"] and last.weights["cis_3"] > 1.2
     assert not any(last.flagged[n] for n in last.flagged if n != "cis_3")
     assert not any(any(o.flagged.values()) for o in outs[:10])  # warm-up
+
+
+@pytest.mark.parametrize("scale,caught", [(10.0, True), (1.0, False)])
+def test_inflated_covariance_breaks_the_ceiling(scale: float, caught: bool) -> None:
+    """enforceMinimums as the paper means it: reporting its sensors as "incredibly inaccurate"
+    (covariance x 10) to dodge scoring leaves the participant out, reason above-registered-error."""
+    rng = np.random.default_rng(8)
+    infos, poses = ring_participants(6)
+    stage = ConclaveTrust(accuracy_ratio=0.0)
+    stage.reset(infos, rng)
+    for k in range(3):
+        reports = static_reports(rng, infos, poses, GRID, k, cov_scale={"cis_2": scale})
+        out = stage.score(k, float(k), reports)
+    assert out.excluded["cis_2"] == caught
+    assert out.reasons["cis_2"] == ("above-registered-error" if caught else None)
+    assert not any(out.flagged[n] for n in out.flagged if n != "cis_2")
+
+
+def test_ceiling_is_the_worst_registered_sensor_at_the_farthest_distance() -> None:
+    from conclave_env.defense.measurements import build_measurements
+    from conclave_env.defense.minimums import AccuracyFloor, max_generalized_eig
+
+    rng = np.random.default_rng(9)
+    infos, poses = ring_participants(3)
+    meas = build_measurements(static_reports(rng, infos, poses, GRID, 0), infos)
+    floor = AccuracyFloor(infos)
+    rows = np.flatnonzero(~meas.is_pose)
+    ceil = floor.track_ceiling(meas, rows, floor.localization_floor(meas))
+    # a static single-frame report of a one-sensor participant sits at its ceiling (the
+    # covariance is the model's at the true distance, the ceiling's at the reported one)
+    np.testing.assert_allclose(max_generalized_eig(meas.R[rows], ceil), 1.0, atol=0.05)
+    assert (floor.check(meas) == 0).all()
+
+
+def test_under_reporter_is_still_scored() -> None:
+    """The rule of three's "3x as accurate" must not exempt a reporter claiming a small
+    covariance: its accuracy is at worst what its registered sensors give."""
+    rng = np.random.default_rng(10)
+    infos, poses = ring_participants(6)
+    counts = {}
+    for scored in (True, False):
+        stage = ConclaveTrust(under_reporter_scored=scored, floor=False)
+        stage.reset(infos, rng)
+        _, who, _ = run_static(stage, infos, poses, 4, rng, cov_scale={"cis_1": 0.1})
+        counts[scored] = np.bincount(who, minlength=6)
+    assert counts[False][1] == 0  # exempt under the claimed covariance alone
+    # scored on a good share of its reports (fewer than the honest: its small claim still
+    # sharpens the fused track it is compared with)
+    assert counts[True][1] >= 0.3 * counts[True][[0, 2, 3, 4, 5]].mean()

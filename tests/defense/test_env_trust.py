@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import numpy as np
 import pytest
 
 import attacks
 import conclave_env
+from conclave_env.stages import Fault, Stage
 from eval.detection import detect
 
 START = 120.0
@@ -90,3 +93,49 @@ def test_defense_composes_from_parts(small_bank):
     assert flags[-1, names.index("cav_2")]  # rejected by CONClave's protocol
     with pytest.raises(conclave_env.ConfigError, match="consensus"):
         Defense(auth="conclave", trust="none")
+
+
+@dataclass
+class InflatedCovariance(Fault):
+    """A participant reporting its sensors as inaccurate: every covariance x ``factor``."""
+
+    factor: float = 10.0
+
+    def tamper_report(self, report, rng, context):
+        if report.sender not in self.target:
+            return report
+        t = report.tracks
+        return replace(
+            report,
+            pose_cov=report.pose_cov * self.factor,
+            tracks=replace(t, covariance=t.covariance * self.factor),
+        )
+
+
+def test_covariance_inflation_caught_in_the_env(small_bank):
+    """The paper's enforceMinimums: a 10x inflation (an SDS evasion) is excluded at once."""
+    fault = InflatedCovariance("inflate", ("cav_1",), Stage.REPORT, 60.0)
+    env = conclave_env.parallel_env(defense="conclave", faults=[fault], bank=small_bank)
+    env.reset(seed=5)
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    reasons = []
+    for _ in range(70):
+        _, _, _, _, infos = env.step(zeros)
+        reasons.append({a: i["reason"] for a, i in infos.items()})
+    after = [r["cav_1"] for r in reasons[60:]]
+    assert after == ["above-registered-error"] * len(after)
+    assert all(r["cav_1"] is None for r in reasons[25:59])
+
+
+@pytest.mark.parametrize("severity", [50.0, 80.0])
+def test_e9_caught_by_trust_without_the_floor(small_bank, severity):
+    """E9 detected by the SDS itself: the under-reporter stays scored (rule of three)."""
+    from conclave_env.defense import ComposedDefense
+    from conclave_env.defense.trust_conclave import ConclaveTrust
+
+    fault = attacks.make("E9", "cav_1", severity, START)
+    defense = ComposedDefense(auth="conclave", consensus="bosco", trust=ConclaveTrust(floor=False))
+    times, trust, flags, names = run(small_bank, defense, [fault], rounds=185, seed=1)
+    i = names.index("cav_1")
+    result = detect(times, trust[:, i], np.zeros(len(times), bool), START, higher_is_worse=True)
+    assert result.detected, f"E9 at {severity} not detected (peak {result.peak_ratio:.2f})"
