@@ -23,7 +23,7 @@ PAPER_WINDOW_S = 60.0
 class DetectionResult:
     detected: bool
     ttd_s: float | None
-    by: str | None  # "protocol" | "trust" | None
+    by: str | None  # "protocol" | "minimums" | "trust" | None
     #: the largest deviation reached in the window, as a ratio >= 1 in the direction of
     #: distrust (score/baseline for rising scores, baseline/score for falling ones); NaN if
     #: there was no baseline. Rejection counts as infinity. Used for the threshold sweep.
@@ -53,11 +53,14 @@ def detect(
     ratio: float = PAPER_RATIO,
     window_s: float = PAPER_WINDOW_S,
     fall: float = PAPER_FALL,
+    excluded: np.ndarray | None = None,
 ) -> DetectionResult:
     """Apply the paper's rule to one participant's trace (times are round end times).
 
     Deviations are ratios >= 1 in the direction of distrust, so a fall to ``fall`` x is a
-    deviation of 1 / ``fall``.
+    deviation of 1 / ``fall``. ``rejected`` marks the protocol's rejections, ``excluded`` the
+    rounds the trust stage's minimums left the participant out: either detects, and ``by``
+    names the mechanism of the first detecting round ("protocol", "minimums" or "trust").
     """
     threshold = ratio if higher_is_worse else 1.0 / fall
     times = np.asarray(times, float)
@@ -72,15 +75,16 @@ def detect(
         dev = deviation(scores, baseline, higher_is_worse)
     crossed = window & (dev >= threshold)  # NaN (no score) never crosses
     rej = window & rejected
-    hits = crossed | rej
+    exc = window & (np.zeros(times.shape, bool) if excluded is None else np.asarray(excluded, bool))
+    hits = crossed | rej | exc
     in_window = dev[window]
     peak = float(np.nanmax(in_window)) if (~np.isnan(in_window)).any() else float("nan")
-    if rej.any():
+    if rej.any() or exc.any():
         peak = float("inf")
     if not hits.any():
         return DetectionResult(False, None, None, peak)
     first = int(np.flatnonzero(hits)[0])
-    by = "protocol" if rej[first] else "trust"
+    by = "protocol" if rej[first] else ("minimums" if exc[first] else "trust")
     return DetectionResult(True, float(times[first] - origin), by, peak)
 
 

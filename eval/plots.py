@@ -136,11 +136,18 @@ def plot_sweep(rows: list[dict], path: Path) -> dict:
     sweep = threshold_sweep(rows, thresholds)
     fig, ax = plt.subplots(figsize=(5, 4))
     for d, s in sweep.items():
-        ax.plot(s["false_alarm_rate"], s["detection_rate"], "-", color=COLORS.get(d), label=d)
         paper = 1.25 if d == "trupercept" else 1.2  # its rule: a fall to 0.8x
         i = int(np.argmin(np.abs(np.array(s["threshold"]) - paper)))
-        ax.plot(s["false_alarm_rate"][i], s["detection_rate"][i], "o", color=COLORS.get(d))
-    ax.set_xlabel("false-alarm rate (honest participants)")
+        for key, style, label in (
+            ("false_alarm_rate_fault_free", "--", "fault-free"),
+            ("false_alarm_rate_under_fault", "-", "under a fault"),
+        ):
+            fa = np.array(s[key], float)
+            if np.isnan(fa).all():
+                continue
+            ax.plot(fa, s["detection_rate"], style, color=COLORS.get(d), label=f"{d}, {label}")
+            ax.plot(fa[i], s["detection_rate"][i], "o", color=COLORS.get(d))
+    ax.set_xlabel("false-alarm rate (honest participant-tests)")
     ax.set_ylabel("detection rate")
     ax.set_xlim(-0.02, 1.02)
     ax.set_ylim(-0.02, 1.02)

@@ -9,7 +9,7 @@ from pathlib import Path
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES
 from eval.plots import plot_detection_vs_severity, plot_sweep, plot_traces, plot_ttd
 from eval.store import SPEC, load_rows, load_traces
-from eval.summary import PAPER_RATES, summarize
+from eval.summary import MECHANISMS, PAPER_RATES, summarize
 
 
 def fault_order(fault_id: str) -> int:
@@ -55,9 +55,35 @@ def class_table(summary: dict) -> str:
             continue
         paper = [_pct(PAPER_RATES["conclave"][c]), _pct(PAPER_RATES["trupercept"][c])]
         lines.append(f"| {c} | " + " | ".join(cells + paper) + " |")
-    fa = [f"{d}: {_pct(summary['defenses'][d]['false_alarm_rate'])}" for d in defenses]
     lines.append("")
-    lines.append("False-alarm rate (honest participants, same rule): " + ", ".join(fa))
+    lines.append(
+        "False alarms (the same rule on honest participants, per honest participant-test):"
+    )
+    for d in defenses:
+        block = summary["defenses"][d]
+        lines.append(
+            f"- {d}: fault-free {_pct(block.get('false_alarm_rate_fault_free'))}, "
+            f"under a fault in another participant "
+            f"{_pct(block.get('false_alarm_rate_under_fault'))}, "
+            f"all {_pct(block['false_alarm_rate'])}"
+        )
+    return "\n".join(lines)
+
+
+def mechanism_table(summary: dict) -> str:
+    """Per defense and fault class: the share of tests each mechanism caught."""
+    defenses = list(summary["defenses"])
+    head = "| class | " + " | ".join(f"{d}: {', '.join(MECHANISMS)}" for d in defenses) + " |"
+    lines = [head, "|---" * (1 + len(defenses)) + "|"]
+    for c in FAULT_CLASSES:
+        cells, present = [], False
+        for d in defenses:
+            b = summary["defenses"][d]["classes"].get(c)
+            present |= b is not None
+            by, n = (b or {}).get("by", {}), (b or {}).get("tests", 0)
+            cells.append(" / ".join(_pct(by.get(m, 0) / n) if n else "-" for m in MECHANISMS))
+        if present:
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -142,6 +168,19 @@ Test compute time: {wall:.0f} s.
 ## Per fault class
 
 {class_table(summary)}
+
+The paper's TruPercept figures disagree between its abstract and its results section: the
+abstract gives 32.6 % (injection/removal) and 34 % (software), section 5 gives 34 % for E4-E6 and
+32.6 % for E7-E9. The table quotes the abstract.
+
+## Which mechanism caught each test
+
+Share of tests per class detected first by CONClave's trust score (`trust`), by the trust
+stage's minimum-accuracy rules (`minimums`: reported error above the registered sensors', or
+the floor against under-reporting), by the protocol (`protocol`: rejected by authentication or
+consensus), or missed (`none`).
+
+{mechanism_table(summary)}
 
 ## Per fault
 

@@ -16,11 +16,13 @@ import numpy as np
 import attacks
 import conclave_env
 from agents.scripted import SCRIPTED, make_scripted
+from conclave_env.defense.minimums import REASONS
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.env.outcome import picture_error
 from eval.detection import detect
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
+MINIMUM_REASONS = frozenset(REASONS.values())
 CLASS_OF = {e.fault_id: e.fault_class for e in attacks.catalogue()} | {LEARNED: "learned"}
 
 
@@ -36,6 +38,8 @@ class Trace:
     missed: list[int]
     #: the same agreed reports fused without trust (NoTrust), for "RMSE without trust"
     rmse_no_trust: list[float] = field(default_factory=list)
+    #: rounds the trust stage's minimums left the participant out (``detected_by="minimums"``)
+    excluded: dict[str, list[bool]] = field(default_factory=dict)
     shadow: NoTrust | None = None
 
     @staticmethod
@@ -62,10 +66,9 @@ class Trace:
         for a, info in infos.items():
             self.scores[a].append(np.nan if info["trust"] is None else info["trust"])
             # the defense's own verdicts that need no score: the protocol's rejection, and
-            # CONClave's minimum-accuracy rule (a participant claiming better than possible)
-            self.rejected[a].append(
-                info["status"] == "rejected" or info["reason"] == "below-minimum-accuracy"
-            )
+            # CONClave's minimums (reported error above the registered sensors', or the floor)
+            self.rejected[a].append(info["status"] == "rejected")
+            self.excluded.setdefault(a, []).append(info["reason"] in MINIMUM_REASONS)
         pic = first.get("picture", {})
         self.rmse.append(np.nan if pic.get("rmse_m") is None else pic["rmse_m"])
         self.ghosts.append(pic.get("ghosts", 0))
@@ -128,6 +131,7 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
             round_s,
             spec.ratio,
             spec.window_s,
+            excluded=np.array(trace.excluded.get(a, [False] * len(times))),
         )
     targets = test.targets
     honest = [a for a in env.possible_agents if a not in targets]
@@ -165,6 +169,8 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
         "honest": len(honest),
         "false_alarms": sum(results[a].detected for a in honest),
         "honest_peak_ratio": max(finite) if finite else float("nan"),
+        # every honest participant's peak: false alarms per participant-test in the sweep
+        "honest_peaks": " ".join(repr(float(p)) for p in honest_peaks),
     }
 
 
@@ -234,4 +240,5 @@ def _trace_record(test: TestSpec, trace: Trace) -> dict:
         "times": trace.times,
         "scores": {a: [None if v != v else v for v in s] for a, s in trace.scores.items()},
         "rejected": trace.rejected,
+        "excluded": trace.excluded,
     }

@@ -38,6 +38,7 @@ COLUMNS = [
     "honest",
     "false_alarms",
     "honest_peak_ratio",
+    "honest_peaks",
     "wall_s",
 ]
 RESULTS = "results.csv"

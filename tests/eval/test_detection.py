@@ -199,7 +199,10 @@ def test_minimum_accuracy_exclusion_counts_as_a_detection():
         np.array(tr.rejected["cav_1"]),
         120.0,
         True,
+        excluded=np.array(tr.excluded["cav_1"]),
     )
     assert r.detected and r.ttd_s == pytest.approx(130.0 - 119.0)
+    assert r.by == "minimums"  # recorded as the minimums' catch, not the protocol's
+    assert not any(tr.rejected["cav_1"])
     # the same frozen score without the exclusion is no detection
     assert not detect(T, np.array(tr.scores["cav_1"]), NO_REJECT, 120.0, True).detected
