@@ -81,6 +81,7 @@ class AccuracyFloor:
         min_fov_deg: float = 60.0,
         ceiling_tolerance: float = 2.0,
         floor: bool = True,
+        ceiling_min_tracks: int = 3,
     ) -> None:
         self.layout = SensorLayout.of(participants)
         loc = dict(DEFAULT_LOCALIZATION if localization is None else localization)
@@ -90,6 +91,7 @@ class AccuracyFloor:
         self.round_s = round_s
         self.tolerance = tolerance
         self.ceiling_tolerance = ceiling_tolerance
+        self.ceiling_min_tracks = ceiling_min_tracks
         self.use_floor = floor
         n = len(participants)
         max_range = np.zeros(n)
@@ -180,8 +182,9 @@ class AccuracyFloor:
             ratio = max_generalized_eig(meas.R[sub], ceil)
             rep = meas.reporter[sub]
             for p in np.unique(rep):
-                if np.median(ratio[rep == p]) > self.ceiling_tolerance:
-                    high[p] = True
+                mine = ratio[rep == p]
+                if mine.size >= self.ceiling_min_tracks:
+                    high[p] |= np.median(mine) > self.ceiling_tolerance
         why[high] = ABOVE_CEILING
         if self.use_floor:
             why[self._below_floor(meas, loc_floor) & (why == OK)] = BELOW_FLOOR

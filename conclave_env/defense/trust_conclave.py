@@ -31,7 +31,7 @@ from conclave_env.sensing.covariance import inv2
 
 #: mean of sqrt(chi-square, 2 dof): the expected normalised distance of a calibrated report
 RAYLEIGH_MEAN = float(np.sqrt(np.pi / 2))
-#: SDS readings (docs/trust.md): "nees" (default), "distance", "authors" (paper-literal)
+#: SDS readings (docs/trust.md): "distance" (default), "nees", "authors" (paper-literal)
 SDS_READINGS = ("nees", "distance", "authors")
 
 
@@ -84,7 +84,7 @@ class ConclaveTrust(FusionTrustStage):
         min_reporters: int = 3,
         accuracy_ratio: float = 3.0,
         accuracy_on: str = "variance",
-        sds: str = "nees",
+        sds: str = "distance",
         under_reporter_scored: bool = True,
         min_voters: int = 3,
         localization: Mapping[str, LocalizationModel] | None = None,
