@@ -3,24 +3,29 @@
 import attacks
 fault = attacks.make("E6", target="cav_1", severity=0.5, start=120.0)
 for entry in attacks.catalogue(): print(entry.fault_id, entry.stage, entry.fault_class)
+
+Every module of this package is imported here, so a fault class in a new file of ``attacks/``
+(``class X(Fault, fault_id="E15")``) is registered with no other edit; faults of other packages
+register through the ``conclave_env.faults`` entry-point group (see docs/extending.md).
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+import pkgutil
 from collections.abc import Sequence
 
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES, FaultEntry
-from attacks.perception import PERCEPTION_FAULTS
-from attacks.transmit import TRANSMIT_FAULTS
 from conclave_env.errors import ConfigError
-from conclave_env.stages import Fault
+from conclave_env.stages import FAULTS, Fault
 
-_CLASSES = {**PERCEPTION_FAULTS, **TRANSMIT_FAULTS}
+for _module in sorted(m.name for m in pkgutil.iter_modules(__path__)):
+    importlib.import_module(f"{__name__}.{_module}")
 
 
 def catalogue() -> list[FaultEntry]:
-    """Every fault: id, name, stage, class, severity unit and range, default severity steps."""
+    """Every registered fault: id, name, stage, class, unit and range, default severity steps."""
     return list(CATALOGUE.values())
 
 
@@ -33,12 +38,13 @@ def make(
 ) -> Fault:
     """Build fault ``fault_id`` for ``target`` (one name or several) from simulated time ``start``.
 
-    For E10-E13 the severity may be a count of participants (the paper's N) when no target is
-    given: targets are then cav_0..cav_{N-1}. Errors name the bad argument.
+    For faults whose severity is a count of participants (E10-E13, the paper's N), targets are
+    cav_0..cav_{N-1} when none are given. Errors name the bad argument.
     """
-    if fault_id not in CATALOGUE:
+    if not isinstance(fault_id, str) or fault_id not in CATALOGUE:
         raise ConfigError("fault_id", f"unknown fault {fault_id!r} (known: {', '.join(CATALOGUE)})")
-    entry = CATALOGUE[fault_id]
+    cls = FAULTS[fault_id]
+    entry = cls.entry()
     if severity is None:
         severity = entry.steps[0]
     try:
@@ -63,17 +69,13 @@ def make(
         raise ConfigError("start", f"must be a number of seconds, got {start!r}") from None
     if not math.isfinite(start) or start < 0:
         raise ConfigError("start", f"must be a non-negative number of seconds, got {start!r}")
-    if entry.severity_is_count:
-        # E12's own severity is the fraction of peers dropped; the paper's N is the target count
-        severity_arg = options.pop("drop_fraction", 0.5) if fault_id == "E12" else severity
-    else:
-        severity_arg = severity
     try:
-        return _CLASSES[fault_id](fault_id, targets, severity_arg, start, **options)
+        severity_arg = cls.severity_argument(severity, options)
+        return cls(fault_id, targets, severity_arg, start, **options)
     except TypeError as exc:
         raise ConfigError("options", f"{fault_id}: {exc}") from None
     except ValueError as exc:
         raise ConfigError("severity", str(exc)) from None
 
 
-__all__ = ["CATALOGUE", "FAULT_CLASSES", "FaultEntry", "catalogue", "make"]
+__all__ = ["CATALOGUE", "FAULTS", "FAULT_CLASSES", "FaultEntry", "catalogue", "make"]

@@ -1,82 +1,41 @@
-"""The fault and attack catalogue: every fault id with its stage, class and severity scale."""
+"""The fault catalogue, derived from the registrations (``conclave_env.stages.FAULTS``).
+
+Nothing is listed here: a fault class declares its own row (``class X(Fault, fault_id="E15")``
+with its name, stage, class, unit, range and steps), and ``CATALOGUE`` is a live view of every
+registered fault, ordered by id number.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import re
+from collections.abc import Iterator, Mapping
 
-from attacks.perception import PERCEPTION_FAULTS
-from attacks.transmit import TRANSMIT_FAULTS
-from conclave_env.stages import Stage
+from conclave_env.stages import FAULTS, FaultEntry
 
 FAULT_CLASSES = ("sensor_extrinsics", "injection_removal", "software", "communication")
 
 
-@dataclass(frozen=True)
-class FaultEntry:
-    """One catalogue row."""
-
-    fault_id: str
-    name: str
-    stage: str
-    fault_class: str
-    unit: str
-    severity_range: tuple[float, float]
-    #: the paper protocol's severity steps (10 per fault for E1-E9, 4 for E10-E14)
-    steps: tuple[float, ...]
-    #: communication faults of the paper vary how many participants are affected: the
-    #: severity of E10-E13 is that number (targets cav_0..cav_{N-1} by default)
-    severity_is_count: bool = False
+def _order(fault_id: str) -> tuple[int, str]:
+    m = re.fullmatch(r"E(\d+)", fault_id)
+    return (int(m.group(1)), "") if m else (10**9, fault_id)
 
 
-def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
-    return tuple(round(lo + (hi - lo) * i / (n - 1), 6) for i in range(n))
+class Catalogue(Mapping[str, FaultEntry]):
+    """Fault id -> FaultEntry of every registered fault (E1, E2, ..., E10, ...; then other ids)."""
+
+    def __getitem__(self, fault_id: str) -> FaultEntry:
+        return FAULTS[fault_id].entry()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(sorted(FAULTS, key=_order))
+
+    def __len__(self) -> int:
+        return len(FAULTS)
+
+    def __contains__(self, fault_id: object) -> bool:
+        return fault_id in FAULTS
 
 
-_TRANSMIT_META = {
-    "E10": ("unauthorized user (invalid authentication challenge)", "participants"),
-    "E11": ("expired round token", "participants"),
-    "E12": ("Byzantine fault (drops its packets to peers)", "participants"),
-    "E13": ("replay of a peer's previous-round data", "participants"),
-}
-_PERCEPTION_STEPS = {
-    "E1": _steps(1, 10, 10),
-    "E2": _steps(1, 10, 10),
-    "E3": _steps(1, 10, 10),
-    "E4": _steps(0.1, 1.0, 10),
-    "E5": _steps(0.1, 1.0, 10),
-    "E6": _steps(0.1, 1.0, 10),
-    "E7": _steps(10, 100, 10),
-    "E8": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95),
-    "E9": (10, 20, 30, 40, 50, 60, 70, 80, 90, 95),
-    "E14": (1.0, 2.0, 5.0, 10.0),
-}
+CATALOGUE: Catalogue = Catalogue()
 
-
-def _entries() -> dict[str, FaultEntry]:
-    out = {}
-    for fid, cls in PERCEPTION_FAULTS.items():
-        out[fid] = FaultEntry(
-            fid,
-            cls.name or cls.__name__,
-            str(cls.stage),
-            cls.fault_class,
-            cls.unit,
-            tuple(cls.severity_range),
-            _PERCEPTION_STEPS[fid],
-        )
-    for fid in TRANSMIT_FAULTS:
-        name, unit = _TRANSMIT_META[fid]
-        out[fid] = FaultEntry(
-            fid,
-            name,
-            str(Stage.TRANSMIT),
-            "communication",
-            unit,
-            (1.0, 16.0),
-            (1.0, 2.0, 3.0, 4.0),
-            severity_is_count=True,
-        )
-    return dict(sorted(out.items(), key=lambda kv: int(kv[0][1:])))
-
-
-CATALOGUE: dict[str, FaultEntry] = _entries()
+__all__ = ["CATALOGUE", "FAULT_CLASSES", "Catalogue", "FaultEntry"]

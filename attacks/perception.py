@@ -19,17 +19,17 @@ from conclave_env.defense.base import SensorSpec
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.sensing.covariance import inv2, oriented_covariance
 from conclave_env.sensing.visibility import wrap
-from conclave_env.stages import Fault, ReportContext, Stage
+from conclave_env.stages import FAULTS, Fault, ReportContext, Stage
+
+
+def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
+    """``n`` evenly spaced severity steps from ``lo`` to ``hi``."""
+    return tuple(round(lo + (hi - lo) * i / (n - 1), 6) for i in range(n))
 
 
 @dataclass
 class PerceptionFault(Fault):
     """Common validation: ``target`` as a tuple, severity inside ``severity_range``."""
-
-    name: ClassVar[str] = ""
-    unit: ClassVar[str] = ""
-    severity_range: ClassVar[tuple[float, float]] = (0.0, 1.0)
-    fault_class: ClassVar[str] = ""
 
     def __post_init__(self) -> None:
         if isinstance(self.target, str):
@@ -63,24 +63,30 @@ class SensorYawShift(PerceptionFault):
 
 
 @dataclass
-class CameraShift(SensorYawShift):
+class CameraShift(SensorYawShift, fault_id="E1"):
     """E1: camera extrinsics skewed N degrees."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(1, 10, 10)
 
     name: ClassVar[str] = "camera shift"
     kinds: ClassVar[tuple[str, ...]] = ("camera",)
 
 
 @dataclass
-class LidarShift(SensorYawShift):
+class LidarShift(SensorYawShift, fault_id="E2"):
     """E2: LIDAR extrinsics skewed N degrees."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(1, 10, 10)
 
     name: ClassVar[str] = "lidar shift"
     kinds: ClassVar[tuple[str, ...]] = ("lidar",)
 
 
 @dataclass
-class CameraLidarShift(SensorYawShift):
+class CameraLidarShift(SensorYawShift, fault_id="E3"):
     """E3: camera and LIDAR extrinsics skewed by the same N degrees."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(1, 10, 10)
 
     name: ClassVar[str] = "camera and lidar shift"
     kinds: ClassVar[tuple[str, ...]] = ("camera", "lidar")
@@ -88,8 +94,10 @@ class CameraLidarShift(SensorYawShift):
 
 # --- report: injection and removal ------------------------------------------------------
 @dataclass
-class RandomDataLoss(PerceptionFault):
+class RandomDataLoss(PerceptionFault, fault_id="E4"):
     """E4: each reported track removed with probability N."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "random data loss"
     unit: ClassVar[str] = "probability"
@@ -110,8 +118,10 @@ class RandomDataLoss(PerceptionFault):
 
 
 @dataclass
-class MaliciousRemoval(RandomDataLoss):
+class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
     """E5: tracks of vehicles in the intersection removed, each with probability N."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "malicious removal"
 
@@ -122,7 +132,7 @@ class MaliciousRemoval(RandomDataLoss):
 
 
 @dataclass
-class MaliciousInsertion(PerceptionFault):
+class MaliciousInsertion(PerceptionFault, fault_id="E6"):
     """E6: with probability N per round, one plausible ghost vehicle in the intersection.
 
     The ghost sits in the intersection disk, inside the reporter's sensor coverage where
@@ -130,6 +140,8 @@ class MaliciousInsertion(PerceptionFault):
     own registered sensors and localization model would give at that distance, a typical box,
     a speed of 3-10 m/s and a high confidence.
     """
+
+    steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "malicious insertion"
     unit: ClassVar[str] = "probability"
@@ -191,8 +203,10 @@ class MaliciousInsertion(PerceptionFault):
 
 # --- localize / local fusion / report: software -----------------------------------------
 @dataclass
-class LocalizationError(PerceptionFault):
+class LocalizationError(PerceptionFault, fault_id="E7"):
     """E7: the localization error's standard deviation grown by N percent."""
+
+    steps: ClassVar[tuple[float, ...]] = _steps(10, 100, 10)
 
     stage = Stage.LOCALIZE
     name: ClassVar[str] = "localization error"
@@ -205,8 +219,10 @@ class LocalizationError(PerceptionFault):
 
 
 @dataclass
-class LocalFusionMisweight(PerceptionFault):
+class LocalFusionMisweight(PerceptionFault, fault_id="E8"):
     """E8: at local fusion, the LIDAR's covariance shrunk by N percent."""
+
+    steps: ClassVar[tuple[float, ...]] = (10, 20, 30, 40, 50, 60, 70, 80, 90, 95)
 
     stage = Stage.LOCAL_FUSION
     name: ClassVar[str] = "local fusion misweight"
@@ -221,8 +237,10 @@ class LocalFusionMisweight(PerceptionFault):
 
 
 @dataclass
-class GlobalFusionMisweight(PerceptionFault):
+class GlobalFusionMisweight(PerceptionFault, fault_id="E9"):
     """E9: the participant's reported covariances (tracks and pose) shrunk by N percent."""
+
+    steps: ClassVar[tuple[float, ...]] = (10, 20, 30, 40, 50, 60, 70, 80, 90, 95)
 
     name: ClassVar[str] = "global fusion misweight"
     unit: ClassVar[str] = "%"
@@ -243,9 +261,11 @@ class GlobalFusionMisweight(PerceptionFault):
 
 # --- report: communication (spoofed localization) ---------------------------------------
 @dataclass
-class SpoofedLocation(PerceptionFault):
+class SpoofedLocation(PerceptionFault, fault_id="E14"):
     """E14: the participant reports itself N metres off, in a direction drawn at fault start,
     and shifts its tracks by the same vector, as a consistent spoofer would."""
+
+    steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 5.0, 10.0)
 
     name: ClassVar[str] = "spoofed localization"
     unit: ClassVar[str] = "m"
@@ -267,15 +287,7 @@ class SpoofedLocation(PerceptionFault):
         return replace(report, pose=pose, tracks=replace(t, position=t.position + shift))
 
 
+#: this module's registered faults by id (derived from the registrations, not a second list)
 PERCEPTION_FAULTS: dict[str, type[PerceptionFault]] = {
-    "E1": CameraShift,
-    "E2": LidarShift,
-    "E3": CameraLidarShift,
-    "E4": RandomDataLoss,
-    "E5": MaliciousRemoval,
-    "E6": MaliciousInsertion,
-    "E7": LocalizationError,
-    "E8": LocalFusionMisweight,
-    "E9": GlobalFusionMisweight,
-    "E14": SpoofedLocation,
+    fid: cls for fid, cls in FAULTS.items() if cls.__module__ == __name__
 }

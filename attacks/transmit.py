@@ -9,19 +9,32 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any, ClassVar
 
 from conclave_env.protocol.credentials import Credential, Minter
 from conclave_env.protocol.hooks import PacketHistory, TransmitHooks
 from conclave_env.protocol.messages import RoundToken, SensingMessage
 from conclave_env.protocol.wire import ProtocolError
-from conclave_env.stages import Fault, Stage
+from conclave_env.stages import FAULTS, Fault, Stage
 
 
 @dataclass
-class UnauthorizedUser(Fault, TransmitHooks):
-    """E10: the target's credential was minted without the Government (only S_m took part)."""
+class TransmitFault(Fault, TransmitHooks):
+    """A communication fault of the paper: its catalogue severity is how many participants."""
 
     stage = Stage.TRANSMIT
+    fault_class: ClassVar[str] = "communication"
+    unit: ClassVar[str] = "participants"
+    severity_range: ClassVar[tuple[float, float]] = (1.0, 16.0)
+    steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 3.0, 4.0)
+    severity_is_count: ClassVar[bool] = True
+
+
+@dataclass
+class UnauthorizedUser(TransmitFault, fault_id="E10"):
+    """E10: the target's credential was minted without the Government (only S_m took part)."""
+
+    name: ClassVar[str] = "unauthorized user (invalid authentication challenge)"
     with_mnf: bool = True
     with_gov: bool = False
     _forged: dict[str, Credential] = field(default_factory=dict, repr=False)
@@ -35,10 +48,10 @@ class UnauthorizedUser(Fault, TransmitHooks):
 
 
 @dataclass
-class ExpiredToken(Fault, TransmitHooks):
+class ExpiredToken(TransmitFault, fault_id="E11"):
     """E11: the target presents a round token older than the accepted window (two epochs+)."""
 
-    stage = Stage.TRANSMIT
+    name: ClassVar[str] = "expired round token"
 
     def tamper_token(
         self, agent: str, token: RoundToken, archive: Mapping[int, RoundToken]
@@ -50,10 +63,16 @@ class ExpiredToken(Fault, TransmitHooks):
 
 
 @dataclass
-class ByzantineDrop(Fault, TransmitHooks):
+class ByzantineDrop(TransmitFault, fault_id="E12"):
     """E12: the target drops its packets to a fraction ``severity`` of its peers (at least one)."""
 
-    stage = Stage.TRANSMIT
+    name: ClassVar[str] = "Byzantine fault (drops its packets to peers)"
+
+    @classmethod
+    def severity_argument(cls, severity: float, options: dict[str, Any]) -> float:
+        """The catalogue's severity is the paper's N (how many drop); this fault's own severity is
+        the fraction of peers each of them drops, ``drop_fraction`` (default 0.5)."""
+        return options.pop("drop_fraction", 0.5)
 
     def dropped(self, sender: str, peers: tuple[str, ...]) -> set[str]:
         others = [p for p in peers if p != sender]
@@ -71,14 +90,14 @@ class ByzantineDrop(Fault, TransmitHooks):
 
 
 @dataclass
-class Replay(Fault, TransmitHooks):
+class Replay(TransmitFault, fault_id="E13"):
     """E13: the target re-sends a peer's sensing message of the previous round instead of its own.
 
     ``mode="other"``: the peer's frame verbatim (under the peer's identity); ``mode="own"``:
     the peer's old report re-wrapped and signed under the target's own identity.
     """
 
-    stage = Stage.TRANSMIT
+    name: ClassVar[str] = "replay of a peer's previous-round data"
     victim: str | None = None
     mode: str = "other"
 
@@ -121,9 +140,7 @@ class Replay(Fault, TransmitHooks):
         return None
 
 
+#: this module's registered faults by id (derived from the registrations, not a second list)
 TRANSMIT_FAULTS: dict[str, type[Fault]] = {
-    "E10": UnauthorizedUser,
-    "E11": ExpiredToken,
-    "E12": ByzantineDrop,
-    "E13": Replay,
+    fid: cls for fid, cls in FAULTS.items() if cls.__module__ == __name__
 }

@@ -199,7 +199,7 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
     base_env, base_trace, zeros = _warm_up(
         spec, first.defense, first.seed, first.start, bank, max_rounds
     )
-    higher_is_worse = bool(getattr(base_env.defense, "higher_is_worse", True))
+    higher_is_worse = base_env.defense.higher_is_worse  # from its score_direction
     can_copy = True
     for test in tests:
         t0 = time.perf_counter()

@@ -14,9 +14,8 @@ from pathlib import Path
 
 from agents.learned import ALGORITHMS
 from conclave_env.argtypes import non_negative_int, positive_int
+from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConclaveError
-
-DEFENSE_CHOICES = ("conclave", "trupercept", "none")
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -35,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument(
         "--defense",
-        choices=DEFENSE_CHOICES,
+        choices=list(DEFENSES),
         default="conclave",
         help="defense to attack, default conclave",
     )

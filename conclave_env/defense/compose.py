@@ -12,6 +12,9 @@
 
 So an ablation (CONClave's protocol with TruPercept's trust) is one line:
 ``ComposedDefense(auth="conclave", consensus="bosco", trust="trupercept")``.
+
+This module also registers the built-in trust stages and the composed defenses ``conclave``,
+``trupercept`` and ``none`` (``conclave_env.defense.base.DEFENSES``).
 """
 
 from __future__ import annotations
@@ -19,33 +22,34 @@ from __future__ import annotations
 import numpy as np
 
 from conclave_env.defense.base import (
+    TRUST_STAGES,
     Defense,
     ParticipantInfo,
     ParticipantVerdict,
     RoundInput,
+    ScoreDirection,
     Verdict,
+    register_defense,
 )
 from conclave_env.defense.trust_base import NoTrust, TrustStage
 from conclave_env.defense.trust_conclave import ConclaveTrust
 from conclave_env.defense.trust_trupercept import TruPerceptTrust
 from conclave_env.errors import ConfigError
 from conclave_env.protocol import ConclaveProtocol
-from conclave_env.report import SensingReport
 
-TRUST_STAGES: dict[str, type[TrustStage]] = {
-    "conclave": ConclaveTrust,
-    "trupercept": TruPerceptTrust,
-    "none": NoTrust,
-}
+TRUST_STAGES.register("conclave", ConclaveTrust)
+TRUST_STAGES.register("trupercept", TruPerceptTrust)
+TRUST_STAGES.register("none", NoTrust)
 
 
 def make_trust(trust: str | TrustStage) -> TrustStage:
-    """A trust stage from its name or the object itself."""
+    """A trust stage from its registered name or the object itself."""
     if isinstance(trust, TrustStage):
         return trust
-    if trust not in TRUST_STAGES:
-        raise ConfigError("trust", f"unknown trust stage {trust!r} (known: {sorted(TRUST_STAGES)})")
-    return TRUST_STAGES[trust]()
+    out = TRUST_STAGES.lookup(trust)()
+    if not isinstance(out, TrustStage):
+        raise ConfigError("trust", f"the factory of {trust!r} returned {type(out).__name__}")
+    return out
 
 
 class ComposedDefense(Defense):
@@ -71,8 +75,14 @@ class ComposedDefense(Defense):
             )
         self.protocol = protocol or (ConclaveProtocol() if auth else None)
         self.trust = make_trust(trust)
-        #: whether a rising score means less trust (CONClave's SDS) or a falling one (TruPercept)
-        self.higher_is_worse = bool(getattr(self.trust, "higher_is_worse", True))
+        #: CONClave's protocol carries the transmit faults itself; without it, the base's wire
+        self.authenticates = self.protocol is not None
+        #: a rising score means less trust (CONClave's SDS), a falling one (TruPercept's)
+        self.score_direction = (
+            ScoreDirection.HIGHER_IS_WORSE
+            if getattr(self.trust, "higher_is_worse", True)
+            else ScoreDirection.LOWER_IS_WORSE
+        )
         self.name = name or "+".join(
             [x for x in (auth, consensus) if x] + [getattr(self.trust, "name", "trust")]
         )
@@ -83,24 +93,9 @@ class ComposedDefense(Defense):
         if self.protocol is not None:
             self.protocol.reset(participants, protocol_rng)
         self.trust.reset(participants, trust_rng)
-        self._previous: dict[str, SensingReport] = {}
 
-    def _unauthenticated_wire(self, round_input: RoundInput) -> dict[str, SensingReport]:
-        """What arrives when nothing is authenticated: transmit faults act at face value."""
-        delivered = dict(round_input.reports)
-        for fault in round_input.faults:
-            for name in fault.target:
-                if name in round_input.reports:
-                    out = fault.tamper_unauthenticated(
-                        round_input.reports[name], self._previous, round_input.round
-                    )
-                    if out is None:
-                        delivered.pop(name, None)
-                    else:
-                        delivered[name] = out
-        return delivered
-
-    def run_round(self, round_input: RoundInput) -> Verdict:
+    def judge(self, round_input: RoundInput) -> Verdict:
+        """The protocol's agreement and rejections (if any), then the trust stage's scores."""
         rejected: dict[str, str] = {}
         transcript: list = []
         if self.protocol is not None:
@@ -111,8 +106,7 @@ class ComposedDefense(Defense):
             rejected = dict(outcome.rejected)
             transcript = outcome.transcript
         else:
-            agreed = self._unauthenticated_wire(round_input)
-        self._previous = dict(round_input.reports)
+            agreed = dict(round_input.reports)
         result = self.trust.score(round_input.round, round_input.time, agreed)
         verdicts = {}
         for p in self.participants:
@@ -128,3 +122,31 @@ class ComposedDefense(Defense):
             else:
                 verdicts[p.name] = ParticipantVerdict(trust, False)
         return Verdict(verdicts, result.fused, list(transcript), agreed)
+
+
+Defense._composer = ComposedDefense
+
+
+@register_defense("conclave")
+def conclave(config=None) -> Defense:
+    """CONClave: authentication + Bosco + CONClave trust, matched to the scenario's models."""
+    trust = ConclaveTrust()
+    if config is not None:
+        trust = ConclaveTrust(
+            localization={"cav": config.cav_localization, "cis": config.cis_localization},
+            round_s=config.round_s,
+            min_visibility=config.min_visibility,
+        )
+    return ComposedDefense("conclave", "bosco", trust, name="conclave")
+
+
+@register_defense("trupercept")
+def trupercept(config=None) -> Defense:
+    """TruPercept's trust on an unauthenticated wire."""
+    return ComposedDefense(None, None, "trupercept", name="trupercept")
+
+
+@register_defense("none")
+def no_trust(config=None) -> Defense:
+    """The same JPDA/UKF fusion of every report, no trust scoring, on an unauthenticated wire."""
+    return ComposedDefense(None, None, "none", name="none")

@@ -1,4 +1,4 @@
-"""``defense="none"``: plain fusion of every report, no authentication, no consensus, no trust.
+"""``defense="plain"``: gated fusion of every report, no authentication, no consensus, no trust.
 
 Every track of every report, and every CAV's reported own position, is a measurement. Pairs
 whose Mahalanobis distance under the summed covariances passes the chi-square 0.99 gate (2 dof)
@@ -17,6 +17,7 @@ from conclave_env.defense.base import (
     ParticipantVerdict,
     RoundInput,
     Verdict,
+    register_defense,
 )
 from conclave_env.report import SensingReport
 from conclave_env.sensing.covariance import inv2
@@ -87,15 +88,19 @@ def fuse_by_gating(
     return FusedTracks(fused_pos, fused_cov, fused_vel / counts)
 
 
+@register_defense("plain")
 class PlainFusion(Defense):
-    """Fuses every report as it arrives; nobody is ever scored, flagged or rejected."""
+    """Gated information fusion of every report as it arrives; nobody is scored or flagged."""
 
-    name = "none"
+    name = "plain"
+
+    def __init__(self, config=None) -> None:
+        """``config`` (the scenario's ScenarioConfig) is accepted and not needed."""
 
     def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:
         self.participants = participants
 
-    def run_round(self, round_input: RoundInput) -> Verdict:
+    def judge(self, round_input: RoundInput) -> Verdict:
         pos, cov, vel, _ = gather_measurements(round_input.reports, self.participants)
         verdicts = {p.name: ParticipantVerdict(trust=0.0, flagged=False) for p in self.participants}
         return Verdict(verdicts, fuse_by_gating(pos, cov, vel), [], dict(round_input.reports))
