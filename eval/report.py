@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES
+from conclave_env.io import atomic_write_text
 from eval.plots import plot_detection_vs_severity, plot_sweep, plot_traces, plot_ttd
 from eval.store import SPEC, load_rows, load_traces
 from eval.summary import MECHANISMS, PAPER_RATES, summarize
@@ -130,9 +130,7 @@ def fault_table(summary: dict) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 def build_report(folder: Path) -> dict:

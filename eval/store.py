@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 
 from conclave_env.errors import ConclaveError
+from conclave_env.io import atomic_write_text
 from eval.spec import CampaignSpec
 
 COLUMNS = [
@@ -62,11 +63,10 @@ def open_folder(folder: Path, spec: CampaignSpec, resume: bool) -> set[str]:
             old = json.loads(spec_path.read_text())
             if old.get("fingerprint") != spec.fingerprint():
                 raise StoreError(f"{folder} holds another campaign (different spec); not resuming")
-    tmp = spec_path.with_suffix(".tmp")
-    tmp.write_text(
-        json.dumps({"fingerprint": spec.fingerprint(), "spec": spec.to_json()}, indent=1)
+    atomic_write_text(
+        spec_path,
+        json.dumps({"fingerprint": spec.fingerprint(), "spec": spec.to_json()}, indent=1),
     )
-    os.replace(tmp, spec_path)
     done = {row["test_id"] for row in load_rows(folder)}
     _truncate_partial_line(results)
     _truncate_partial_line(folder / TRACES)

@@ -1,8 +1,6 @@
 """``conclave train``: the subcommand's parser and runner, for the command line to wire in.
 
-from training import cli as train_cli
-train_cli.add_parser(subparsers)                 # in build_parser()
-if args.command == "train": return train_cli.run(args)   # in main()
+conclave_cli/train.py wires it in: ``add_arguments(parser)`` and ``run(args)``.
 """
 
 from __future__ import annotations
@@ -17,21 +15,28 @@ from conclave_env.argtypes import non_negative_int, positive_int
 from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConclaveError
 
+HELP = "train a learned attacker against a defense (needs conclave-env[train])"
+DESCRIPTION = (
+    "Train a stable-baselines3 attacker: one participant (--attacker cav_1) or "
+    "several colluding ones sharing one policy (--attacker cav_1,cis_0) perturb their own "
+    "reports through the gated 10-dim action schema. Reward: the damage added to the fused "
+    "picture over the round in which they reported honestly, minus 1 per round caught "
+    "(the honest policy earns 0). Writes model.zip, best_model.zip, config.json, "
+    "checkpoints/, training.json, reward.png and tensorboard/ into --out, then evaluates "
+    "the model against the honest (all-zeros) policy and prints a table. Torch uses one "
+    "thread per process unless --torch-threads says otherwise."
+)
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``train`` subcommand to ``subparsers``; returns its parser."""
-    p = subparsers.add_parser(
-        "train",
-        help="train a learned attacker against a defense (needs conclave-env[train])",
-        description="Train a stable-baselines3 attacker: one participant (--attacker cav_1) or "
-        "several colluding ones sharing one policy (--attacker cav_1,cis_0) perturb their own "
-        "reports through the gated 10-dim action schema. Reward: the damage added to the fused "
-        "picture over the round in which they reported honestly, minus 1 per round caught "
-        "(the honest policy earns 0). Writes model.zip, best_model.zip, config.json, "
-        "checkpoints/, training.json, reward.png and tensorboard/ into --out, then evaluates "
-        "the model against the honest (all-zeros) policy and prints a table. Torch uses one "
-        "thread per process unless --torch-threads says otherwise.",
-    )
+    p = subparsers.add_parser("train", help=HELP, description=DESCRIPTION)
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``train`` subcommand's options (``--defense`` from the defense registry)."""
     p.add_argument(
         "--defense",
         choices=list(DEFENSES),
@@ -98,7 +103,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
 
 
 def run(args: argparse.Namespace) -> int:

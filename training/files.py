@@ -1,18 +1,17 @@
 """Training's files: models, JSON records and the learning-curve PNG, each written atomically.
 
-Every writer goes through a temporary file beside the target and ``os.replace``, so a killed
-run leaves the previous file or the new one, never a torn one.
+Every writer goes through ``conclave_env.io`` (a temporary file beside the target, then
+``os.replace``), so a killed run leaves the previous file or the new one, never a torn one.
 """
 
 from __future__ import annotations
 
-import json
-import os
-from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
+
+from conclave_env.io import atomic_write, atomic_write_json
 
 MODEL_FILE = "model.zip"
 BEST_MODEL_FILE = "best_model.zip"
@@ -24,27 +23,14 @@ CHECKPOINT_DIR = "checkpoints"
 TENSORBOARD_DIR = "tensorboard"
 
 
-def _atomic(path: Path, write: Callable[[IO[bytes]], Any]) -> Path:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
 def save_model_atomic(model: Any, path: Path) -> Path:
     """``model.save`` into a temporary file beside ``path``, then rename it into place."""
-    return _atomic(path, model.save)
+    return atomic_write(path, model.save)
 
 
 def write_json_atomic(data: Any, path: Path) -> Path:
     """JSON (non-JSON values as their repr) written to a temporary file, then renamed."""
-    text = json.dumps(data, indent=2, default=repr, allow_nan=False) + "\n"
-    return _atomic(path, lambda fh: fh.write(text.encode()))
+    return atomic_write_json(path, data, indent=2, default=repr, allow_nan=False)
 
 
 def plot_rewards(
@@ -82,4 +68,4 @@ def plot_rewards(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    return _atomic(path, lambda fh: fig.savefig(fh, format="png"))
+    return atomic_write(path, lambda fh: fig.savefig(fh, format="png"))

@@ -13,7 +13,6 @@ import hashlib
 import json
 import multiprocessing
 import os
-import tempfile
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
@@ -23,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from conclave_env.errors import ConfigError, SceneError
+from conclave_env.io import atomic_write, atomic_write_text
 from conclave_env.scene.base import Scene, register_scene
 from conclave_env.scene.highway import (
     DEFAULT_SPAWN_PROBABILITY,
@@ -101,27 +101,12 @@ def record_scene(spec: BankSpec, index: int) -> FrameTable:
     return FrameTable.stack(tables)
 
 
-def _write_atomic(path: Path, writer) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def _record_to_file(spec: BankSpec, index: int, out: Path) -> int:
     """Record scene ``index`` into ``out`` atomically (a worker's job)."""
     table = record_scene(spec, index)
     arrays = {f: getattr(table, f) for f in ("times", *TABLE_FIELDS, "cav_ids")}
 
-    def write(tmp: str) -> None:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-
-    _write_atomic(out / f"scene_{index}.npz", write)
+    atomic_write(out / f"scene_{index}.npz", lambda fh: np.savez_compressed(fh, **arrays))
     return index
 
 
@@ -137,7 +122,7 @@ def record_bank(
     meta = out / "spec.json"
     if meta.exists() and json.loads(meta.read_text()) != asdict(spec):
         raise SceneError(f"{out} holds a bank recorded with other parameters")
-    _write_atomic(meta, lambda tmp: Path(tmp).write_text(json.dumps(asdict(spec), indent=1)))
+    atomic_write_text(meta, json.dumps(asdict(spec), indent=1))
     todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
     with tqdm(
@@ -156,9 +141,7 @@ def record_bank(
                 for _ in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
                     bar.update(1)
     # bank.json last: its presence means the bank is complete
-    _write_atomic(
-        out / "bank.json", lambda tmp: Path(tmp).write_text(json.dumps(asdict(spec), indent=1))
-    )
+    atomic_write_text(out / "bank.json", json.dumps(asdict(spec), indent=1))
     return out
 
 

@@ -154,7 +154,8 @@ def test_cli_tiny_campaign(small_bank, tmp_path):
     out = tmp_path / "cli"
     cmd = [
         sys.executable,
-        str(ROOT / "conclave_cli.py"),
+        "-m",
+        "conclave_cli",
         "eval",
         "--faults",
         "E10",
