@@ -11,17 +11,15 @@ register through the ``conclave_env.faults`` entry-point group (see docs/extendi
 
 from __future__ import annotations
 
-import importlib
 import math
-import pkgutil
 from collections.abc import Sequence
 
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES, FaultEntry
 from conclave_env.errors import ConfigError
+from conclave_env.registry import import_modules
 from conclave_env.stages import FAULTS, Fault
 
-for _module in sorted(m.name for m in pkgutil.iter_modules(__path__)):
-    importlib.import_module(f"{__name__}.{_module}")
+import_modules(__name__, __path__)
 
 
 def catalogue() -> list[FaultEntry]:

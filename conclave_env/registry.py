@@ -14,7 +14,9 @@ The entry points of a registry are loaded the first time it is asked for a name 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping
+import importlib
+import pkgutil
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from importlib import metadata
 from typing import Generic, TypeVar
 
@@ -113,4 +115,16 @@ class Registry(Mapping[str, T], Generic[T]):
         return f"Registry({self.kind}: {', '.join(self._items)})"
 
 
-__all__ = ["DEFENSE_GROUP", "FAULT_GROUP", "TRUST_GROUP", "Registry"]
+def import_modules(package: str, path: Iterable[str]) -> list[str]:
+    """Import every module of ``package`` found on ``path`` (its ``__path__``), in name order.
+
+    A package whose modules register things on import (``attacks``, ``conclave_env.defense``)
+    calls this at its end, so a new module there is found with no list to edit.
+    """
+    names = sorted({m.name for m in pkgutil.iter_modules(list(path))})
+    for name in names:
+        importlib.import_module(f"{package}.{name}")
+    return names
+
+
+__all__ = ["DEFENSE_GROUP", "FAULT_GROUP", "TRUST_GROUP", "Registry", "import_modules"]

@@ -1,8 +1,9 @@
 """Defenses: the consensus and trust stages. ``make_defense(name)`` builds one by name.
 
 The names come from the registry ``DEFENSES`` (``conclave_env.defense.base``): ``conclave``,
-``trupercept`` and ``none`` are registered in ``compose.py``, ``plain`` in ``plain.py``; a new
-defense registers itself with ``@register_defense("name")`` (docs/extending.md).
+``trupercept`` and ``none`` are registered in ``compose.py``, ``plain`` in ``plain.py``. Every
+module of this package is imported here, so a new file that registers itself with
+``@register_defense("name")`` needs no other edit (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ from conclave_env.defense.base import (
 )
 from conclave_env.defense.compose import ComposedDefense, make_trust
 from conclave_env.defense.plain import PlainFusion
+from conclave_env.registry import import_modules
+
+import_modules(__name__, __path__)
 
 __all__ = [
     "DEFENSES",
