@@ -179,7 +179,7 @@ def test_cli_tiny_campaign(small_bank, tmp_path):
     assert "communication" in done.stdout and "report:" in done.stdout
     assert (out / "report.md").exists()
     bad = subprocess.run(
-        cmd[:2] + ["eval", "--faults", "E99"], capture_output=True, text=True, env=env
+        cmd[:3] + ["eval", "--faults", "E99"], capture_output=True, text=True, env=env
     )
     assert bad.returncode == 2 and "faults" in bad.stderr and "Traceback" not in bad.stderr
 
