@@ -29,7 +29,6 @@ import csv
 import io
 import json
 import math
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +43,7 @@ from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
 from conclave_env.errors import ConfigError
+from conclave_env.io import atomic_write_text
 
 DEFENSES = ("conclave", "trupercept", "none")
 DEFAULT_ROUNDS = 40
@@ -389,12 +389,7 @@ def _csv(rows: list[dict]) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    atomic_write_text(path, text)
 
 
 def _f(x, fmt: str = ".3f") -> str:
