@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from conclave_env.defense import ScoreDirection, score_direction_of  # noqa: E402
+from eval.detection import PAPER_FALL, PAPER_RATIO  # noqa: E402
 from eval.summary import threshold_sweep  # noqa: E402
 
 COLORS = {"conclave": "tab:blue", "trupercept": "tab:orange", "none": "tab:gray"}
@@ -136,7 +138,9 @@ def plot_sweep(rows: list[dict], path: Path) -> dict:
     sweep = threshold_sweep(rows, thresholds)
     fig, ax = plt.subplots(figsize=(5, 4))
     for d, s in sweep.items():
-        paper = 1.25 if d == "trupercept" else 1.2  # its rule: a fall to 0.8x
+        # the paper's rule in the defense's direction: a rise to 1.2x, or a fall to 0.8x
+        falls = score_direction_of(d) is ScoreDirection.LOWER_IS_WORSE
+        paper = 1.0 / PAPER_FALL if falls else PAPER_RATIO
         i = int(np.argmin(np.abs(np.array(s["threshold"]) - paper)))
         for key, style, label in (
             ("false_alarm_rate_fault_free", "--", "fault-free"),

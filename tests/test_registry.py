@@ -22,6 +22,7 @@ from conclave_env.defense import (
     make_defense,
     make_trust,
     register_defense,
+    score_direction_of,
 )
 from conclave_env.errors import ConfigError
 from conclave_env.stages import FAULTS, Fault, Stage
@@ -176,3 +177,18 @@ def test_a_registered_defense_is_built_by_name():
     finally:
         DEFENSES.unregister("test-plain")
     assert "test-plain" not in DEFENSES
+
+
+def test_score_direction_by_name_for_readers_of_results():
+    assert score_direction_of("trupercept") is ScoreDirection.LOWER_IS_WORSE
+    assert score_direction_of("conclave") is ScoreDirection.HIGHER_IS_WORSE
+    assert score_direction_of("not-registered") is None
+
+    class Falling(PlainFusion):
+        score_direction = ScoreDirection.LOWER_IS_WORSE
+
+    register_defense("test-falling")(Falling)
+    try:
+        assert score_direction_of("test-falling") is ScoreDirection.LOWER_IS_WORSE
+    finally:
+        DEFENSES.unregister("test-falling")

@@ -22,6 +22,7 @@ from conclave_env.defense.base import (
     make_defense,
     register_defense,
     register_trust,
+    score_direction_of,
 )
 from conclave_env.defense.compose import ComposedDefense, make_trust
 from conclave_env.defense.plain import PlainFusion
@@ -46,4 +47,5 @@ __all__ = [
     "make_trust",
     "register_defense",
     "register_trust",
+    "score_direction_of",
 ]

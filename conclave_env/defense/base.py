@@ -39,6 +39,7 @@ __all__ = [
     "make_defense",
     "register_defense",
     "register_trust",
+    "score_direction_of",
 ]
 
 
@@ -211,6 +212,14 @@ def register_defense(name: str) -> Callable[[DefenseFactory], DefenseFactory]:
 def register_trust(name: str) -> Callable[[Callable[[], Any]], Callable[[], Any]]:
     """Decorator: register a trust stage class (or zero-argument factory) for ComposedDefense."""
     return TRUST_STAGES.decorator(name)
+
+
+def score_direction_of(name: str) -> ScoreDirection | None:
+    """The score direction of registered defense ``name`` (built with the default scenario), or
+    None if no defense of that name is registered: for readers of results that hold names only."""
+    if name not in DEFENSES:
+        return None
+    return make_defense(name).score_direction
 
 
 def make_defense(defense: str | Defense, config: Any = None) -> Defense:
