@@ -92,6 +92,10 @@ class ScenarioConfig:
     #: white-noise acceleration of the local constant-velocity filter, m/s^2
     accel_noise: float = 2.0
     observed_tracks: int = 16
+    #: honest sensors: "imperfect" (default: actual noise, mounting, outliers, clutter, dropouts
+    #: and jitter differ from the registered model, conclave_env/sensing/imperfect.py) or
+    #: "ideal" (exactly the registered model)
+    sensing: str = "imperfect"
     preset: str = "full"
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -173,6 +177,8 @@ class ScenarioConfig:
                 raise ConfigError(name, "must be at least 1")
         if self.accel_noise <= 0:
             raise ConfigError("accel_noise", "must be positive")
+        if self.sensing not in ("imperfect", "ideal"):
+            raise ConfigError("sensing", f"'imperfect' or 'ideal', got {self.sensing!r}")
 
     @property
     def frames_per_round(self) -> int:

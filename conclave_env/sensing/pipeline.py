@@ -15,6 +15,7 @@ import numpy as np
 from conclave_env.config import ScenarioConfig
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.scene.truth import TruthWindow
+from conclave_env.sensing import imperfect as imp
 from conclave_env.sensing.covariance import (
     axis_sigmas,
     inv2,
@@ -26,6 +27,8 @@ from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
 from conclave_env.stages import Fault, Stage
 
 SIZE_STD = 0.1  # m, box length/width noise
+#: box of a clutter detection (length, width), metres: a car-sized false positive
+CLUTTER_SIZE = (4.5, 1.8)
 #: a CAV moving more than this between two frames has re-entered on another approach
 REENTRY_JUMP_M = 15.0
 HEADING_STD = np.radians(2.0)
@@ -88,6 +91,9 @@ class SensingPipeline:
         self.loc_params = np.array([[m.b_long, m.x_long, m.b_lat, m.x_lat] for m in loc])
         cis_xy = np.array(config.cis_positions[: config.n_cis], dtype=float).reshape(-1, 2)
         self.cis_pose = np.column_stack([cis_xy, np.arctan2(-cis_xy[:, 1], -cis_xy[:, 0])])
+        #: this episode's departures from the registered models (``sensing="imperfect"``),
+        #: drawn from the episode's generator at the first round
+        self.imperfections: imp.Imperfections | None = None
 
     # ------------------------------------------------------------------ poses
     def true_poses(
@@ -141,6 +147,10 @@ class SensingPipeline:
         present = present_f[last]
         n_p, n_s, n_f, n_n = len(self.names), len(self.specs), len(window.times), len(window.ids)
         active = [f for f in faults if f.start <= time]
+        real = getattr(cfg, "sensing", "ideal") == "imperfect"
+        if real and self.imperfections is None:
+            self.imperfections = imp.Imperfections.draw(rng, n_s, self.is_cav)
+        imperf = self.imperfections if real else None
 
         # localize: one error draw per participant per round, along its heading
         loc_cov = self.localization_cov(true_pose[:, 2], speed)
@@ -151,6 +161,8 @@ class SensingPipeline:
                 for p, name in enumerate(self.names):
                     if name in f.target:
                         scale[p] *= f.localization_scale(name)
+        if imperf is not None:
+            scale = scale * imperf.localization_scale
         v = np.abs(speed)
         loc_err = sample_oriented(
             rng, scale * (b_long + x_long * v), scale * (b_lat + x_lat * v), true_pose[:, 2]
@@ -171,8 +183,9 @@ class SensingPipeline:
                 elif f.stage == Stage.LOCAL_FUSION:
                     fusion_scale[s] *= f.fusion_covariance_scale(name, kind)
         owner = self.sensor_owner
+        yaw_true = yaw_fault if imperf is None else yaw_fault + imperf.yaw  # actual mount error
         s_xy = pose_f[:, owner, 0:2]  # (F, S, 2)
-        s_heading = pose_f[:, owner, 2] + self.mount + yaw_fault
+        s_heading = pose_f[:, owner, 2] + self.mount + yaw_true
         in_view, dist, bearing = in_fov_and_range(
             s_xy, s_heading, self.fov, self.range, window.position
         )
@@ -200,23 +213,42 @@ class SensingPipeline:
             & frame_ok[..., None]
             & (rng.random((n_f, n_s, n_n)) < cfg.detection_probability)
         )
+        if imperf is not None:
+            detect &= ~imp.round_dropout(rng, n_s, n_n)[None]
         # measurement: the relative vector as the (possibly mis-mounted) sensor reports it
-        seen_bearing = bearing - yaw_fault[None, :, None]
+        seen_bearing = bearing - yaw_true[None, :, None]
         sig_a, sig_c = axis_sigmas(
             dist, self.b_d[:, None], self.x_d[:, None], self.b_r[:, None], self.x_r[:, None]
         )
-        noise = sample_oriented(rng, sig_a, sig_c, seen_bearing)
+        if imperf is None:
+            noise = sample_oriented(rng, sig_a, sig_c, seen_bearing)
+        else:  # actual noise: scaled, heavy-tailed (the reported covariance stays the model's)
+            k = imperf.noise_scale[None, :, None] * imp.outlier_factor(rng, sig_a.shape)
+            noise = sample_oriented(rng, k * sig_a, k * sig_c, seen_bearing)
         rel = np.stack([np.cos(seen_bearing), np.sin(seen_bearing)], -1) * dist[..., None]
         sensed = s_xy[:, :, None, :] + rel + noise  # in the participant's own (true-pose) frame
+        if imperf is not None:
+            h = window.heading
+            velocity = window.speed[..., None] * np.stack([np.cos(h), np.sin(h)], -1)
+            sensed = sensed + imp.jitter_offset(rng, velocity, n_s)
         true_error = sensed - window.position[:, None, :, :]
         cov = oriented_covariance(sig_a, sig_c, seen_bearing)
         measured = sensed + loc_err[owner][None, :, None, :]
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
+        last_boxes = (
+            window.position[last],
+            np.stack([window.length[last], window.width[last]], -1),
+            window.heading[last],
+        )
+        if imperf is not None:  # clutter: one extra object column per false detection
+            sensed, cov, detect, last_boxes = self._add_clutter(
+                rng, s_xy, s_heading, frame_ok, yaw_true, sensed, cov, detect, last_boxes
+            )
         reports = self._local_fusion(
             round_index,
             time,
-            window,
+            last_boxes,
             sensed,
             cov * fusion_scale[None, :, None, None, None],
             detect,
@@ -228,8 +260,41 @@ class SensingPipeline:
         )
         return RoundSensing(reports, detections, true_pose, believed, present, window)
 
+    def _add_clutter(self, rng, s_xy, s_heading, frame_ok, yaw, sensed, cov, detect, boxes):
+        """Append this round's clutter detections as objects seen by one sensor in one frame."""
+        f, s, xy = imp.clutter(rng, s_xy, s_heading, self.fov, self.range, frame_ok)
+        k = f.size
+        if k == 0:
+            return sensed, cov, detect, boxes
+        n_f, n_s = detect.shape[:2]
+        rel = xy - s_xy[f, s]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        seen = np.arctan2(rel[:, 1], rel[:, 0]) - yaw[s]  # as the mis-mounted sensor reports it
+        sig_a, sig_c = axis_sigmas(dist, self.b_d[s], self.x_d[s], self.b_r[s], self.x_r[s])
+        col = np.arange(k)
+        c_det = np.zeros((n_f, n_s, k), dtype=bool)
+        c_det[f, s, col] = True
+        c_sensed = np.zeros((n_f, n_s, k, 2))
+        c_sensed[f, s, col] = s_xy[f, s] + dist[:, None] * np.column_stack(
+            [np.cos(seen), np.sin(seen)]
+        )
+        c_cov = np.tile(np.eye(2), (n_f, n_s, k, 1, 1))
+        c_cov[f, s, col] = oriented_covariance(sig_a, sig_c, seen)
+        pos, size, heading = boxes
+        boxes = (
+            np.concatenate([pos, c_sensed[f, s, col]]),
+            np.concatenate([size, np.tile(CLUTTER_SIZE, (k, 1))]),
+            np.concatenate([heading, rng.uniform(-np.pi, np.pi, k)]),
+        )
+        return (
+            np.concatenate([sensed, c_sensed], axis=2),
+            np.concatenate([cov, c_cov], axis=2),
+            np.concatenate([detect, c_det], axis=2),
+            boxes,
+        )
+
     def _local_fusion(
-        self, round_index, time, window, sensed, cov, detect, believed, loc_err, loc_cov, speed, rng
+        self, round_index, time, boxes, sensed, cov, detect, believed, loc_err, loc_cov, speed, rng
     ) -> dict[str, SensingReport]:
         cfg = self.config
         n_f, n_s, n_n = detect.shape
@@ -266,11 +331,10 @@ class SensingPipeline:
             kf.update(z_f[f], r_f[f], seen)
             last_seen[seen] = f
         live = last_seen >= n_f - cfg.live_frames
-        last = window.last
-        size = np.stack([window.length[last], window.width[last]], -1)
+        position, size, heading = boxes
         size = size[None] + rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
-        heading = window.heading[last][None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
-        dist = np.hypot(*(window.position[last][None] - believed[:, None, 0:2]).transpose(2, 0, 1))
+        heading = heading[None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
+        dist = np.hypot(*(position[None] - believed[:, None, 0:2]).transpose(2, 0, 1))
         rng_max = np.array([max(s.range_m for s in info.sensors) for info in cfg.participants()])
         confidence = np.clip(
             0.95 - 0.4 * dist / rng_max[:, None] + rng.normal(0, 0.03, (n_p, n_n)), 0.05, 1.0

@@ -33,6 +33,7 @@ def window_of(positions, headings=None, cav_cols=(0,), frames=5):
 
 
 def one_cav_pipeline(**kw) -> SensingPipeline:
+    kw.setdefault("sensing", "ideal")  # the registered model exactly (imperfect: its own tests)
     return SensingPipeline(
         ScenarioConfig.create(n_cavs=1, n_cis=0, detection_probability=1.0, **kw)
     )
