@@ -28,6 +28,7 @@ T = TypeVar("T")
 FAULT_GROUP = "conclave_env.faults"
 DEFENSE_GROUP = "conclave_env.defenses"
 TRUST_GROUP = "conclave_env.trust_stages"
+SCENE_GROUP = "conclave_env.scenes"
 
 
 def _origin(obj: object) -> str:
@@ -127,4 +128,11 @@ def import_modules(package: str, path: Iterable[str]) -> list[str]:
     return names
 
 
-__all__ = ["DEFENSE_GROUP", "FAULT_GROUP", "TRUST_GROUP", "Registry", "import_modules"]
+__all__ = [
+    "DEFENSE_GROUP",
+    "FAULT_GROUP",
+    "SCENE_GROUP",
+    "TRUST_GROUP",
+    "Registry",
+    "import_modules",
+]

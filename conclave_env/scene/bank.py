@@ -138,7 +138,8 @@ def record_bank(
         else:
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                for _ in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
+                for job in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
+                    job.result()  # a failed scene raises here, before bank.json says complete
                     bar.update(1)
     # bank.json last: its presence means the bank is complete
     atomic_write_text(out / "bank.json", json.dumps(asdict(spec), indent=1))

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from conclave_env.errors import ConfigError
+from conclave_env.registry import SCENE_GROUP, Registry
 from conclave_env.scene.truth import FrameTable
 
 if TYPE_CHECKING:
@@ -91,24 +92,20 @@ class Scene(ABC):
 #: builds a scene from the validated configuration; ``bank()`` returns the environment's scene
 #: bank (recording the default bank on first call), for kinds that replay one.
 SceneFactory = Callable[["ScenarioConfig", Callable[[], "SceneBank"]], Scene]
-SCENES: dict[str, SceneFactory] = {}
+#: scene kinds by name (conclave_env/registry.py; other packages' kinds through the
+#: ``conclave_env.scenes`` entry-point group)
+SCENES: Registry[SceneFactory] = Registry("scene", SCENE_GROUP, "scene")
 
 
 def register_scene(name: str) -> Callable[[SceneFactory], SceneFactory]:
     """Decorator: make ``factory`` available as ``parallel_env(scene=name)``.
 
-    Registering a name again replaces the factory (re-imports stay harmless).
+    Re-importing its module replaces the factory (harmless); another factory under a taken name
+    is a ConfigError.
     """
-
-    def register(factory: SceneFactory) -> SceneFactory:
-        SCENES[name] = factory
-        return factory
-
-    return register
+    return SCENES.decorator(name)
 
 
 def make_scene(name: str, config: ScenarioConfig, bank: Callable[[], SceneBank]) -> Scene:
     """The registered scene ``name``; ConfigError naming ``scene`` if none is registered."""
-    if name not in SCENES:
-        raise ConfigError("scene", f"unknown scene {name!r} (known: {sorted(SCENES)})")
-    return SCENES[name](config, bank)
+    return SCENES.lookup(name)(config, bank)
