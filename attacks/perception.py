@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from conclave_env.config import FRONT_CAMERA, LIDAR, LocalizationModel
-from conclave_env.defense.base import SensorSpec
+from conclave_env.participants import SensorSpec
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.sensing.covariance import inv2, oriented_covariance
 from conclave_env.sensing.visibility import wrap
