@@ -1,7 +1,7 @@
 """Scenario configuration: participants, sensors, localization and traffic, validated up front.
 
 Defaults are full scale (highway-env's intersection is full scale). ``preset="paper"`` gives the
-paper rig's measured constants (algorithms.md section 1, measured at 1/10 scale) with every
+paper rig's measured constants (docs/environment.md, measured at 1/10 scale) with every
 length multiplied by ``PAPER_SCALE`` = 10 so that they apply to full-scale traffic: offsets b and
 ranges scale by 10, the per-metre slopes x stay, localization slopes in speed stay (speed scales
 like length).
@@ -79,7 +79,8 @@ class ScenarioConfig:
     cis_sensors: tuple[SensorSpec, ...] = (CIS_CAMERA,)
     cav_localization: LocalizationModel = LocalizationModel()
     cis_localization: LocalizationModel = CIS_LOCALIZATION
-    #: CIS mounting: (x, y) at the intersection corners; each looks at the centre.
+    #: CIS mounting: (x, y) from the scene's junction centre, at its corners; each looks at the
+    #: centre.
     cis_positions: tuple[tuple[float, float], ...] = ((14.0, 14.0), (-14.0, -14.0))
     round_s: float = 1.0
     frame_hz: int = 5

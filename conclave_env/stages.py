@@ -33,7 +33,7 @@ from conclave_env.report import SensingReport
 
 
 class Stage(StrEnum):
-    """The pipeline stages of DESIGN.md, in data-flow order."""
+    """The pipeline stages (README.md, Concepts), in data-flow order."""
 
     SENSE = "sense"
     LOCALIZE = "localize"

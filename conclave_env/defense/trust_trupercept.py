@@ -1,4 +1,4 @@
-"""TruPercept trust (Hurl et al., IV 2020), the DAC paper's baseline (algorithms.md section 3).
+"""TruPercept trust (Hurl et al., IV 2020), the DAC paper's baseline (docs/trust.md).
 
 No authentication, no consensus, no existence vote: it trusts the wire and scores detections by
 what the other participants that detected the object report. Scores are higher = better.

@@ -224,7 +224,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self.round = 0
         self.agents = list(self.possible_agents)
         self.defense.reset(self.config.participants(), self.np_random.spawn(1)[0])
-        self._sensing = SensingPipeline(self.config)
+        self._sensing = SensingPipeline(self.config, scene.geometry.center)
         self._record = None
         self._pending = self._sense_round()
         self._attackers: set[str] = set()  # agents that sent a non-honest action this episode

@@ -1,4 +1,4 @@
-"""Parameterized measurement covariance (Andert et al., ITSC 2022; algorithms.md section 1).
+"""Parameterized measurement covariance (Andert et al., ITSC 2022; docs/environment.md).
 
 A detection pipeline's error grows linearly with the distance d to the target, per axis of the
 sensor-to-target line: sigma_along = b_d + x_d d, sigma_cross = b_r + x_r d, and

@@ -62,7 +62,8 @@ class RoundSensing:
 class SensingPipeline:
     """Turns a round of truth into every participant's sensing report."""
 
-    def __init__(self, config: ScenarioConfig) -> None:
+    def __init__(self, config: ScenarioConfig, center: tuple[float, float] = (0.0, 0.0)) -> None:
+        """``center``: the scene's junction centre; CISs stand at ``cis_positions`` from it."""
         self.config = config
         self.names = config.agent_names
         self.n_cavs = config.n_cavs
@@ -89,8 +90,10 @@ class SensingPipeline:
         self.is_cav = np.arange(n_p) < self.n_cavs
         loc = [config.cav_localization] * self.n_cavs + [config.cis_localization] * config.n_cis
         self.loc_params = np.array([[m.b_long, m.x_long, m.b_lat, m.x_lat] for m in loc])
-        cis_xy = np.array(config.cis_positions[: config.n_cis], dtype=float).reshape(-1, 2)
-        self.cis_pose = np.column_stack([cis_xy, np.arctan2(-cis_xy[:, 1], -cis_xy[:, 0])])
+        offset = np.array(config.cis_positions[: config.n_cis], dtype=float).reshape(-1, 2)
+        cis_xy = np.asarray(center, dtype=float) + offset
+        # each CIS looks at the centre
+        self.cis_pose = np.column_stack([cis_xy, np.arctan2(-offset[:, 1], -offset[:, 0])])
         #: this episode's departures from the registered models (``sensing="imperfect"``),
         #: drawn from the episode's generator at the first round
         self.imperfections: imp.Imperfections | None = None

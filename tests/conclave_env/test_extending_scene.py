@@ -1,0 +1,42 @@
+"""docs/extending-scene.md's worked example, done exactly as the page says."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+from pettingzoo.test import parallel_api_test
+
+ROOT = Path(__file__).resolve().parents[2]
+PAGE = ROOT / "docs" / "extending-scene.md"
+EXAMPLE = ROOT / "examples" / "crossing_scene.py"
+
+
+def blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", PAGE.read_text(), flags=re.S)
+
+
+def test_the_page_shows_the_example_file_unchanged():
+    assert blocks()[0] == EXAMPLE.read_text()
+
+
+def test_the_crossing_scene_as_the_page_uses_it(monkeypatch):
+    monkeypatch.chdir(ROOT)  # the page's snippet runs from the repository root
+    monkeypatch.syspath_prepend(str(ROOT))
+    namespace: dict = {}
+    exec(compile(blocks()[1], str(PAGE), "exec"), namespace)  # noqa: S102 - the page's own code
+    env = namespace["env"]
+    center = np.array([50.0, 0.0])
+    assert np.array_equal(env.unwrapped.scene.geometry.center_xy, center)
+    env.step({a: np.zeros(10, np.float32) for a in env.agents})
+    record = env.unwrapped.last_round
+    sent, sensed = record.sent["cav_1"].tracks, record.sensing.reports["cav_1"].tracks
+    assert len(sent) == len(sensed) + 1  # E6 inserted one ghost ...
+    ghost = [p for p in sent.position if not (sensed.position == p).all(axis=1).any()]
+    assert np.hypot(*(ghost[0] - center)) <= 15.0  # ... inside the scene's junction
+    cis = record.sensing.true_pose[4:, :2]
+    assert np.allclose(cis, center + np.array([[14.0, 14.0], [-14.0, -14.0]]))
+    import conclave_env
+
+    parallel_api_test(conclave_env.parallel_env(scene="crossing", max_rounds=30), num_cycles=40)
