@@ -190,8 +190,9 @@ STATUS_CODES = {"trusted": 0, "distrusted": 1, "rejected": 2}
 #: a status a custom defense invents
 OTHER_STATUS = -1
 #: ``reason`` as a number (``info_level="numeric"``): 0 = no reason (trusted); trust-stage
-#: reasons, then the protocol's rejection reasons (conclave_env/protocol/checks.py). A reason a
-#: custom defense invents maps to OTHER_REASON.
+#: and minimums reasons (conclave_env/defense/minimums.py), the protocol's rejection reasons
+#: (conclave_env/protocol/checks.py); new reasons get new codes at the end, so codes stay
+#: stable. A reason a custom defense invents maps to OTHER_REASON.
 REASON_CODES = {
     None: 0,
     "trust": 1,
@@ -202,5 +203,7 @@ REASON_CODES = {
     "expired-token": 6,
     "malformed": 7,
     "missing": 8,
+    "above-registered-error": 9,
+    "minimum-range-fov": 10,
 }
 OTHER_REASON = -1

@@ -17,6 +17,7 @@ from pettingzoo.test import max_cycles_test, render_test
 
 import conclave_env
 from conclave_env import conclave_v0
+from conclave_env.defense.minimums import REASONS as MINIMUM_REASONS
 from conclave_env.env.outcome import REASON_CODES, STATUS_CODES
 from conclave_env.errors import ConfigError
 from conclave_env.protocol import REASONS
@@ -86,6 +87,7 @@ def test_numeric_codes_follow_the_verdict(small_bank):
         assert infos[a]["reason"] == REASON_CODES[v.reason]
     assert infos["cav_2"]["truth_faulty"] and not infos["cav_0"]["truth_faulty"]
     assert set(REASONS) <= set(REASON_CODES)  # every protocol reason has its own code
+    assert set(MINIMUM_REASONS.values()) <= set(REASON_CODES)  # and every minimums reason
     assert len(set(REASON_CODES.values())) == len(REASON_CODES)
 
 
