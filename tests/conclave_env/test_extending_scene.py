@@ -1,4 +1,4 @@
-"""docs/extending-scene.md's worked example, done exactly as the page says."""
+"""docs/extending.md's "Add a scene" worked example, done exactly as the page says."""
 
 from __future__ import annotations
 
@@ -9,12 +9,14 @@ import numpy as np
 from pettingzoo.test import parallel_api_test
 
 ROOT = Path(__file__).resolve().parents[2]
-PAGE = ROOT / "docs" / "extending-scene.md"
+PAGE = ROOT / "docs" / "extending.md"
 EXAMPLE = ROOT / "examples" / "crossing_scene.py"
 
 
 def blocks() -> list[str]:
-    return re.findall(r"```python\n(.*?)```", PAGE.read_text(), flags=re.S)
+    """The python blocks of the page's "Add a scene" section, in order."""
+    section = PAGE.read_text().split("## Add a scene\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
 
 
 def test_the_page_shows_the_example_file_unchanged():
