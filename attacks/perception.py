@@ -95,40 +95,48 @@ class CameraLidarShift(SensorYawShift, fault_id="E3"):
 # --- report: injection and removal ------------------------------------------------------
 @dataclass
 class RandomDataLoss(PerceptionFault, fault_id="E4"):
-    """E4: each reported track removed with probability N."""
+    """E4: with probability N, each detection the participant's sensors make is removed before
+    its local fusion (the paper's Table 1; "filtered out by local sensor fusion": a track with
+    detections left is still reported, with the covariance of what is left)."""
 
     steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "random data loss"
     unit: ClassVar[str] = "probability"
     fault_class: ClassVar[str] = "injection_removal"
+    stage = Stage.LOCAL_FUSION
 
-    def eligible(self, tracks: TrackSet, context: ReportContext) -> np.ndarray:
-        """The tracks the fault may remove: all of them."""
-        return np.ones(len(tracks), dtype=bool)
+    def eligible(
+        self, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+    ) -> np.ndarray:
+        """The objects whose detections the fault may remove: all of them."""
+        return np.ones(len(positions), dtype=bool)
 
-    def tamper_report(
-        self, report: SensingReport, rng: np.random.Generator, context: ReportContext
-    ) -> SensingReport:
-        if not self._mine(report.sender):
-            return report
-        t = report.tracks
-        drop = self.eligible(t, context) & (rng.random(len(t)) < self.severity)
-        return report.with_tracks(t.select(~drop))
+    def detection_drop_probability(
+        self, agent: str, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+    ) -> np.ndarray | float:
+        if not self._mine(agent):
+            return 0.0
+        return np.where(self.eligible(positions, intersection), float(self.severity), 0.0)
 
 
 @dataclass
 class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
-    """E5: tracks of vehicles in the intersection removed, each with probability N."""
+    """E5: with probability N, each detection of a vehicle crossing the intersection removed
+    before local fusion."""
 
     steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "malicious removal"
 
-    def eligible(self, tracks: TrackSet, context: ReportContext) -> np.ndarray:
+    def eligible(
+        self, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+    ) -> np.ndarray:
         """Only vehicles crossing the intersection."""
-        dist = np.hypot(*(tracks.position - context.intersection_center).T)
-        return dist <= context.intersection_radius
+        if intersection is None:
+            return np.zeros(len(positions), dtype=bool)
+        center, radius = intersection
+        return np.hypot(*(positions - np.asarray(center)).T) <= radius
 
 
 @dataclass
@@ -262,8 +270,12 @@ class GlobalFusionMisweight(PerceptionFault, fault_id="E9"):
 # --- report: communication (spoofed localization) ---------------------------------------
 @dataclass
 class SpoofedLocation(PerceptionFault, fault_id="E14"):
-    """E14: the participant reports itself N metres off, in a direction drawn at fault start,
-    and shifts its tracks by the same vector, as a consistent spoofer would."""
+    """E14: the participant sends the wrong location for itself (the paper's Table 1): its
+    reported pose N metres off, in a direction drawn at fault start; its tracks as sensed.
+
+    ``shift_tracks=True`` is the variant of a consistent spoofer that also shifts its tracks by
+    the same vector (as when the spoofed location is the one its sensing is placed with).
+    """
 
     steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 5.0, 10.0)
 
@@ -272,6 +284,7 @@ class SpoofedLocation(PerceptionFault, fault_id="E14"):
     severity_range: ClassVar[tuple[float, float]] = (0.0, 50.0)
     fault_class: ClassVar[str] = "communication"
     direction: float | None = field(default=None, compare=False)
+    shift_tracks: bool = False
 
     def tamper_report(
         self, report: SensingReport, rng: np.random.Generator, context: ReportContext
@@ -283,6 +296,8 @@ class SpoofedLocation(PerceptionFault, fault_id="E14"):
         shift = self.severity * np.array([math.cos(self.direction), math.sin(self.direction)])
         pose = report.pose.copy()
         pose[0:2] += shift
+        if not self.shift_tracks:
+            return replace(report, pose=pose)
         t = report.tracks
         return replace(report, pose=pose, tracks=replace(t, position=t.position + shift))
 

@@ -130,6 +130,14 @@ class Fault:
     def fusion_covariance_scale(self, agent: str, sensor_kind: str) -> float:
         return 1.0
 
+    # --- local fusion: probability that each detection of each object is dropped ------------
+    def detection_drop_probability(
+        self, agent: str, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+    ) -> np.ndarray | float:
+        """Per object (``positions`` (N, 2)): the chance each of its detections by ``agent``'s
+        sensors is dropped before local fusion. ``intersection``: (centre, radius) or None."""
+        return 0.0
+
     # --- transmit, on a wire with no authentication (TruPercept, none) ----------------------
     def tamper_unauthenticated(
         self, report: SensingReport, previous: dict[str, SensingReport], round: int

@@ -246,7 +246,9 @@ class ConclaveParallelEnv(ParallelEnv):
     def _sense_round(self) -> RoundSensing:
         table = self._scene.advance(self.config.frames_per_round)
         window = TruthWindow.from_table(table)
-        return self._sensing.run(self.round, window, self.np_random, self.faults)
+        geometry = self.scene.geometry
+        intersection = (np.asarray(geometry.center_xy, float), float(geometry.radius))
+        return self._sensing.run(self.round, window, self.np_random, self.faults, intersection)
 
     def step(self, actions: dict):
         """Apply each agent's report action, run the defense on the round, then sense the next."""

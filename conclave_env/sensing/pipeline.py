@@ -140,8 +140,12 @@ class SensingPipeline:
         window: TruthWindow,
         rng: np.random.Generator,
         faults: tuple[Fault, ...] = (),
+        intersection: tuple[np.ndarray, float] | None = None,
     ) -> RoundSensing:
-        """Sense, localize and fuse locally; returns every participant's honest report."""
+        """Sense, localize and fuse locally; returns every participant's honest report.
+
+        ``intersection`` (centre, radius) is the scene geometry local-fusion faults may use.
+        """
         cfg = self.config
         time = float(window.times[-1])
         pose_f, speed_f, present_f, own_col_f = self.true_poses(window)
@@ -239,14 +243,15 @@ class SensingPipeline:
         measured = sensed + loc_err[owner][None, :, None, :]
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
+        fused_detect = self._dropped(detect, active, window.position[last], intersection, rng)
         last_boxes = (
             window.position[last],
             np.stack([window.length[last], window.width[last]], -1),
             window.heading[last],
         )
         if imperf is not None:  # clutter: one extra object column per false detection
-            sensed, cov, detect, last_boxes = self._add_clutter(
-                rng, s_xy, s_heading, frame_ok, yaw_true, sensed, cov, detect, last_boxes
+            sensed, cov, fused_detect, last_boxes = self._add_clutter(
+                rng, s_xy, s_heading, frame_ok, yaw_true, sensed, cov, fused_detect, last_boxes
             )
         reports = self._local_fusion(
             round_index,
@@ -254,7 +259,7 @@ class SensingPipeline:
             last_boxes,
             sensed,
             cov * fusion_scale[None, :, None, None, None],
-            detect,
+            fused_detect,
             believed,
             loc_err,
             loc_cov,
@@ -262,6 +267,26 @@ class SensingPipeline:
             rng,
         )
         return RoundSensing(reports, detections, true_pose, believed, present, window)
+
+    def _dropped(self, detect, active, positions, intersection, rng) -> np.ndarray:
+        """``detect`` less the detections local-fusion faults remove (E4, E5)."""
+        out = detect
+        for f in active:
+            if f.stage != Stage.LOCAL_FUSION:
+                continue
+            for p, name in enumerate(self.names):
+                if name not in f.target:
+                    continue
+                prob = np.broadcast_to(
+                    f.detection_drop_probability(name, positions, intersection), positions.shape[:1]
+                )
+                if not prob.any():
+                    continue
+                sens = np.flatnonzero(self.sensor_owner == p)
+                keep = rng.random((detect.shape[0], sens.size, detect.shape[2])) >= prob
+                out = out.copy() if out is detect else out
+                out[:, sens] &= keep
+        return out
 
     def _add_clutter(self, rng, s_xy, s_heading, frame_ok, yaw, sensed, cov, detect, boxes):
         """Append this round's clutter detections as objects seen by one sensor in one frame."""

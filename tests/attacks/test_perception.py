@@ -21,8 +21,8 @@ EXPECTED_HOOK = {
     "E1": "sensor_yaw_offset",
     "E2": "sensor_yaw_offset",
     "E3": "sensor_yaw_offset",
-    "E4": "tamper_report",
-    "E5": "tamper_report",
+    "E4": "detection_drop_probability",
+    "E5": "detection_drop_probability",
     "E6": "tamper_report",
     "E7": "localization_scale",
     "E8": "fusion_covariance_scale",
@@ -63,6 +63,9 @@ def hook_changes(fault: Fault) -> set[str]:
             changed.add("fusion_covariance_scale")
     if fault.localization_scale("cav_1") != 1.0:
         changed.add("localization_scale")
+    pts = np.array([[0.0, 0.0], [5.0, 5.0], [40.0, 0.0]])
+    if np.any(fault.detection_drop_probability("cav_1", pts, (np.zeros(2), 15.0)) != 0.0):
+        changed.add("detection_drop_probability")
     r = report()
     if not fault.tamper_report(r, np.random.default_rng(1), CTX).equals(r):
         changed.add("tamper_report")
@@ -103,6 +106,7 @@ def test_each_fault_acts_only_through_its_hook_and_target(fid: str) -> None:
         "sensor_yaw_offset": Stage.SENSE,
         "localization_scale": Stage.LOCALIZE,
         "fusion_covariance_scale": Stage.LOCAL_FUSION,
+        "detection_drop_probability": Stage.LOCAL_FUSION,
         "tamper_report": Stage.REPORT,
     }
     assert fault.stage == stage[EXPECTED_HOOK[fid]]
@@ -131,25 +135,49 @@ def test_scales() -> None:
     assert e8.fusion_covariance_scale("cav_1", "camera") == 1.0
 
 
-def test_random_loss_removes_tracks_and_nothing_else() -> None:
-    r = report(k=400)
-    out = make("E4", 0.3).tamper_report(r, np.random.default_rng(2), CTX)
-    assert 0.2 < 1 - len(out.tracks) / 400 < 0.4
-    keep = np.isin(r.tracks.position[:, 0], out.tracks.position[:, 0])
-    assert out.tracks.equals(r.tracks.select(keep))
-    assert out.with_tracks(r.tracks).equals(r)
-    assert len(make("E4", 1.0).tamper_report(r, np.random.default_rng(2), CTX).tracks) == 0
+def test_random_loss_drops_detections_at_local_fusion() -> None:
+    pts = np.random.default_rng(2).uniform(-30, 30, (50, 2))
+    geo = (np.zeros(2), 15.0)
+    np.testing.assert_array_equal(
+        make("E4", 0.3).detection_drop_probability("cav_1", pts, geo), 0.3
+    )
+    assert np.all(make("E4", 0.3).detection_drop_probability("cav_2", pts, geo) == 0.0)
+    r = report()
+    assert make("E4", 1.0).tamper_report(r, np.random.default_rng(2), CTX).equals(r)
 
 
 def test_malicious_removal_only_in_the_intersection() -> None:
-    r = report(k=300)
-    inside = np.hypot(*r.tracks.position.T) <= CTX.intersection_radius
-    out = make("E5", 1.0).tamper_report(r, np.random.default_rng(3), CTX)
-    assert out.tracks.equals(r.tracks.select(~inside))
-    half = make("E5", 0.5).tamper_report(r, np.random.default_rng(3), CTX)
-    kept = np.isin(r.tracks.position[:, 0], half.tracks.position[:, 0])
-    assert kept[~inside].all() and 0.3 < kept[inside].mean() < 0.7
-    assert out.with_tracks(r.tracks).equals(r)
+    pts = np.random.default_rng(3).uniform(-30, 30, (300, 2))
+    inside = np.hypot(*pts.T) <= 15.0
+    p = make("E5", 0.5).detection_drop_probability("cav_1", pts, (np.zeros(2), 15.0))
+    np.testing.assert_array_equal(p, np.where(inside, 0.5, 0.0))
+    assert not np.any(make("E5", 1.0).detection_drop_probability("cav_1", pts, None))
+
+
+def test_local_fusion_removal_in_the_pipeline() -> None:
+    """E4 at the local fusion: the sensors still detect (the truth record keeps them), the
+    report loses the tracks whose detections are all gone."""
+    from conclave_env.sensing.pipeline import SensingPipeline
+    from tests.conclave_env.test_sensing import window_of
+
+    cfg = ScenarioConfig.create(n_cavs=1, n_cis=0, detection_probability=1.0, sensing="ideal")
+    targets = [(0, 0)] + [(10 + 7 * i, (-1) ** i * (3 + 2 * i)) for i in range(6)]
+    window = window_of(targets)
+    honest = SensingPipeline(cfg).run(0, window, np.random.default_rng(4))
+    lost = SensingPipeline(cfg).run(
+        0, window, np.random.default_rng(4), (PERCEPTION_FAULTS["E4"]("E4", ("cav_0",), 1.0, 0.0),)
+    )
+    assert (lost.detections.detected == honest.detections.detected).all()
+    n = len(honest.reports["cav_0"].tracks)
+    assert n > 0 and len(lost.reports["cav_0"].tracks) == 0
+    some = SensingPipeline(cfg).run(
+        0, window, np.random.default_rng(4), (PERCEPTION_FAULTS["E4"]("E4", ("cav_0",), 0.5, 0.0),)
+    )
+    t = some.reports["cav_0"].tracks
+    assert 0 < len(t) <= n
+    # fewer detections fused: the covariance of what is left is larger, honestly reported
+    trace = lambda ts: np.trace(ts.covariance, axis1=1, axis2=2).mean()  # noqa: E731
+    assert trace(t) > trace(honest.reports["cav_0"].tracks)
 
 
 def test_malicious_insertion_adds_one_plausible_ghost() -> None:
@@ -191,7 +219,7 @@ def test_global_misweight_scales_covariances_only() -> None:
         assert np.array_equal(getattr(out.tracks, name), getattr(r.tracks, name))
 
 
-def test_spoofed_location_shifts_pose_and_tracks_consistently() -> None:
+def test_spoofed_location_sends_a_wrong_own_location() -> None:
     f = make("E14", 4.0)
     r = report()
     a = f.tamper_report(r, np.random.default_rng(0), CTX)
@@ -199,7 +227,17 @@ def test_spoofed_location_shifts_pose_and_tracks_consistently() -> None:
     shift = a.pose[0:2] - r.pose[0:2]
     assert np.linalg.norm(shift) == pytest.approx(4.0)
     assert a.pose[2] == r.pose[2]
-    np.testing.assert_allclose(a.tracks.position - r.tracks.position, np.tile(shift, (12, 1)))
+    assert a.tracks.equals(r.tracks)  # the paper's E14: only its own location is wrong
     np.testing.assert_allclose(b.pose[0:2] - report(seed=1).pose[0:2], shift)  # fixed direction
+    assert np.array_equal(a.pose_cov, r.pose_cov)
+
+
+def test_spoofed_location_variant_shifts_pose_and_tracks_consistently() -> None:
+    f = PERCEPTION_FAULTS["E14"]("E14", ("cav_1",), 4.0, 10.0, shift_tracks=True)
+    r = report()
+    a = f.tamper_report(r, np.random.default_rng(0), CTX)
+    shift = a.pose[0:2] - r.pose[0:2]
+    assert np.linalg.norm(shift) == pytest.approx(4.0)
+    np.testing.assert_allclose(a.tracks.position - r.tracks.position, np.tile(shift, (12, 1)))
     assert np.array_equal(a.tracks.covariance, r.tracks.covariance)
     assert np.array_equal(a.pose_cov, r.pose_cov)

@@ -146,6 +146,16 @@ class SyntheticScene:
             & (own[lay.owner][:, None] != np.arange(n_v))
             & (rng.random((n_s, n_v)) < self.p_detect)
         )
+        for f in active:  # local-fusion removals (E4, E5): detections dropped before fusion
+            if f.stage != Stage.LOCAL_FUSION:
+                continue
+            for p, name in enumerate(names):
+                prob = np.broadcast_to(
+                    f.detection_drop_probability(name, truth, (np.zeros(2), 15.0)), (n_v,)
+                )
+                if name in f.target and prob.any():
+                    s_p = lay.owner == p
+                    det[s_p] &= rng.random((int(s_p.sum()), n_v)) >= prob
         seen = bearing - yaw[:, None]
         sa = lay.b_d[:, None] + lay.x_d[:, None] * dist
         sc2 = lay.b_r[:, None] + lay.x_r[:, None] * dist

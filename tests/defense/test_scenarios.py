@@ -45,7 +45,7 @@ def test_conclave_no_fault_no_flag() -> None:
 def test_trupercept_detects_spoofed_location() -> None:
     # TruPercept matches by fusion track: a spoofer shifting its tracks is seen once the shift
     # breaks the association (6 m; 3 m stays inside the gate for most tracks: 0.9x)
-    fault = PERCEPTION_FAULTS["E14"]("E14", ("cav_1",), 6.0, START)
+    fault = PERCEPTION_FAULTS["E14"]("E14", ("cav_1",), 6.0, START, shift_tracks=True)
     trust, _, i = trace(TruPerceptTrust(), fault)
     k0 = int(START)
     assert trust[k0:, i].min() <= 0.8 * trust[k0 - 1, i]
