@@ -14,7 +14,7 @@ from conclave_env.env.record import RoundRecord
 
 
 def test_record_matches_the_step(small_bank):
-    fault = attacks.make("E4", target="cav_1", severity=0.9, start=0.0)
+    fault = attacks.make("E6", target="cav_1", severity=1.0, start=0.0)
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=4, faults=[fault])
     env.reset(seed=3)
     assert env.unwrapped.last_round is None
@@ -25,8 +25,8 @@ def test_record_matches_the_step(small_bank):
         assert isinstance(record, RoundRecord)
         assert record.round == k and record.time == infos["cav_0"]["time"]
         assert record.sensing is pending  # the round the step judged is the one sensed before
-        # the data-loss fault changed what cav_1 sent, not what it sensed
-        assert len(record.sent["cav_1"].tracks) < len(record.sensing.reports["cav_1"].tracks)
+        # the report-stage insertion changed what cav_1 sent, not what it sensed
+        assert len(record.sent["cav_1"].tracks) > len(record.sensing.reports["cav_1"].tracks)
         assert record.agreed.keys() <= record.sent.keys()
         again = picture_error(record.fused, record.truth.position[-1], record.seen)
         assert again == record.error
