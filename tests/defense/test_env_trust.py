@@ -138,7 +138,7 @@ def test_covariance_inflation_caught_in_the_env(small_bank):
 @pytest.mark.parametrize("severity", [80.0])
 def test_e9_caught_by_trust_without_the_floor(small_bank, severity):
     """E9 detected by the SDS itself: the under-reporter stays scored (rule of three). At 50 %
-    the distance reading catches 2 of 5 short runs (docs/trust.md), so 80 % is tested."""
+    the distance reading catches 2 of 5 short runs (docs/evaluation.md), so 80 % is tested."""
     from conclave_env.defense import ComposedDefense
     from conclave_env.defense.trust_conclave import ConclaveTrust
 
