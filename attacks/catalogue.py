@@ -10,9 +10,7 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator, Mapping
 
-from conclave_env.stages import FAULTS, FaultEntry
-
-FAULT_CLASSES = ("sensor_extrinsics", "injection_removal", "software", "communication")
+from conclave_env.stages import FAULT_CLASSES, FAULTS, FaultEntry
 
 
 def _order(fault_id: str) -> tuple[int, str]:

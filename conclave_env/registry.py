@@ -106,7 +106,7 @@ class Registry(Mapping[str, T], Generic[T]):
 
     def __contains__(self, name: object) -> bool:
         self._ensure_loaded()
-        return name in self._items
+        return isinstance(name, str) and name in self._items
 
     def unregister(self, name: str) -> None:
         """Remove ``name`` (for tests and interactive sessions that redefine a plug-in)."""

@@ -59,6 +59,9 @@ class FaultEntry:
     severity_is_count: bool = False
 
 
+#: the fault classes of the paper (Table 1); campaign summaries and reports go by them
+FAULT_CLASSES = ("sensor_extrinsics", "injection_removal", "software", "communication")
+
 #: every registered fault class by id (``class X(Fault, fault_id="E15")`` registers X)
 FAULTS: Registry[type[Fault]] = Registry("fault", FAULT_GROUP, "fault_id")
 
@@ -83,6 +86,8 @@ class Fault:
     severity_range: ClassVar[tuple[float, float]] = (0.0, 1.0)
     steps: ClassVar[tuple[float, ...]] = ()
     severity_is_count: ClassVar[bool] = False
+    #: the id the class registered under (set by the ``fault_id`` class keyword)
+    registered_id: ClassVar[str] = ""
 
     def __init_subclass__(cls, fault_id: str | None = None, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -172,6 +177,10 @@ def _check_declaration(cls: type, fault_id: str) -> None:
     for attr in ("name", "fault_class", "unit"):
         if not isinstance(getattr(cls, attr), str) or not getattr(cls, attr):
             raise ConfigError(attr, f"{where}: must declare a non-empty {attr}")
+    if cls.fault_class not in FAULT_CLASSES:
+        raise ConfigError(
+            "fault_class", f"{where}: one of {', '.join(FAULT_CLASSES)}, got {cls.fault_class!r}"
+        )
     lo, hi = (float(x) for x in cls.severity_range)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ConfigError("severity_range", f"{where}: not a finite (lo, hi), {cls.severity_range}")

@@ -82,7 +82,8 @@ def test_a_taken_fault_id_is_refused(temporary_fault):
 
 
 @pytest.mark.parametrize(
-    ("attr", "value"), [("steps", ()), ("steps", (5.0,)), ("unit", ""), ("name", "")]
+    ("attr", "value"),
+    [("steps", ()), ("steps", (5.0,)), ("unit", ""), ("name", ""), ("fault_class", "sensor")],
 )
 def test_an_incomplete_declaration_is_refused_naming_the_field(attr, value):
     body = {
@@ -111,7 +112,8 @@ def test_defense_registry_names_and_errors():
     assert list(DEFENSES)[:4] == ["conclave", "trupercept", "none", "plain"]
     assert list(TRUST_STAGES) == ["conclave", "trupercept", "none"]
     assert make_defense("plain").name == "plain"  # no longer "none"
-    for bad, field in [("nope", "defense"), (3, "defense")]:
+    assert ["conclave"] not in DEFENSES and 3 not in DEFENSES  # no TypeError for odd input
+    for bad, field in [("nope", "defense"), (3, "defense"), (["conclave"], "defense")]:
         with pytest.raises(ConfigError) as err:
             make_defense(bad)
         assert err.value.field == field and "conclave" in str(err.value)

@@ -120,7 +120,7 @@ class Defense(ABC):
     authenticates: bool = False
     #: the wire's memory: what each participant sent in the last round seen (for replays)
     _wire_round: int = -2
-    _wire_sent: dict[str, SensingReport] = {}  # noqa: RUF012 - replaced, never mutated
+    _wire_sent: dict[str, SensingReport] = {}  # replaced each round, never mutated
 
     #: what ``Defense(...)`` builds (ComposedDefense, set by conclave_env.defense.compose)
     _composer: Callable[..., Defense] | None = None
