@@ -12,9 +12,16 @@ ALGORITHMS = ("PPO", "SAC", "TD3", "A2C")
 
 
 class LearnedPolicy:
-    """Loads a saved SB3 model and acts deterministically with it."""
+    """Loads a saved SB3 model and acts with it: deterministically (the policy's mean) by
+    default, or sampling its actions (``deterministic=False``, seeded through ``seed``)."""
 
-    def __init__(self, path: str | Path, algorithm: str = "PPO") -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        algorithm: str = "PPO",
+        deterministic: bool = True,
+        seed: int | None = None,
+    ) -> None:
         path = Path(path)
         if not path.exists() and not path.with_suffix(".zip").exists():
             raise ConfigError("attacker", f"no trained model at {path}")
@@ -28,7 +35,10 @@ class LearnedPolicy:
                 "learned attackers need stable-baselines3: pip install 'conclave-env[train]'",
             ) from None
         self.model = getattr(sb3, algorithm).load(str(path), device="cpu")
+        self.deterministic = bool(deterministic)
+        if seed is not None:
+            self.model.set_random_seed(int(seed))
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(observation, deterministic=True)
+        action, _ = self.model.predict(observation, deterministic=self.deterministic)
         return np.asarray(action, dtype=np.float32)

@@ -3,7 +3,8 @@
 On the same episode seeds and scenes, every defense plays against every attacker ("player"):
 honest, random (uniform raw actions), each fault E1-E14 at its severities (a fault from
 ``attacks.make`` on the target from t = 0), each scripted attacker of agents/scripted.py at
-its severities (acting through actions), and any learned models given. Per episode it
+its severities (acting through actions), and any learned models given (each twice: acting
+deterministically, and sampling its actions, ``-sampled``). Per episode it
 measures, for the target:
 
 - damage per round: the round's fused picture against the honest player's on the same seed
@@ -78,6 +79,7 @@ class Player:
     severity: float | None = None
     model: str | None = None
     algorithm: str = "PPO"
+    deterministic: bool = True
 
     @property
     def acts(self) -> bool:
@@ -154,6 +156,16 @@ def players(
             raise ConfigError("models", f"{path}: unknown algorithm {algorithm!r}")
         name = f"learned-{i}-{path.parent.name or path.stem}"
         out.append(Player(name, "learned", targets, model=str(path), algorithm=algorithm))
+        out.append(
+            Player(
+                f"{name}-sampled",
+                "learned",
+                targets,
+                model=str(path),
+                algorithm=algorithm,
+                deterministic=False,
+            )
+        )
     return out
 
 
@@ -170,7 +182,9 @@ def _policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.
             for i, t in enumerate(player.targets)
         }
     if player.kind == "learned":
-        policy = LearnedPolicy(player.model, player.algorithm)
+        policy = LearnedPolicy(
+            player.model, player.algorithm, deterministic=player.deterministic, seed=seed
+        )
         return {t: policy for t in player.targets}
     return {}
 

@@ -142,9 +142,14 @@ def evaluate_attacker(
     bank: str | Path | None = None,
     max_rounds: int = DEFAULT_MAX_ROUNDS,
     algorithm: str | None = None,
+    stochastic: bool = True,
     **env_kwargs: Any,
 ) -> dict[str, Any]:
     """The trained policy (deterministic) and the honest baseline on the same episode seeds.
+
+    With ``stochastic`` the policy also plays sampling its actions (``"stochastic"`` stats,
+    seeded): a policy that attacks through its exploration noise, its mean still inside the
+    action gate's dead zone, is honest when deterministic and not when sampled.
 
     ``attacker`` is one participant or several (``"cav_1,cis_0"``: the shared policy plays
     each). Returns ``{"learned": stats, "honest": stats, "advantage": ..., ...}`` where stats
@@ -178,6 +183,11 @@ def evaluate_attacker(
             learned, defense, attackers, episodes, int(seed), bank, max_rounds, env_kwargs
         )
     )
+    if stochastic:
+        sampled = LearnedPolicy(model_path, algorithm, deterministic=False, seed=int(seed))
+        result["stochastic"] = run_evaluation(
+            sampled, defense, attackers, episodes, int(seed), bank, max_rounds, env_kwargs, False
+        )["learned"]
     result["advantage"] = result["learned"]["mean_reward"] - result["honest"]["mean_reward"]
     return result
 
@@ -195,17 +205,22 @@ def format_evaluation(result: Mapping[str, Any]) -> str:
         f"{result['episodes']} episodes x {result['max_rounds']} rounds, seed {result['seed']}"
     )
     rows = [
-        f"{'policy':<8} {'reward/ep':>10} {'damage/r':>9} {'caught':>8} {'rmse m':>8} "
+        f"{'policy':<10} {'reward/ep':>10} {'damage/r':>9} {'caught':>8} {'rmse m':>8} "
         f"{'ghosts':>7} {'missed':>7}"
     ]
-    for name in ("learned", "honest"):
+    for name in ("learned", "stochastic", "honest"):
+        if name not in result:
+            continue
         s = result[name]
         rows.append(
-            f"{name:<8} {cell(s['mean_reward'], '10.3f')} {cell(s['mean_damage'], '9.3f')} "
+            f"{name:<10} {cell(s['mean_reward'], '10.3f')} {cell(s['mean_damage'], '9.3f')} "
             f"{cell(s['caught_fraction'], '8.1%')} {cell(s['mean_rmse_m'], '8.3f')} "
             f"{cell(s['mean_ghosts'], '7.2f')} {cell(s['mean_missed'], '7.2f')}"
         )
     rows.append(f"advantage over honest: {result['advantage']:+.3f} reward per episode")
+    if "stochastic" in result:
+        gain = result["stochastic"]["mean_reward"] - result["honest"]["mean_reward"]
+        rows.append(f"sampled actions (stochastic) over honest: {gain:+.3f} reward per episode")
     return "\n".join([head, *rows])
 
 

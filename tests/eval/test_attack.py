@@ -65,8 +65,9 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
     rows = list(csv.DictReader((out / "results.csv").open()))
     players_ = {r["player"] for r in rows}
     assert len(rows) == 2 * len(players_)  # every player against both defenses
-    learned = [p for p in players_ if p.startswith("learned-")]
-    assert len(learned) == 1 and (out / f"actions_{learned[0]}.png").is_file()
+    learned = sorted(p for p in players_ if p.startswith("learned-"))
+    assert len(learned) == 2 and learned[1] == f"{learned[0]}-sampled"
+    assert all((out / f"actions_{n}.png").is_file() for n in learned)
     for d in ("conclave", "none"):
         honest = summary["defenses"][d]["honest"]
         assert honest["mean_damage"] == 0.0 and honest["caught_fraction"] == 0.0

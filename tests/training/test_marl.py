@@ -43,3 +43,14 @@ def test_supersuit_shared_policy_trains_with_a_seed_reproducibly(small_bank):
     assert n == 4
     np.testing.assert_array_equal(first, again)
     assert not np.array_equal(first, other)
+
+
+def test_rllib_example_trains_one_iteration(small_bank, tmp_path):
+    """docs/marl.md's RLlib example (runs where ray[rllib] is installed: its own venv)."""
+    pytest.importorskip("ray.rllib")
+    from training import rllib_example
+
+    out = tmp_path / "rllib"
+    argv = ["--iterations", "1", "--bank", str(small_bank), "--max-rounds", "10"]
+    assert rllib_example.main([*argv, "--batch", "50", "--out", str(out)]) == 0
+    assert (out / "history.json").is_file() and (out / "checkpoint").is_dir()

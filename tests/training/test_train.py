@@ -103,6 +103,7 @@ def test_evaluate_reports_learned_and_honest(trained, bank):
         assert np.isfinite(s["mean_reward"])
     assert r["honest"]["caught_fraction"] == 0.0  # an honest participant is not caught here
     assert r["honest"]["mean_reward"] == 0.0 and r["honest"]["mean_damage"] == 0.0
+    assert r["stochastic"]["rounds"] == ROUNDS  # the sampled policy plays the same episodes
     assert r["advantage"] == pytest.approx(r["learned"]["mean_reward"] - r["honest"]["mean_reward"])
 
 
@@ -197,3 +198,32 @@ def test_colluding_attackers_share_one_policy_deterministically(bank, tmp_path):
     )
     assert r["attacker"] == "cav_1,cis_0" and r["learned"]["rounds"] == 2 * ROUNDS
     assert r["honest"]["mean_reward"] == 0.0
+
+
+@pytest.mark.slow
+def test_ppo_learns_to_beat_honest_against_no_defense(small_bank, tmp_path):
+    """Against defense none (nothing is caught), PPO's sampled policy does damage within a few
+    thousand steps: its held-out episode reward beats the honest policy's exact 0, and the
+    training curve rises."""
+    model = train_attacker(
+        defense="none",
+        attacker="cav_1",
+        timesteps=3000,
+        seed=0,
+        out=tmp_path / "learn",
+        bank=small_bank,
+        max_rounds=50,
+        progress=False,
+        eval_every=0,
+        tensorboard=False,
+        algo_kwargs={"n_steps": 256, "batch_size": 64},
+    )
+    meta = json.loads((model.parent / TRAINING_JSON).read_text())
+    rewards = [e["reward"] for e in meta["episodes"]]
+    third = len(rewards) // 3
+    assert np.mean(rewards[-third:]) > np.mean(rewards[:third]) + 1.0
+    r = evaluate_attacker(
+        model, "none", "cav_1", episodes=2, seed=500, bank=small_bank, max_rounds=50
+    )
+    assert r["honest"]["mean_reward"] == 0.0
+    assert r["stochastic"]["mean_reward"] > 1.0 and r["stochastic"]["mean_damage"] > 0

@@ -1,0 +1,91 @@
+"""Training throughput: env steps/s of PPO and SAC, 1 and 2 environments, one attacker and
+two colluding attackers (cav_1 + cis_0, one shared policy), against a defense.
+
+Prints one JSON object per configuration. ``steps_per_s`` counts VecEnv steps (agent steps:
+a colluding game round is 2 of them) from training start, updates included, worker start-up
+excluded; ``rounds_per_s`` counts game rounds. One torch thread per process. The machine's
+load average is printed with each run: on a shared machine, compare runs of similar load.
+
+    python benchmarks/bench_train.py [--timesteps 1024] [--defense conclave] [--bank DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+CONFIGS = [
+    ("PPO", 1, "cav_1", "dummy"),
+    ("PPO", 2, "cav_1", "subproc"),
+    ("PPO", 1, "cav_1,cis_0", "dummy"),
+    ("PPO", 2, "cav_1,cis_0", "dummy"),
+    ("SAC", 1, "cav_1", "dummy"),
+    ("SAC", 2, "cav_1", "subproc"),
+    ("SAC", 1, "cav_1,cis_0", "dummy"),
+    ("SAC", 2, "cav_1,cis_0", "dummy"),
+]
+
+
+def main() -> None:
+    from training.train import train_attacker
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--timesteps", type=int, default=1024)
+    p.add_argument("--defense", default="conclave")
+    p.add_argument("--bank", default=None)
+    p.add_argument("--max-rounds", type=int, default=100)
+    p.add_argument("--only", default=None, help="e.g. PPO or SAC")
+    args = p.parse_args()
+    for algorithm, n_envs, attackers, vec in CONFIGS:
+        if args.only and algorithm != args.only:
+            continue
+        with tempfile.TemporaryDirectory() as out:
+            load = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            algo = {"n_steps": 256} if algorithm == "PPO" else {"learning_starts": 100}
+            model = train_attacker(
+                defense=args.defense,
+                attacker=attackers,
+                algorithm=algorithm,
+                timesteps=args.timesteps,
+                n_envs=n_envs,
+                vec=vec,
+                out=out,
+                bank=args.bank,
+                max_rounds=args.max_rounds,
+                progress=False,
+                eval_every=0,
+                tensorboard=False,
+                algo_kwargs=algo,
+            )
+            meta = json.loads((Path(model).parent / "training.json").read_text())
+            k = len(attackers.split(","))
+            print(
+                json.dumps(
+                    {
+                        "algorithm": algorithm,
+                        "n_envs": n_envs,
+                        "attackers": attackers,
+                        "vec": vec if k == 1 else "collusion",
+                        "defense": args.defense,
+                        "timesteps": meta["timesteps_done"],
+                        "steps_per_s": meta["steps_per_s"],
+                        "rounds_per_s": round(meta["steps_per_s"] / k, 2),
+                        "wall_s_total": round(time.perf_counter() - t0, 1),
+                        "load_avg_1min_start": round(load, 2),
+                        "load_avg_1min_end": round(os.getloadavg()[0], 2),
+                    }
+                ),
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
