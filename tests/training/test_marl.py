@@ -54,3 +54,24 @@ def test_rllib_example_trains_one_iteration(small_bank, tmp_path):
     argv = ["--iterations", "1", "--bank", str(small_bank), "--max-rounds", "10"]
     assert rllib_example.main([*argv, "--batch", "50", "--out", str(out)]) == 0
     assert (out / "history.json").is_file() and (out / "checkpoint").is_dir()
+
+
+def test_torchrl_wraps_the_colluding_game(small_bank):
+    """docs/marl.md's TorchRL snippet: the specs check out and a rollout runs."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    env = PettingZooWrapper(
+        env=ColludingParallelEnv(
+            attackers="cav_1,cis_0",
+            defense="conclave",
+            max_rounds=ROUNDS,
+            bank=small_bank,
+            info_level="numeric",
+        ),
+        group_map={"attackers": ["cav_1", "cis_0"]},
+    )
+    check_env_specs(env)
+    rollout = env.rollout(4)
+    assert tuple(rollout["next", "attackers", "reward"].shape) == (4, 2, 1)
