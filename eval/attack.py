@@ -467,6 +467,16 @@ def report(summary: dict) -> str:
 
 
 # ---------------------------------------------------------------------- command line
+HELP = "attack discovery: which attackers damage the fused picture unseen, per defense"
+DESCRIPTION = (
+    "Play each defense (default conclave, trupercept, none) against honest, random, every "
+    "fault E1-E14 and scripted attacker at --steps severities, and any --model, on the same "
+    "seeds and scenes; write results.csv, summary.json, report.md and plots (damage per "
+    "round, damage before first detection, caught fraction, time to first detection, the "
+    "damage-against-detection Pareto front, what each action player does) into --out."
+)
+
+
 def add_arguments(p) -> None:
     """``conclave attack``'s options."""
     from conclave_env.argtypes import positive_int
