@@ -484,7 +484,7 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--defenses",
         default=",".join(DEFENSES),
-        help="comma-separated defenses, default conclave,trupercept,none",
+        help="comma-separated defenses (registered names), default conclave,trupercept,none",
     )
     p.add_argument("--target", default="cav_1", help="the attacking participant, default cav_1")
     p.add_argument("--faults", default=None, help="comma-separated faults (default: all of E1-E14)")

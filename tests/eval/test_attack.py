@@ -96,3 +96,15 @@ def test_bad_input_names_the_field(small_bank, tmp_path, kwargs, field):
         run_attack(tmp_path / "never", **args)
     assert info.value.field == field
     assert not (tmp_path / "never").exists()
+
+
+def test_cli_attack_subcommand(small_bank, tmp_path, capsys):
+    import conclave_cli
+
+    out = tmp_path / "cli"
+    argv = ["attack", "--defenses", "none", "--faults", "E6", "--rounds", "5", "--no-progress"]
+    assert conclave_cli.main([*argv, "--bank", str(small_bank), "--out", str(out)]) == 0
+    assert "Pareto front" in capsys.readouterr().out
+    assert (out / "report.md").is_file()
+    assert conclave_cli.main(["attack", "--seeds", "x", "--out", str(tmp_path / "bad")]) == 2
+    assert "seeds" in capsys.readouterr().err
