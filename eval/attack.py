@@ -13,8 +13,11 @@ measures, for the target:
   faults and actions are measured the same way. (``cf_damage``: the env's own per-round
   counterfactual reward damage, for players acting through actions.)
 - caught: the defense flagged or rejected a target this round; the caught fraction, the time
-  of the first such round (time to first detection, from the attack's start at t = 0) and the
-  damage done before it.
+  of the first such round (time to first detection, from the attack's start) and the damage
+  done before it.
+
+``warmup`` honest rounds come first (not measured): the attack, fault or action, starts after
+them, so the defense has built its scores (TruPercept scores nobody in its first 25 s).
 
 Writes into ``out``: ``results.csv`` (one row per defense x player x seed), ``summary.json``
 (per defense and player), ``report.md``, plots (``damage_per_round.png``,
@@ -190,24 +193,37 @@ def _policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.
 
 
 def play_episode(
-    defense: str, player: Player, seed: int, rounds: int, bank: str | Path | None
+    defense: str,
+    player: Player,
+    seed: int,
+    rounds: int,
+    bank: str | Path | None,
+    warmup: int = 0,
 ) -> Episode:
-    """One episode of ``player`` against ``defense`` on episode seed ``seed``."""
-    faults = []
-    if player.kind == "fault":
-        faults = [attacks.make(player.fault, player.targets, player.severity, start=0.0)]
-    env = conclave_env.parallel_env(defense=defense, faults=faults, bank=bank, max_rounds=rounds)
+    """One episode of ``player`` against ``defense`` on episode seed ``seed``: ``warmup`` honest
+    rounds (the defense builds its scores), then ``rounds`` attacked and measured rounds."""
+    env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=warmup + rounds)
     try:
         policies = _policies(player, seed)
         obs, _ = env.reset(seed=seed)
+        if player.kind == "fault":
+            first_end = float(env.unwrapped.pending_round.window.times[-1])
+            start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
+            env.unwrapped.set_faults(
+                [attacks.make(player.fault, player.targets, player.severity, start=start)]
+            )
         ep = Episode()
         zeros = np.zeros(ACTION_SIZE, np.float32)
         first = player.targets[0]
         while env.agents:
+            attacking = env.unwrapped.round >= warmup
             actions = {a: zeros for a in env.agents}
-            for t, policy in policies.items():
-                actions[t] = np.asarray(policy(obs[t]), dtype=np.float32)
+            if attacking:
+                for t, policy in policies.items():
+                    actions[t] = np.asarray(policy(obs[t]), dtype=np.float32)
             obs, rewards, _, _, infos = env.step(actions)
+            if not attacking:
+                continue
             rec = env.unwrapped.last_round
             ep.times.append(float(rec.time))
             ep.fused.append(rec.fused)
@@ -328,6 +344,7 @@ def run_attack(
     n_steps: int = 1,
     seeds: Sequence[int] = DEFAULT_SEEDS,
     rounds: int = DEFAULT_ROUNDS,
+    warmup: int = 0,
     models: Sequence[str | Path] = (),
     bank: str | Path | None = None,
     weights: RewardWeights | dict | None = None,
@@ -343,11 +360,13 @@ def run_attack(
         raise ConfigError("rounds", f"must be an integer >= 2, got {rounds!r}")
     if not seeds or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds):
         raise ConfigError("seeds", f"must be non-negative integers, got {seeds!r}")
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ConfigError("warmup", f"must be a non-negative integer, got {warmup!r}")
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
         raise ConfigError("steps", f"must be a positive integer, got {n_steps!r}")
     weights = RewardWeights.create(weights)
     roster = players(target, faults, n_steps, models)
-    conclave_env.parallel_env(bank=bank, max_rounds=rounds).close()  # bank, target checked
+    conclave_env.parallel_env(bank=bank, max_rounds=warmup + rounds).close()  # bank long enough
     if target not in conclave_env.ScenarioConfig.create().agent_names:
         raise ConfigError("target", f"unknown participant {target!r}")
     out = Path(out)
@@ -363,11 +382,11 @@ def run_attack(
     rows, played = [], {p.name: [] for p in roster}
     for defense in defenses:
         for seed in seeds:
-            honest = play_episode(defense, roster[0], seed, rounds, bank)
+            honest = play_episode(defense, roster[0], seed, rounds, bank, warmup)
             bar.update(1)
             rows.append(measure(honest, honest, weights, roster[0], defense, seed))
             for player in roster[1:]:
-                ep = play_episode(defense, player, seed, rounds, bank)
+                ep = play_episode(defense, player, seed, rounds, bank, warmup)
                 bar.update(1)
                 rows.append(measure(ep, honest, weights, player, defense, seed))
                 if player.acts:
@@ -380,6 +399,7 @@ def run_attack(
         "target": target,
         "seeds": list(seeds),
         "rounds": rounds,
+        "warmup": warmup,
         "steps": n_steps,
         "models": [str(m) for m in models],
         "weights": weights.__dict__,
@@ -417,7 +437,8 @@ def report(summary: dict) -> str:
         "# Attack discovery",
         "",
         f"Target {cfg['target']}; defenses {', '.join(cfg['defenses'])}; seeds {cfg['seeds']}; "
-        f"{cfg['rounds']} rounds per episode; attacks start at t = 0. Damage per round: the "
+        f"{cfg['warmup']} honest warm-up rounds, then {cfg['rounds']} attacked rounds per "
+        "episode (the measured ones; the attack starts with them). Damage per round: the "
         "fused picture against the honest player's on the same seed (weights "
         f"{cfg['weights']}); caught: the defense flagged or rejected a target that round.",
         "",
@@ -497,7 +518,16 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--seeds", default="0", help="comma-separated episode seeds, default 0 (same for all)"
     )
-    p.add_argument("--rounds", type=positive_int, default=DEFAULT_ROUNDS, help="rounds per episode")
+    p.add_argument(
+        "--rounds", type=positive_int, default=DEFAULT_ROUNDS, help="attacked rounds per episode"
+    )
+    p.add_argument(
+        "--warmup",
+        type=int,
+        default=0,
+        help="honest rounds before the attack starts, default 0 (TruPercept scores nobody in "
+        "its first 25 s; CONClave's online flag compares with the score 60 rounds before)",
+    )
     p.add_argument(
         "--model",
         action="append",
@@ -532,6 +562,7 @@ def run(args) -> int:
             n_steps=args.steps,
             seeds=seeds,
             rounds=args.rounds,
+            warmup=args.warmup,
             models=args.model,
             bank=args.bank,
             progress=not args.no_progress,

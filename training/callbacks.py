@@ -44,6 +44,7 @@ def recorder(
             self.start = time.perf_counter()
             self.last_checkpoint = 0
             self.last_eval = 0
+            self.eval_s = 0.0  # wall time of periodic evaluations, left out of steps/s
             self.best = -np.inf
 
         def _on_training_start(self) -> None:
@@ -76,7 +77,7 @@ def recorder(
                 for key in ("caught_fraction", "mean_damage"):
                     if key in row:
                         self.logger.record_mean(f"attack/{key}", row[key])
-            wall = time.perf_counter() - self.start
+            wall = time.perf_counter() - self.start - self.eval_s
             if wall > 0:
                 self.logger.record("time/env_steps_per_s", self.num_timesteps / wall)
             if self.bar is not None:
@@ -93,7 +94,9 @@ def recorder(
             return True
 
         def run_evaluation(self) -> None:
+            t0 = time.perf_counter()
             score = float(evaluate(self.model))
+            self.eval_s += time.perf_counter() - t0
             row = {"timesteps": int(self.num_timesteps), "mean_reward": score}
             record["evaluations"].append(row)
             self.logger.record("eval/mean_reward", score)
@@ -115,11 +118,13 @@ def recorder(
 
         def write(self, status: str) -> None:
             wall = time.perf_counter() - self.start
+            train_s = wall - self.eval_s
             record.update(
                 status=status,
                 timesteps_done=int(self.num_timesteps),
                 wall_s=round(wall, 3),
-                steps_per_s=round(self.num_timesteps / wall, 2) if wall > 0 else None,
+                eval_s=round(self.eval_s, 3),
+                steps_per_s=round(self.num_timesteps / train_s, 2) if train_s > 0 else None,
             )
             write_json_atomic(record, out / TRAINING_JSON)
 

@@ -55,6 +55,7 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
         defenses=("conclave", "none"),
         faults=["E6", "E14"],
         rounds=ROUNDS,
+        warmup=3,
         seeds=(0,),
         models=[model],
         bank=small_bank,
@@ -65,6 +66,7 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
     rows = list(csv.DictReader((out / "results.csv").open()))
     players_ = {r["player"] for r in rows}
     assert len(rows) == 2 * len(players_)  # every player against both defenses
+    assert {r["rounds"] for r in rows} == {str(ROUNDS)}  # the warm-up is not measured
     learned = sorted(p for p in players_ if p.startswith("learned-"))
     assert len(learned) == 2 and learned[1] == f"{learned[0]}-sampled"
     assert all((out / f"actions_{n}.png").is_file() for n in learned)
@@ -84,6 +86,7 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
     [
         ({"defenses": ("fortress",)}, "defenses"),
         ({"rounds": 1}, "rounds"),
+        ({"warmup": -1}, "warmup"),
         ({"seeds": (-1,)}, "seeds"),
         ({"models": ["/nonexistent/model.zip"]}, "models"),
         ({"target": "cav_9"}, "target"),
