@@ -184,7 +184,7 @@ class AccuracyFloor:
             for p in np.unique(rep):
                 mine = ratio[rep == p]
                 if mine.size >= self.ceiling_min_tracks:
-                    high[p] |= np.median(mine) > self.ceiling_tolerance
+                    high[p] |= mine.min() > self.ceiling_tolerance
         why[high] = ABOVE_CEILING
         if self.use_floor:
             why[self._below_floor(meas, loc_floor) & (why == OK)] = BELOW_FLOOR
