@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from conclave_env.protocol.crypto import NO_KEY_TAG
 from conclave_env.protocol.linkauth import Sent
 from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
@@ -19,13 +20,14 @@ class AgreementPhase:
 
     def agreement(self: RoundRunner) -> None:
         names, n = self.names, self.n
-        self.view = {q: self.val[q].copy() for q in names}
+        self.view = {q: self.value[q].copy() for q in names}
         s_names = self.ba_senders
         if not s_names:
             return
         cols = [self.idx[s] for s in s_names]
-        inputs = np.stack([self.val[q][cols] for q in names])
+        inputs = np.stack([self.value[q][cols] for q in names])
         pos = {s: j for j, s in enumerate(s_names)}
+        lookup = self.p.decoder.lookup
 
         def exchange(phase: int, step: int, out: np.ndarray) -> np.ndarray:
             delays = self.channel.draw(self.p.rng).tolist()
@@ -47,7 +49,19 @@ class AgreementPhase:
                 for q, pkt in self.send_all(a, others, frames, sent):
                     ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
                     msg = self.link_frame(pkt, BaMessage, a, q, ok)
-                    if msg is None or msg.phase != phase or msg.step != step:
+                    seen = lookup(pkt)
+                    if not (
+                        type(seen) is BaMessage
+                        and seen.sender == a
+                        and seen.round == self.round
+                        and seen.receiver == q
+                        and seen.phase == phase
+                        and seen.step == step
+                    ):
+                        continue
+                    if seen.tag == NO_KEY_TAG:
+                        self.witness_unkeyed(BaMessage, seen, q)
+                    if not self.witness_content(BaMessage, seen, [q]) or msg is None:
                         continue
                     row = recv[self.idx[q], ia]
                     for s, v in msg.entries:

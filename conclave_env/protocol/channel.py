@@ -27,6 +27,10 @@ class ChannelConfig:
     vote_timeout_s: float = 0.05
     ba_step_timeout_s: float = 0.02
     links: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
+    # retransmission: a frame is re-sent every ``retry_s`` until acknowledged, at most
+    # ``attempts`` copies; the receiver uses the first copy that arrives (by the deadline)
+    retry_s: float = 0.003
+    attempts: int = 8
 
     def __post_init__(self) -> None:
         for name in (
@@ -36,10 +40,17 @@ class ChannelConfig:
             "echo_timeout_s",
             "vote_timeout_s",
             "ba_step_timeout_s",
+            "retry_s",
         ):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ConfigError(f"channel_config.{name}", f"must be finite and >= 0, got {v!r}")
+        if not isinstance(self.attempts, int) or isinstance(self.attempts, bool):
+            raise ConfigError(
+                "channel_config.attempts", f"must be an integer, got {self.attempts!r}"
+            )
+        if not 1 <= self.attempts <= 64:
+            raise ConfigError("channel_config.attempts", f"must be in 1..64, got {self.attempts}")
         if not 0.0 <= self.loss <= 1.0:
             raise ConfigError("channel_config.loss", f"must be in [0, 1], got {self.loss!r}")
         for key, (d, p) in self.links.items():
@@ -61,10 +72,19 @@ class Channel:
             if a in self.index and b in self.index:
                 self.base_delay[self.index[a], self.index[b]] = d
                 self.base_loss[self.index[a], self.index[b]] = p
+        self.lossy = bool((self.base_loss > 0).any())
+        self.offsets = config.retry_s * np.arange(config.attempts)[:, None, None]
 
     def draw(self, rng: np.random.Generator) -> np.ndarray:
-        """Per-link delay for one phase ((m, m), inf where the packet is lost)."""
+        """Per-link arrival delay of one phase's frame ((m, m), inf where every copy is lost).
+
+        Loss-free links take one draw (one copy arrives). On lossy ones each of the
+        ``attempts`` copies has its own delay and loss; the first copy to arrive counts."""
         m = len(self.nodes)
-        u = rng.random((2, m, m))
-        delay = self.base_delay + self.config.jitter_s * u[0]
-        return np.where(u[1] < self.base_loss, np.inf, delay)
+        if not self.lossy:
+            u = rng.random((2, m, m))
+            return self.base_delay + self.config.jitter_s * u[0]
+        k = self.config.attempts
+        u = rng.random((2, k, m, m))
+        arrive = self.offsets + self.base_delay + self.config.jitter_s * u[0]
+        return np.where(u[1] < self.base_loss, np.inf, arrive).min(axis=0)

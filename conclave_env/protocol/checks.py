@@ -13,7 +13,17 @@ from conclave_env.protocol.crypto import KeyHolder, Verifier
 from conclave_env.protocol.messages import RoundToken, SensingMessage
 from conclave_env.protocol.rsu import token_digest
 
-REASONS = ("replay", "equivocation", "invalid-credential", "expired-token", "malformed", "missing")
+REASONS = (
+    "replay",
+    "equivocation",
+    "invalid-credential",
+    "expired-token",
+    "malformed",
+    "forged-value",
+    "false-decision",
+    "unkeyed-frame",
+    "missing",
+)
 _PRIORITY = {r: i for i, r in enumerate(REASONS)}
 
 

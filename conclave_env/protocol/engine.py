@@ -10,8 +10,8 @@ import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 
-from conclave_env.defense.base import ParticipantInfo
 from conclave_env.errors import ConfigError
+from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol.bosco import BoscoConfig
 from conclave_env.protocol.channel import ChannelConfig
 from conclave_env.protocol.checks import SensingChecker
@@ -40,6 +40,12 @@ class ProtocolOutcome:
     weakly_one_step: bool
     strongly_one_step: bool
     ba_senders: tuple[str, ...] = field(default_factory=tuple)
+    #: "agreed" when every participant not rejected ends with the same view, else "disagreed"
+    #: (then ``agreed`` holds only the slots all of them hold alike; ``disputed`` the others)
+    status: str = "agreed"
+    disputed: tuple[str, ...] = ()
+    #: each participant's own final view: per slot (in sorted name order) a digest or None
+    views: dict[str, tuple[bytes | None, ...]] = field(default_factory=dict)
 
 
 class ConclaveProtocol:

@@ -25,6 +25,9 @@ class PacketHistory:
     previous: tuple[tuple[int, str, str, bytes], ...]  # last round's transcript
     peers: tuple[str, ...]  # the round's participants, sorted
     reseal: Callable[[Message], bytes]  # re-sign a SensingMessage with the sender's own key
+    # re-encode an echo, vote or BA frame to ``msg.receiver`` under the sender's own link key
+    # (a Byzantine participant holds its keys: it can MAC whatever it likes)
+    relink: Callable[[Message], bytes] | None = None
 
     @staticmethod
     def decode(data: bytes) -> Message:

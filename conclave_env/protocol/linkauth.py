@@ -10,9 +10,11 @@ from hmac import compare_digest
 from itertools import repeat
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
 from conclave_env.protocol.linkframes import link_common, link_heads, name_bytes
-from conclave_env.protocol.messages import Message
+from conclave_env.protocol.messages import EchoMessage, Message, VoteMessage
 from conclave_env.protocol.wire import HEADER, MAGIC, MAX_MESSAGE, VERSION
 
 if TYPE_CHECKING:
@@ -94,6 +96,68 @@ class LinkAuth:
                 self.note(p, "invalid-credential", q, f"bad {kind.__name__} tag")
             return None
         return msg
+
+    def witness_content(self: RoundRunner, kind: type, msg: Message, receivers: list) -> bool:
+        """The RSU's check of a fresh link frame's contents as it goes on the air from
+        ``msg.sender`` to ``receivers`` (the RSU overhears every link). False when no
+        receiver may use it: a value its slot's owner did not sign this round (forged-value),
+        or a decision that the echoes on the air cannot support (false-decision). Different
+        contents to different receivers in one step is equivocation (noted; each receiver
+        still uses its own copy, it cannot tell)."""
+        a, entries, rsu = msg.sender, msg.entries, self.rsu.name
+        key = (kind, getattr(msg, "phase", 0), getattr(msg, "step", 0), a)
+        first = self._said.setdefault(key, entries)
+        if first is not entries and first != entries:
+            self.note(a, "equivocation", rsu, f"different {kind.__name__} contents per receiver")
+        hit = self._content.get(id(entries))
+        if hit is None or hit[0] is not entries:
+            hit = self._content[id(entries)] = (entries, self._content_ok(kind, a, entries))
+        if hit[1] and kind is EchoMessage:
+            ids = self.entry_ids(entries, self.names)
+            if ids is not None:
+                ia, idx = self.idx[a], self.idx
+                for q in receivers:
+                    iq = idx.get(q)
+                    if iq is not None:
+                        self.echo_on_air[ia, iq] = ids
+        return hit[1]
+
+    def _content_ok(self: RoundRunner, kind: type, a: str, entries: tuple) -> bool:
+        owner, rsu = self.owner, self.rsu.name
+        for e in entries:
+            v = e[1]
+            if v is not None and owner.get(v) != e[0]:
+                self.note(
+                    a, "forged-value", rsu, f"{kind.__name__} value for {e[0]!r} not signed by it"
+                )
+                return False
+        if kind is VoteMessage and any(e[2] for e in entries):
+            ids = self.entry_ids(entries, self.names)
+            if ids is None:
+                return True  # malformed: noted where votes are read
+            ia = self.idx[a]
+            decided = np.array([e[2] for e in entries], bool)
+            others = np.delete(self.echo_on_air[:, ia, :], ia, axis=0)
+            support = 1 + (others == ids[None, :]).sum(axis=0)  # its own echo counts once
+            if (decided & (support < self.cfg.decide_threshold)).any():
+                self.note(a, "false-decision", rsu, "decided a value the echoes cannot support")
+                return False
+        return True
+
+    def witness_unkeyed(self: RoundRunner, kind: type, msg: Message, q: str) -> None:
+        """An all-zero 'no key yet' tag from a sender that provably holds q's key: its echo
+        on the air lists q's signed report (which carries q's token and key), or q is the RSU
+        (every token bundle carries the RSU's key)."""
+        a = msg.sender
+        holds = q == self.rsu.name and self.p.members[a].rsu_kx_pub is not None
+        if not holds and q in self.idx:
+            iq = self.idx[q]
+            if kind is EchoMessage:
+                holds = any(e[0] == q and e[1] is not None for e in msg.entries)
+            else:
+                holds = bool((self.echo_on_air[self.idx[a], :, iq] > 0).any())
+        if holds:
+            self.note(a, "unkeyed-frame", self.rsu.name, f"{kind.__name__} to {q} untagged")
 
     def _blame_frame(self: RoundRunner, msg, kind: type, p: str, q: str, delivered: bool) -> None:
         """Evidence for a frame that is undecodable, of the wrong type, or not fresh from p."""
@@ -182,18 +246,35 @@ class LinkAuth:
                 and first.receiver == receivers[0]
             ):
                 entries = first.entries
-            for j, q, pkt in self._put_on_air(a, receivers, frames, sent):
+            on_air = list(self._put_on_air(a, receivers, frames, sent))
+            if entries is not None:  # the witness reads the sender's common contents once
+                same_bytes = [q for j, q, pkt in on_air if pkt is frames[j]]
+                if same_bytes and not self.witness_content(kind, first, same_bytes):
+                    entries = None  # not acceptable content: no receiver takes it
+                    on_air = [x for x in on_air if x[2] is not frames[x[0]]]
+            for j, q, pkt in on_air:
                 arr = t0 + row[cols[j]]
                 if entries is None or pkt is not frames[j]:
                     msg = check(pkt, kind, a, q, arr <= deadline)
-                    if msg is not None:
+                    seen = lookup(pkt)
+                    fresh = (
+                        type(seen) is kind
+                        and seen.sender == a
+                        and seen.round == rnd
+                        and seen.receiver == q
+                    )
+                    if fresh and seen.tag == _NO_KEY:
+                        self.witness_unkeyed(kind, seen, q)
+                    if fresh and self.witness_content(kind, seen, [q]) and msg is not None:
                         got[q].append((arr, ia, msg.entries))
-                    continue
-                if arr > deadline:
                     continue
                 tag = tags[j]
                 if tag == _NO_KEY:
-                    continue  # the sender had not authenticated us yet; not blamed
+                    # the sender had not authenticated us yet (not blamed), unless it had
+                    self.witness_unkeyed(kind, first, q)
+                    continue
+                if arr > deadline:
+                    continue
                 if not same[j]:  # the receiver does not hold the sender's key: compute
                     own = rkeys[j]
                     if own is None:

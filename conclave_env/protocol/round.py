@@ -11,7 +11,6 @@ authentication in linkauth.py); this one holds the round's shared state and help
 
 from __future__ import annotations
 
-from collections import Counter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,7 +22,7 @@ from conclave_env.protocol.checks import Evidence
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.hooks import PacketHistory
 from conclave_env.protocol.linkauth import LinkAuth, Sent
-from conclave_env.protocol.messages import Message, seal
+from conclave_env.protocol.messages import Message, encode_link, seal
 from conclave_env.protocol.sensing import SensingPhase
 from conclave_env.protocol.voting import VotingPhases
 from conclave_env.protocol.wire import ProtocolError
@@ -67,7 +66,25 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self._sensing_memo: dict[int, tuple] = {}
         self._sealed: dict[int, tuple[bytes, bytes]] = {}
         self.rsu_pubs = {e: k.round_pub for e, k in self.rsu.epoch_keys.items()}
+        # --- the round's protocol state, phase by phase (each phase fills its part) ---------
+        # sensing: per receiver, the value id it accepted per slot owner; when it echoes
+        self.accepted: dict[str, dict[str, int]] = {q: {} for q in names}
+        self.echo_send: dict[str, float] = {}
+        # digest -> the slot owner that validly signed it this round (as the RSU verified it
+        # on the air): the only values agreement may decide for that slot, besides "nothing"
+        self.owner: dict[bytes, str] = {}
+        # echo: value ids each sender put on the air to each receiver (sender, receiver, slot)
+        self.echo_on_air = np.full((self.n, self.n, self.n), -1, np.int64)
+        self._said: dict[tuple, tuple] = {}  # (kind, phase, step, sender) -> first contents
+        self._content: dict[int, tuple[tuple, bool]] = {}  # id(entries) -> verdict
+        # Bosco step: each participant's value and decided flag per slot
+        self.value: dict[str, np.ndarray] = {}
+        self.decided: dict[str, np.ndarray] = {}
+        # directive and agreement: the slots each participant runs phase king for
+        self.ba_set: dict[str, tuple[str, ...]] = {q: () for q in names}
         self.ba_senders: tuple[str, ...] = ()
+        # final: each participant's own view (value id per slot)
+        self.view: dict[str, np.ndarray] = {}
 
     # --- helpers ---------------------------------------------------------------------------
     def intern(self, v: bytes | None) -> int:
@@ -87,8 +104,11 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             def reseal(msg: Message) -> bytes:
                 return seal(msg, lambda d: sign(key, b"sensing", d))[0]
 
+            def relink(msg: Message) -> bytes:
+                return encode_link(msg, [msg.receiver], self.tag_for(sender))[0]
+
             h = self._hist[sender] = PacketHistory(
-                self.round, self.time, self.p.last_transcript, self.names, reseal
+                self.round, self.time, self.p.last_transcript, self.names, reseal, relink
             )
         return h
 
@@ -151,13 +171,21 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             self.echo_and_vote()
             self.agreement()
         rejected = self.ev.verdict()
-        rows = [tuple(self.view[q].tolist()) for q in self.names if q not in rejected]
+        values, owner = self.values, self.owner
+        views = {q: tuple(values[v] for v in self.view[q].tolist()) for q in self.names}
+        judged = [views[q] for q in self.names if q not in rejected]
+        status = "agreed" if len(set(judged)) <= 1 else "disagreed"
         agreed: dict[str, SensingReport] = {}
-        if rows:
-            best = Counter(rows).most_common(1)[0][0]
-            for a, v in zip(self.names, best, strict=True):
-                if v and a not in rejected:
-                    agreed[a] = self.by_digest[self.values[v]]
+        disputed: list[str] = []
+        for j, a in enumerate(self.names):
+            column = {row[j] for row in judged}
+            if len(column) != 1:
+                disputed.append(a)
+                continue
+            d = column.pop()
+            # only the slot owner's own signed report can sit in its slot
+            if d is not None and owner.get(d) == a and a not in rejected:
+                agreed[a] = self.by_digest[d]
         return ProtocolOutcome(
             agreed=agreed,
             rejected=rejected,
@@ -169,4 +197,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             weakly_one_step=cfg.weakly_one_step,
             strongly_one_step=cfg.strongly_one_step,
             ba_senders=self.ba_senders,
+            status=status,
+            disputed=tuple(disputed),
+            views=views,
         )

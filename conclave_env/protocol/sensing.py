@@ -30,7 +30,7 @@ class SensingPhase:
         delays = self.channel.draw(p.rng).tolist()
         deadline = self.cc.sensing_timeout_s
         rsu = self.rsu.name
-        acc = self.acc = {q: {} for q in names}
+        acc = self.accepted
         arrive: dict[str, list[float]] = {q: [] for q in names}
         sent = Sent()
         rsu_valid: dict[str, set[bytes]] = {q: set() for q in names}
@@ -81,9 +81,14 @@ class SensingPhase:
                         peer_tokens[q][a] = got[0].token
                         arrive[q].append(row[iq])
         self.witness_missing(sent, names, names, "sensing")
+        if n == 1:  # no peer to send to: the RSU still hears the broadcast
+            got, why = verdict(data, names[0], rsu, self.rsu_pubs)
+            if why is None:
+                rsu_valid[names[0]].add(got[1])
         for a, ds in rsu_valid.items():
             if len(ds) > 1:
                 note(a, "equivocation", rsu, f"{len(ds)} different sensing messages")
+        self.owner = {d: a for a, ds in rsu_valid.items() for d in ds}
         self.echo_send = {
             q: (max(arrive[q], default=0.0) if len(acc[q]) == n else deadline) for q in names
         }

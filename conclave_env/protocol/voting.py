@@ -27,7 +27,7 @@ class VotingPhases:
 
     def echo_and_vote(self: RoundRunner) -> None:
         names, cc, values = self.names, self.cc, self.values
-        acc = self.acc
+        acc = self.accepted
         own_m = np.array([[acc[q].get(a, 0) for a in names] for q in names], np.int64)
         own = dict(zip(names, own_m, strict=True))
         t_echo = cc.sensing_timeout_s + cc.echo_timeout_s
@@ -54,8 +54,8 @@ class VotingPhases:
                 tuple(
                     zip(
                         names,
-                        [values[v] for v in self.val[a].tolist()],
-                        self.dec[a].tolist(),
+                        [values[v] for v in self.value[a].tolist()],
+                        self.decided[a].tolist(),
                         strict=True,
                     )
                 ),
@@ -79,7 +79,7 @@ class VotingPhases:
     ) -> dict[str, float]:
         """Each receiver's Bosco step on its first n - t echoes; returns when it votes."""
         names, n, quorum = self.names, self.n, self.cfg.quorum
-        self.val, self.dec, vote_send = {}, {}, {}
+        vote_send: dict[str, float] = {}
         rows: list[np.ndarray] = []  # distinct vote rows, and per full receiver its first ones
         row_of: dict[int, int] = {}
         full: list[tuple[str, list[int]]] = []
@@ -95,7 +95,7 @@ class VotingPhases:
             votes.sort(key=_ARRIVAL)
             vote_send[q] = votes[-1][0] if len(votes) == n else t_echo
             if len(votes) < quorum:
-                self.val[q], self.dec[q] = own[q].copy(), np.zeros(n, bool)
+                self.value[q], self.decided[q] = own[q].copy(), np.zeros(n, bool)
                 continue
             picks = []
             for v in votes[:quorum]:
@@ -111,7 +111,7 @@ class VotingPhases:
                 table[np.array([p for _, p in full])], np.stack([own[q] for q, _ in full]), self.cfg
             )
             for i, (q, _) in enumerate(full):
-                self.val[q], self.dec[q] = val[i], dec[i]
+                self.value[q], self.decided[q] = val[i], dec[i]
         return vote_send
 
     def ba_directive(self: RoundRunner, rsu_votes: dict) -> None:

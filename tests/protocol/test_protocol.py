@@ -110,6 +110,7 @@ def test_drop_forces_real_agreement_and_views_agree():
     assert not out.one_step and "cav_2" in out.ba_senders
     assert any(d[3] == 5 for *_, d in out.transcript)  # phase-king frames on the wire
     assert out.rejected == {"cav_2": "missing"}
+    assert_honest_views_agree(sc, out)
 
 
 @dataclass
@@ -142,6 +143,9 @@ def test_reasons_vocabulary():
         "equivocation",
         "missing",
         "malformed",
+        "forged-value",
+        "false-decision",
+        "unkeyed-frame",
     }
 
 
@@ -163,4 +167,18 @@ def test_equivocation_detected():
     sc = Scenario(k=2)
     out = sc.step(0, (Equivocate("X", ("cav_1",), 0.0, 0.0),))
     assert out.rejected == {"cav_1": "equivocation"}
-    assert len({tuple(out.agreed)}) == 1
+    assert_honest_views_agree(sc, out)
+
+
+def assert_honest_views_agree(sc, out) -> None:
+    """Every participant not rejected ends with the very same view, slot by slot, and the
+    outcome says so (this fails if any one of them differs)."""
+    honest = [q for q in sc.names if q not in out.rejected]
+    assert set(out.views) == set(sc.names)
+    first = out.views[honest[0]]
+    assert len(first) == len(sc.names)
+    for q in honest:
+        assert out.views[q] == first, (q, out.views[q], first)
+    assert out.status == "agreed" and not out.disputed
+    for j, a in enumerate(sc.names):
+        assert (a in out.agreed) == (first[j] is not None and a not in out.rejected)
