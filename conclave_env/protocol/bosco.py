@@ -14,8 +14,13 @@ from conclave_env.errors import ConfigError
 
 
 def default_t(n: int) -> int:
-    """Largest t with n > 5t (weakly one-step): floor((n - 1) / 5)."""
-    return max(0, (n - 1) // 5)
+    """Largest t with n > 3t, the bound agreement (phase king) is safe for: floor((n - 1) / 3).
+
+    Bosco's one-step path is used only where n > 5t also holds (``weakly_one_step``)."""
+    return max(0, (n - 1) // 3)
+
+
+MIN_ROSTER = 4  # the smallest roster that tolerates one Byzantine participant (n > 3t, t = 1)
 
 
 @dataclass(frozen=True)

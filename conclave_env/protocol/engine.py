@@ -12,7 +12,7 @@ from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo
-from conclave_env.protocol.bosco import BoscoConfig
+from conclave_env.protocol.bosco import MIN_ROSTER, BoscoConfig, default_t
 from conclave_env.protocol.channel import ChannelConfig
 from conclave_env.protocol.checks import SensingChecker
 from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
@@ -43,6 +43,8 @@ class ProtocolOutcome:
     #: "agreed" when every participant not rejected ends with the same view, else "disagreed"
     #: (then ``agreed`` holds only the slots all of them hold alike; ``disputed`` the others)
     status: str = "agreed"
+    #: the episode's fault bound (the round's ``t`` is lower when fewer are present)
+    roster_t: int = 0
     disputed: tuple[str, ...] = ()
     #: each participant's own final view: per slot (in sorted name order) a digest or None
     views: dict[str, tuple[bytes | None, ...]] = field(default_factory=dict)
@@ -51,7 +53,9 @@ class ProtocolOutcome:
 class ConclaveProtocol:
     """CONClave's protocol layer: three-party authentication and single-shot consensus.
 
-    ``t`` is Bosco's fault bound (default floor((n - 1) / 5) for the round's n); tokens live
+    ``t`` is the fault bound (default floor((n - 1) / 3) for the roster's n; a roster of fewer
+    than 4 is refused unless t=0 is explicit); Bosco's one-step path runs only where n > 5t.
+    Tokens live
     ``token_lifetime_s`` seconds per round-signature epoch and are renewed at 0.9 of it.
     """
 
@@ -89,8 +93,14 @@ class ConclaveProtocol:
         names = [p.name for p in participants]
         if len(set(names)) != len(names):
             raise ConfigError("participants", "duplicate participant names (Sybil identity)")
-        if self.t is not None and names:
-            BoscoConfig.make(len(names), self.t)
+        if self.t is None and len(names) < MIN_ROSTER:
+            raise ConfigError(
+                "participants",
+                f"{len(names)} participants tolerate no Byzantine one (need at least "
+                f"{MIN_ROSTER} for t = 1); pass t=0 to run without fault tolerance",
+            )
+        #: the fault bound for the whole episode, fixed by the roster
+        self.roster_t = BoscoConfig.make(len(names), self.t).t if names else 0
         self.rng = rng
         self.mnf = Stakeholder(MNF, rng.bytes(32))
         self.gov = Stakeholder(GOV, rng.bytes(32))
@@ -162,8 +172,10 @@ class ConclaveProtocol:
                     f"round {rep.round} (expected {name!r}, {round})",
                 )
         names = tuple(sorted(reports))
-        t = self.t
-        cfg = BoscoConfig.make(max(1, len(names)), t)
+        # fewer present than the roster: the round tolerates what its n allows (n > 3t),
+        # and says so (``outcome.t`` < ``outcome.roster_t``), never raises mid-episode
+        n = max(1, len(names))
+        cfg = BoscoConfig.make(n, min(self.roster_t, default_t(n)))
         hooks = {
             n: tuple(
                 f

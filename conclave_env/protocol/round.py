@@ -198,6 +198,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             strongly_one_step=cfg.strongly_one_step,
             ba_senders=self.ba_senders,
             status=status,
+            roster_t=self.p.roster_t,
             disputed=tuple(disputed),
             views=views,
         )

@@ -110,6 +110,8 @@ class VotingPhases:
             val, dec = bosco_steps(
                 table[np.array([p for _, p in full])], np.stack([own[q] for q, _ in full]), self.cfg
             )
+            if not self.cfg.weakly_one_step:
+                dec[:] = False  # no one-step path where Bosco's n > 5t does not hold
             for i, (q, _) in enumerate(full):
                 self.value[q], self.decided[q] = val[i], dec[i]
         return vote_send

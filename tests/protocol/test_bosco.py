@@ -18,7 +18,7 @@ def test_thresholds_and_config():
     assert (c.quorum, c.decide_threshold, c.adopt_threshold) == (5, 5, 3)
     assert c.weakly_one_step and not c.strongly_one_step
     assert BoscoConfig.make(8, 1).strongly_one_step
-    assert default_t(6) == 1 and default_t(5) == 0 and default_t(11) == 2
+    assert default_t(6) == 1 and default_t(5) == 1 and default_t(4) == 1 and default_t(10) == 3
     for n, t in ((3, 1), (6, 2), (9, 3)):
         with pytest.raises(ConfigError) as exc:
             BoscoConfig.make(n, t)
@@ -93,7 +93,7 @@ def test_bosco_agreement_and_validity(sysm):
 @settings(max_examples=200, deadline=None)
 @given(st.integers(1, 16), st.integers(0, 5), st.integers(0, 2**32 - 1))
 def test_one_step_when_all_honest(n, v, seed):
-    t = default_t(n)
+    t = (n - 1) // 5  # the largest t with n > 5t (weakly one-step)
     cfg = BoscoConfig.make(n, t)
     assert cfg.weakly_one_step
     rng = np.random.default_rng(seed)
@@ -110,3 +110,31 @@ def test_phase_king_reliable_keeps_unanimous_value():
     y = np.arange(21).reshape(7, 3) % 4
     out = phase_king(cfg, y, reliable_exchange)
     assert (out == out[0]).all()
+
+
+def test_small_rosters_refused_at_reset_and_small_rounds_never_raise():
+    with pytest.raises(ConfigError) as exc:
+        ConclaveProtocol().reset(roster(2, 1), np.random.default_rng(0))  # tolerates nobody
+    assert exc.value.field == "participants"
+    ConclaveProtocol(t=0).reset(roster(2, 1), np.random.default_rng(0))  # explicit: allowed
+    from tests.protocol.conftest import make_reports
+
+    proto = ConclaveProtocol(t=1)
+    proto.reset(roster(4, 2), np.random.default_rng(0))
+    reps = make_reports(["cav_0", "cav_1", "cis_0"], 0, np.random.default_rng(1))
+    out = proto.run_round(0, 0.0, reps)  # 3 present with t = 1 used to raise ConfigError
+    assert (out.t, out.roster_t, out.status) == (0, 1, "agreed")
+    assert set(out.agreed) == set(reps)
+
+
+def test_default_t_at_five_tolerates_one_and_skips_the_one_step_path():
+    """With t = 0 at n = 5 (the old default) one Byzantine non-king took every honest slot."""
+    proto = ConclaveProtocol()
+    proto.reset(roster(3, 2), np.random.default_rng(0))
+    from tests.protocol.conftest import make_reports
+
+    names = [p.name for p in roster(3, 2)]
+    out = proto.run_round(0, 0.0, make_reports(names, 0, np.random.default_rng(1)))
+    assert (out.n, out.t, out.weakly_one_step) == (5, 1, False)
+    assert not out.one_step and set(out.ba_senders) == set(names)
+    assert set(out.agreed) == set(names) and not out.rejected
