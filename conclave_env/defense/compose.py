@@ -36,6 +36,7 @@ from conclave_env.defense.trust_conclave import ConclaveTrust
 from conclave_env.defense.trust_trupercept import TruPerceptTrust
 from conclave_env.errors import ConfigError
 from conclave_env.protocol import ConclaveProtocol
+from conclave_env.validation import ReportValidator
 
 TRUST_STAGES.register("conclave", ConclaveTrust)
 TRUST_STAGES.register("trupercept", TruPerceptTrust)
@@ -93,6 +94,7 @@ class ComposedDefense(Defense):
         if self.protocol is not None:
             self.protocol.reset(participants, protocol_rng)
         self.trust.reset(participants, trust_rng)
+        self.validator = ReportValidator(participants)
 
     def judge(self, round_input: RoundInput) -> Verdict:
         """The protocol's agreement and rejections (if any), then the trust stage's scores."""
@@ -107,6 +109,10 @@ class ComposedDefense(Defense):
             transcript = outcome.transcript
         else:
             agreed = dict(round_input.reports)
+            # hostile contents never reach fusion (issue 10): the same checks as the protocol's
+            for name, why in self.validator.problems(agreed).items():
+                rejected[name] = "invalid-report"
+                del agreed[name]
         result = self.trust.score(round_input.round, round_input.time, agreed)
         verdicts = {}
         for p in self.participants:

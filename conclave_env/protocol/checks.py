@@ -19,6 +19,7 @@ REASONS = (
     "invalid-credential",
     "expired-token",
     "malformed",
+    "invalid-report",
     "forged-value",
     "false-decision",
     "unkeyed-frame",

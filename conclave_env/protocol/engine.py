@@ -22,6 +22,7 @@ from conclave_env.protocol.messages import CachedDecoder, RoundToken
 from conclave_env.protocol.rsu import Member, RoadsideUnit
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage
+from conclave_env.validation import ReportLimits, ReportValidator
 
 Transcript = list[tuple[int, str, str, bytes]]
 
@@ -67,6 +68,7 @@ class ConclaveProtocol:
         t: int | None = None,
         token_lifetime_s: float = 30.0,
         channel_config: ChannelConfig | None = None,
+        limits: ReportLimits | None = None,
     ) -> None:
         if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
             raise ConfigError("t", f"must be a non-negative integer or None, got {t!r}")
@@ -78,6 +80,9 @@ class ConclaveProtocol:
             raise ConfigError("token_lifetime_s", f"must be > 0, got {token_lifetime_s!r}")
         if channel_config is not None and not isinstance(channel_config, ChannelConfig):
             raise ConfigError("channel_config", "must be a ChannelConfig")
+        if limits is not None and not isinstance(limits, ReportLimits):
+            raise ConfigError("limits", "must be a ReportLimits")
+        self.limits = limits or ReportLimits()
         self.t = t
         self.lifetime = float(token_lifetime_s)
         self.channel_config = channel_config or ChannelConfig()
@@ -99,6 +104,7 @@ class ConclaveProtocol:
                 f"{len(names)} participants tolerate no Byzantine one (need at least "
                 f"{MIN_ROSTER} for t = 1); pass t=0 to run without fault tolerance",
             )
+        self.validator = ReportValidator(tuple(participants), self.limits)
         #: the fault bound for the whole episode, fixed by the roster
         self.roster_t = BoscoConfig.make(len(names), self.t).t if names else 0
         self.rng = rng
@@ -171,6 +177,15 @@ class ConclaveProtocol:
                     f"report of {name!r} has sender {rep.sender!r}, "
                     f"round {rep.round} (expected {name!r}, {round})",
                 )
+        # contents first: a report no participant may accept never reaches consensus or fusion
+        # (it would be refused by every receiver: its sender is rejected with the reason)
+        invalid = {}
+        for name, rep in reports.items():
+            why = self.validator.problem(rep)
+            if why is not None:
+                invalid[name] = why
+        if invalid:
+            reports = {n: r for n, r in reports.items() if n not in invalid}
         names = tuple(sorted(reports))
         # fewer present than the roster: the round tolerates what its n allows (n > 3t),
         # and says so (``outcome.t`` < ``outcome.roster_t``), never raises mid-episode
@@ -202,6 +217,8 @@ class ConclaveProtocol:
             gc.disable()
         try:
             runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
+            for name, why in sorted(invalid.items()):
+                runner.note(name, "invalid-report", self.rsu.name, why)
             outcome = runner.run()
         finally:
             if paused:

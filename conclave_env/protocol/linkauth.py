@@ -139,9 +139,10 @@ class LinkAuth:
             decided = np.array([e[2] for e in entries], bool)
             others = np.delete(self.echo_on_air[:, ia, :], ia, axis=0)
             support = 1 + (others == ids[None, :]).sum(axis=0)  # its own echo counts once
-            if not self.cfg.weakly_one_step or (
-                decided & (support < self.cfg.decide_threshold)
-            ).any():  # (without n > 5t nobody decides in one step)
+            if (
+                not self.cfg.weakly_one_step
+                or (decided & (support < self.cfg.decide_threshold)).any()
+            ):  # (without n > 5t nobody decides in one step)
                 self.note(a, "false-decision", rsu, "decided a value the echoes cannot support")
                 return False
         return True

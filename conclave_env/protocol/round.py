@@ -65,6 +65,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self._link_table: list | None = None
         self._sensing_memo: dict[int, tuple] = {}
         self._sealed: dict[int, tuple[bytes, bytes]] = {}
+        self._contents: dict[bytes, str | None] = {}  # digest -> validation verdict
         self.rsu_pubs = {e: k.round_pub for e, k in self.rsu.epoch_keys.items()}
         # --- the round's protocol state, phase by phase (each phase fills its part) ---------
         # sensing: per receiver, the value id it accepted per slot owner; when it echoes

@@ -128,5 +128,12 @@ class SensingPhase:
         reason = self.p.checker.check(msg, digest, p, self.round, self.epoch, pubs)
         if reason is not None:
             return None, (reason, observer, f"sensing message (claims {msg.sender!r})")
+        sealed = self._sealed.get(id(pkt))
+        if sealed is None or sealed[0] is not pkt:  # not the frame its owner sealed: check it
+            why = self._contents.get(digest, 0)
+            if why == 0:
+                why = self._contents[digest] = self.p.validator.problem(msg.report)
+            if why is not None:
+                return None, ("invalid-report", observer, why)
         self.by_digest.setdefault(digest, msg.report)
         return (msg, digest), None

@@ -1,0 +1,150 @@
+"""Hostile but validly signed report contents (issue 10, finding 5): rejected with a reason,
+never an exception out of the round or out of env.step, on the protocol and on TruPercept's
+unauthenticated wire."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pytest
+
+import conclave_env
+from conclave_env.errors import ConfigError
+from conclave_env.protocol import TransmitHooks, decode
+from conclave_env.report import SensingReport, TrackSet
+from conclave_env.stages import Fault, Stage
+from conclave_env.validation import ReportLimits, ReportValidator
+from tests.protocol.conftest import Scenario, make_reports, roster
+
+
+def _tracks(k: int, cov: np.ndarray | None = None) -> TrackSet:
+    rng = np.random.default_rng(k)
+    return TrackSet(
+        rng.normal(size=(k, 2)) * 20,
+        np.tile(np.eye(2) * 0.5, (k, 1, 1)) if cov is None else np.tile(cov, (k, 1, 1)),
+        rng.normal(size=(k, 2)),
+        np.ones((k, 2)) * 4.5,
+        rng.normal(size=k),
+        rng.random(k),
+    )
+
+
+def hostile(rep: SensingReport, kind: str) -> SensingReport:
+    t = rep.tracks
+    if kind == "cov-1e300":
+        return rep.with_tracks(replace(t, covariance=t.covariance * 1e300))
+    if kind == "negative-cov":
+        return rep.with_tracks(replace(t, covariance=-t.covariance))
+    if kind == "asymmetric-cov":
+        c = t.covariance.copy()
+        c[:, 0, 1] += 0.3
+        return rep.with_tracks(replace(t, covariance=c))
+    if kind == "nan":
+        p = t.position.copy()
+        p[0, 0] = np.nan
+        return rep.with_tracks(replace(t, position=p))
+    if kind == "inf-pose":
+        return replace(rep, pose=np.array([np.inf, 0.0, 0.0]))
+    if kind == "far-away":
+        return rep.with_tracks(replace(t, position=t.position + 1e7))
+    if kind == "400-tracks":
+        return rep.with_tracks(_tracks(400))
+    if kind == "4096-tracks":
+        return rep.with_tracks(_tracks(4096))
+    raise AssertionError(kind)
+
+
+KINDS = [
+    "cov-1e300",
+    "negative-cov",
+    "asymmetric-cov",
+    "nan",
+    "inf-pose",
+    "far-away",
+    "400-tracks",
+    "4096-tracks",
+]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_validator_names_the_field(kind):
+    v = ReportValidator(roster())
+    rep = make_reports(["cav_1"], 0, np.random.default_rng(0))["cav_1"]
+    assert v.problem(rep) is None
+    why = v.problem(hostile(rep, kind))
+    field = {"inf-pose": "pose", "400-tracks": "tracks", "4096-tracks": "tracks"}.get(
+        kind, "tracks."
+    )
+    assert why is not None and why.startswith(field), why
+
+
+def test_limits_are_configurable_and_checked():
+    rep = make_reports(["cav_1"], 0, np.random.default_rng(0))["cav_1"].with_tracks(_tracks(10))
+    assert ReportValidator(roster(), ReportLimits(max_tracks=10)).problem(rep) is None
+    assert ReportValidator(roster(), ReportLimits(max_tracks=9)).problem(rep).startswith("tracks")
+    with pytest.raises(ConfigError) as exc:
+        ReportLimits(max_tracks=-1)
+    assert exc.value.field == "limits.max_tracks"
+    with pytest.raises(ConfigError) as exc:
+        ReportLimits(extent_m=float("nan"))
+    assert exc.value.field == "limits.extent_m"
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_hostile_report_rejects_its_sender_only(kind):
+    sc = Scenario(k=2)
+    sc.step(0)
+    reps = make_reports(sc.names, 1, sc.data, 2)
+    reps["cav_1"] = hostile(reps["cav_1"], kind)
+    out = sc.proto.run_round(1, 1.0, reps)  # NaN raised ProtocolError, 1e300 crashed JPDA
+    assert out.rejected == {"cav_1": "invalid-report"}
+    assert set(out.agreed) == set(sc.names) - {"cav_1"}
+    assert any("invalid-report" in e for e in out.evidence["cav_1"])
+
+
+@dataclass
+class ResignHostile(Fault, TransmitHooks):
+    """Puts a hostile report on the wire, signed with its own key (it holds the key)."""
+
+    stage = Stage.TRANSMIT
+    kind: str = "cov-1e300"
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        if packet[3] != 1:
+            return packet
+        msg = decode(packet)
+        return history.reseal(replace(msg, report=hostile(msg.report, self.kind)))
+
+
+@pytest.mark.parametrize("kind", ["cov-1e300", "negative-cov", "far-away", "400-tracks"])
+def test_hostile_contents_on_the_wire_are_rejected(kind):
+    sc = Scenario(k=2)
+    f = ResignHostile("X", ("cis_1",), 0.0, 0.0, kind=kind)
+    out = sc.step(0, (f,))
+    assert out.rejected == {"cis_1": "invalid-report"}
+    assert set(out.agreed) == set(sc.names) - {"cis_1"}
+
+
+@dataclass
+class HostileReportFault(Fault):
+    """A report-stage fault that makes the target's report hostile."""
+
+    stage = Stage.REPORT
+    kind: str = "nan"
+
+    def tamper_report(self, report, rng, context):
+        return hostile(report, self.kind)
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+@pytest.mark.parametrize("kind", ["nan", "cov-1e300", "negative-cov", "4096-tracks"])
+def test_env_step_never_raises_on_hostile_contents(small_bank, defense, kind):
+    f = HostileReportFault("X", ("cav_1",), 1.0, 0.0, kind=kind)
+    env = conclave_env.parallel_env(bank=small_bank, max_rounds=3, defense=defense, faults=[f])
+    env.reset(seed=0)
+    for _ in range(2):
+        _, _, _, _, infos = env.step({})
+        assert infos["cav_1"]["status"] == "rejected"
+        assert infos["cav_1"]["reason"] == "invalid-report"
+        assert all(infos[a]["status"] != "rejected" for a in env.agents if a != "cav_1")
