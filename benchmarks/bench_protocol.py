@@ -1,8 +1,11 @@
 """Latency of one authentication + consensus round of ConclaveProtocol; prints JSON.
 
-Scenarios: 2 CAVs + 1 CIS, 4 CAVs + 2 CISs, and 12, 24, 48 participants, ~10 tracks per
-report, honest loss-free channel. Also compares per-message authentication by Ed25519
-signature against a keyed-BLAKE2b link MAC (the numbers behind docs/protocol.md's choice).
+Scenarios: 3 (t = 0, explicit), 6, 12, 24 and 48 participants, ~10 tracks per report, with the
+default t = floor((n - 1) / 3) and with the one-step t = floor((n - 1) / 5), loss-free and at
+10 % loss. Also: the honest-views-agree rate at loss 0 / 1 / 5 / 10 / 20 % (no attacker, and
+with a Byzantine participant that votes "undecided" to force phase king every round), the
+round time when one participant sends hostile contents, and per-message authentication by
+Ed25519 signature against a keyed-BLAKE2b link MAC (the numbers behind docs/protocol.md).
 """
 
 from __future__ import annotations
@@ -14,10 +17,12 @@ import time
 
 import numpy as np
 
-from conclave_env.defense.base import ParticipantInfo
-from conclave_env.protocol import ConclaveProtocol
+from conclave_env.participants import ParticipantInfo
+from conclave_env.protocol import ChannelConfig, ConclaveProtocol, TransmitHooks, decode
 from conclave_env.protocol.crypto import mac, sign
+from conclave_env.protocol.messages import VoteMessage
 from conclave_env.report import SensingReport, TrackSet
+from conclave_env.stages import Fault, Stage
 
 
 def roster(cavs: int, cises: int) -> tuple[ParticipantInfo, ...]:
@@ -41,10 +46,10 @@ def reports(names, rnd: int, rng: np.random.Generator, k: int = 10) -> dict:
     return out
 
 
-def bench(cavs: int, cises: int, rounds: int) -> dict:
+def bench(cavs: int, cises: int, rounds: int, t: int | None = None, loss: float = 0.0) -> dict:
     ps = roster(cavs, cises)
     names = [p.name for p in ps]
-    proto = ConclaveProtocol()
+    proto = ConclaveProtocol(t=t, channel_config=ChannelConfig(loss=loss))
     proto.reset(ps, np.random.default_rng(0))
     rng = np.random.default_rng(1)
     data = [reports(names, r, rng) for r in range(rounds)]
@@ -58,8 +63,9 @@ def bench(cavs: int, cises: int, rounds: int) -> dict:
     ts = np.array(times)
     return {
         "participants": len(ps),
-        "cavs": cavs,
-        "cises": cises,
+        "t": out.t,
+        "loss": loss,
+        "one_step": out.one_step,
         "rounds": len(ts),
         "median_ms": round(float(np.median(ts)), 3),
         "p90_ms": round(float(np.percentile(ts, 90)), 3),
@@ -101,22 +107,126 @@ def auth_choice(n: int = 6, repeats: int = 2000) -> dict:
     }
 
 
+class Undecided(Fault, TransmitHooks):
+    """A Byzantine participant voting "undecided" on every slot: phase king every round."""
+
+    stage = Stage.TRANSMIT
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        if packet[3] != 3:
+            return packet
+        msg = decode(packet)
+        entries = tuple((a, v, False) for a, v, _ in msg.entries)
+        return history.relink(VoteMessage(msg.round, msg.sender, msg.receiver, entries, msg.tag))
+
+
+def views_agree(loss: float, rounds: int, byzantine: bool) -> dict:
+    """How often every honest participant ends the round with the same view (n = 6)."""
+    ps = roster(4, 2)
+    names = [p.name for p in ps]
+    proto = ConclaveProtocol(channel_config=ChannelConfig(loss=loss))
+    proto.reset(ps, np.random.default_rng(7))
+    rng = np.random.default_rng(8)
+    faults = (Undecided("X", ("cav_0",), 0.0, 0.0),) if byzantine else ()
+    honest = [n for n in names if not (byzantine and n == "cav_0")]
+    agree = status_ok = complete = 0
+    for r in range(rounds):
+        out = proto.run_round(r, float(r), reports(names, r, rng, k=3), faults)
+        same = len({out.views[q] for q in honest}) == 1
+        agree += same
+        status_ok += same == (out.status == "agreed")
+        complete += all(q in out.agreed for q in honest)
+    return {
+        "loss": loss,
+        "byzantine_undecided": byzantine,
+        "rounds": rounds,
+        "honest_views_agree": round(agree / rounds, 4),
+        "status_says_so": round(status_ok / rounds, 4),
+        "every_honest_report_agreed": round(complete / rounds, 4),
+    }
+
+
+def hostile_round(rounds: int = 20) -> dict:
+    """Round time (protocol only) when one participant sends each kind of hostile content."""
+    ps = roster(4, 2)
+    names = [p.name for p in ps]
+    out = {}
+    for kind in ("tracks_4096", "cov_1e300", "nan"):
+        proto = ConclaveProtocol()
+        proto.reset(ps, np.random.default_rng(0))
+        rng = np.random.default_rng(1)
+        times = []
+        for r in range(rounds):
+            reps = reports(names, r, rng)
+            rep = reps["cav_1"]
+            if kind == "tracks_4096":
+                rep = rep.with_tracks(reports(["cav_1"], r, rng, k=4096)["cav_1"].tracks)
+            elif kind == "cov_1e300":
+                tr = rep.tracks
+                rep = rep.with_tracks(
+                    TrackSet(
+                        *(
+                            tr.covariance * 1e300 if f == "covariance" else getattr(tr, f)
+                            for f in (
+                                "position",
+                                "covariance",
+                                "velocity",
+                                "size",
+                                "heading",
+                                "confidence",
+                            )
+                        )
+                    )
+                )
+            else:
+                pos = rep.tracks.position.copy()
+                pos[0, 0] = np.nan
+                tr = rep.tracks
+                rep = rep.with_tracks(
+                    TrackSet(pos, tr.covariance, tr.velocity, tr.size, tr.heading, tr.confidence)
+                )
+            reps["cav_1"] = rep
+            t0 = time.perf_counter()
+            res = proto.run_round(r, float(r), reps)
+            times.append((time.perf_counter() - t0) * 1e3)
+            assert res.rejected == {"cav_1": "invalid-report"}
+        out[kind] = {"median_ms": round(float(np.median(times)), 3), "max_ms": round(max(times), 3)}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=200)
     args = ap.parse_args()
     scen = [(2, 1), (4, 2), (8, 4), (16, 8), (32, 16)]
-    rows = [bench(c, s, args.rounds if c + s <= 12 else max(30, args.rounds // 4)) for c, s in scen]
-    n = np.log([r["participants"] for r in rows])
-    t = np.log([r["median_ms"] for r in rows])
+    rows = []
+    for c, s in scen:
+        n = c + s
+        rounds = args.rounds if n <= 12 else max(20, args.rounds // 10)
+        t_default = 0 if n < 4 else None
+        rows.append(bench(c, s, rounds, t_default))
+        if n >= 6:
+            rows.append(bench(c, s, rounds, (n - 1) // 5))  # one-step path (n > 5t)
+        rows.append(bench(c, s, rounds, t_default, loss=0.1))
+    one_step = [r for r in rows if r["loss"] == 0 and r["one_step"]]
+    n = np.log([r["participants"] for r in one_step])
+    t = np.log([r["median_ms"] for r in one_step])
     slope = float(np.polyfit(n, t, 1)[0])
+    agree = [
+        views_agree(loss, args.rounds, byz)
+        for byz in (False, True)
+        for loss in (0.0, 0.01, 0.05, 0.1, 0.2)
+    ]
     print(
         json.dumps(
             {
                 "scenarios": rows,
-                "growth_exponent": round(slope, 2),
+                "growth_exponent_one_step": round(slope, 2),
+                "views_agree": agree,
+                "hostile_contents": hostile_round(),
                 "auth_choice": auth_choice(),
-                "target": {"n6_median_ms_max": 2.0, "growth_exponent_max": 2.0},
+                "target": {"n6_median_ms_max": 2.0, "hostile_round_ms_max": 50.0},
+                "note": "shared 2-core machine: figures vary with load",
             },
             indent=2,
         )

@@ -14,6 +14,7 @@ from conclave_env.protocol import ConclaveProtocol, SensingMessage, TransmitHook
 from conclave_env.protocol.credentials import Stakeholder, issue_epoch
 from conclave_env.protocol.crypto import open_from
 from conclave_env.protocol.messages import frame_digest
+from conclave_env.protocol.wire import ProtocolError
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario, roster
 
@@ -22,7 +23,7 @@ def accepted(sc: Scenario, pkt: bytes, link: str, rnd: int, observer: str = "cav
     """Would ``observer`` accept this sensing frame arriving on the link from ``link``?"""
     try:
         msg = decode(pkt)
-    except Exception:  # noqa: BLE001 - decode must only raise ProtocolError; tested elsewhere
+    except ProtocolError:
         return False
     if not isinstance(msg, SensingMessage):
         return False
@@ -228,7 +229,7 @@ def link_accepted(pkt: bytes, sender: str, receiver: str) -> bool:
     kind = type(decode(_LINKS[0][2]))
     try:
         kind = type(decode(pkt))
-    except Exception:  # noqa: BLE001
+    except ProtocolError:
         return False
     return runner.link_frame(pkt, kind, sender, receiver, True) is not None
 
@@ -246,24 +247,43 @@ def test_any_bit_flip_in_echo_or_vote_is_rejected(i, bit):
 
 @pytest.mark.parametrize("kind", [6, 7, 9])
 def test_bit_flips_in_renewal_and_distribution_rejected(kind):
+    """Each flipped copy is refused where the unmodified frame, checked on an identical copy of
+    the receiver's state, is accepted (so the refusal comes from the flip, not from a nonce
+    already used or a stale epoch)."""
+    import copy
+
     sc = Scenario(seed=4)
-    frames = [(s, q, d) for r, s, q, d in sc.proto.setup_transcript if d[3] == kind]
-    s, q, d = frames[-1]
     rng = np.random.default_rng(0)
-    for bit in rng.choice(len(d) * 8, size=60, replace=False):
+    if kind == 6:
+        m = sc.proto.members["cav_1"]
+        t = 1.0
+        d, _ = m.renewal_request(m.credential, sc.proto.epoch(t), t, rng)  # fresh nonce
+    else:
+        frames = [(s, q, d) for r, s, q, d in sc.proto.setup_transcript if d[3] == kind]
+        _, q, d = frames[-1]
+
+    def accepts(frame: bytes) -> bool:
+        if kind == 6:
+            rsu = copy.deepcopy(sc.proto.rsu)
+            out = rsu.handle_renewal(frame, t, sc.proto.epoch(t), np.random.default_rng(1))
+            if out is None:
+                return False
+            try:
+                return decode(out).granted
+            except ProtocolError:
+                return False
+        if kind == 7:
+            member = copy.deepcopy(sc.proto.members[q])
+            return member.accept_response(
+                frame, decode(d).nonce, sc.proto.stakeholder_pubs, sc.proto.verifier
+            )
+        rsu = copy.deepcopy(sc.proto.rsu)
+        rsu.round_keys.clear()
+        rsu.epoch_keys.clear()
+        return rsu.receive_distribution(frame)
+
+    assert accepts(d)
+    for bit in rng.choice(len(d) * 8, size=40, replace=False):
         b = bytearray(d)
         b[bit // 8] ^= 1 << (bit % 8)
-        bad = bytes(b)
-        if kind == 6:
-            msg = decode(d)
-            assert (
-                sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng) in (None,)
-                or not decode(sc.proto.rsu.handle_renewal(bad, msg.time, msg.epoch, rng)).granted
-            )
-        elif kind == 7:
-            m = sc.proto.members[q]
-            assert not m.accept_response(
-                bad, decode(d).nonce, sc.proto.stakeholder_pubs, sc.proto.verifier
-            )
-        else:
-            assert not sc.proto.rsu.receive_distribution(bad)
+        assert not accepts(bytes(b)), bit

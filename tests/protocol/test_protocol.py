@@ -143,6 +143,7 @@ def test_reasons_vocabulary():
         "equivocation",
         "missing",
         "malformed",
+        "invalid-report",
         "forged-value",
         "false-decision",
         "unkeyed-frame",
