@@ -24,6 +24,7 @@ REASONS = (
     "false-decision",
     "unkeyed-frame",
     "missing",
+    "revoked",
 )
 _PRIORITY = {r: i for i, r in enumerate(REASONS)}
 

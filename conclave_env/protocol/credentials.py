@@ -19,8 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
+from conclave_env.errors import ConfigError
 from conclave_env.protocol import lthash
 from conclave_env.protocol.crypto import KeyHolder, ed_pub, hkdf, prf, seal_to, sign
+from conclave_env.protocol.keycheck import ed25519_public_key_ok, x25519_public_key_ok
 from conclave_env.protocol.messages import (
     DistributionPayload,
     PublicCredential,
@@ -98,7 +100,14 @@ def compose(shares: list[np.ndarray]) -> lthash.LtHash:
 def enroll(
     uuid: bytes, sign_pub: bytes, kx_pub: bytes, mnf: Stakeholder, gov: Stakeholder
 ) -> Credential:
-    """The interactive enrollment: each stakeholder adds its own shares; secrets stay put."""
+    """The interactive enrollment: each stakeholder adds its own shares; secrets stay put.
+
+    Keys that are not valid points, or of small order, are refused (ConfigError): with a
+    small-order Ed25519 key a forged signature verifies for any message."""
+    if not ed25519_public_key_ok(sign_pub):
+        raise ConfigError("sign_pub", "not a valid Ed25519 public key of large order")
+    if not x25519_public_key_ok(kx_pub):
+        raise ConfigError("kx_pub", "not a valid X25519 public key of large order")
     chal = compose([mnf.chal_share(uuid, sign_pub, kx_pub), gov.chal_share(uuid, sign_pub, kx_pub)])
     resp = compose([mnf.resp_share(uuid, sign_pub, kx_pub), gov.resp_share(uuid, sign_pub, kx_pub)])
     return Credential(

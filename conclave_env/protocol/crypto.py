@@ -25,6 +25,8 @@ from cryptography.hazmat.primitives.serialization import (
     PublicFormat,
 )
 
+from conclave_env.protocol.keycheck import ed25519_public_key_ok
+
 _RAW = (Encoding.Raw, PublicFormat.Raw)
 _RAW_PRIVATE = (Encoding.Raw, PrivateFormat.Raw, NoEncryption())
 TAG_BYTES = 16
@@ -155,7 +157,7 @@ class Verifier(KeyHolder):
         pk = self._keys.get(pub, False)
         if pk is False:
             try:
-                pk = Ed25519PublicKey.from_public_bytes(pub)
+                pk = Ed25519PublicKey.from_public_bytes(pub) if ed25519_public_key_ok(pub) else None
             except ValueError:
                 pk = None
             self._keys[pub] = pk

@@ -25,6 +25,8 @@ from conclave_env.stages import Stage
 from conclave_env.validation import ReportLimits, ReportValidator
 
 Transcript = list[tuple[int, str, str, bytes]]
+REVOCATION_POLICIES = ("epoch", "episode", "none")
+_FOREVER = 1 << 62
 
 
 @dataclass
@@ -69,6 +71,7 @@ class ConclaveProtocol:
         token_lifetime_s: float = 30.0,
         channel_config: ChannelConfig | None = None,
         limits: ReportLimits | None = None,
+        revocation: str = "epoch",
     ) -> None:
         if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
             raise ConfigError("t", f"must be a non-negative integer or None, got {t!r}")
@@ -83,6 +86,14 @@ class ConclaveProtocol:
         if limits is not None and not isinstance(limits, ReportLimits):
             raise ConfigError("limits", "must be a ReportLimits")
         self.limits = limits or ReportLimits()
+        if revocation not in REVOCATION_POLICIES:
+            raise ConfigError(
+                "revocation", f"must be one of {REVOCATION_POLICIES}, got {revocation!r}"
+            )
+        #: what a provable offence costs: "epoch" (rejected and no token renewal for the rest
+        #: of the epoch it happened in), "episode" (for the rest of the episode), "none"
+        self.revocation = revocation
+        self.revoked: dict[str, int] = {}  # name -> last epoch it stays revoked
         self.t = t
         self.lifetime = float(token_lifetime_s)
         self.channel_config = channel_config or ChannelConfig()
@@ -113,6 +124,8 @@ class ConclaveProtocol:
         self.stakeholder_pubs = {MNF: self.mnf.public_key, GOV: self.gov.public_key}
         self.minter = Minter(self.mnf, self.gov)
         self.rsu = RoadsideUnit(self.stakeholder_pubs, rng, self.verifier)
+        self.revoked = {}
+        self.rsu.revoked = self.revoked  # the RSU refuses renewal while revoked
         self.members: dict[str, Member] = {}
         for name in sorted(names):
             sk = Ed25519PrivateKey.from_private_bytes(rng.bytes(32))
@@ -177,20 +190,9 @@ class ConclaveProtocol:
                     f"report of {name!r} has sender {rep.sender!r}, "
                     f"round {rep.round} (expected {name!r}, {round})",
                 )
-        # contents first: a report no participant may accept never reaches consensus or fusion
-        # (it would be refused by every receiver: its sender is rejected with the reason)
-        invalid = {}
-        for name, rep in reports.items():
-            why = self.validator.problem(rep)
-            if why is not None:
-                invalid[name] = why
-        if invalid:
-            reports = {n: r for n, r in reports.items() if n not in invalid}
-        names = tuple(sorted(reports))
-        # fewer present than the roster: the round tolerates what its n allows (n > 3t),
-        # and says so (``outcome.t`` < ``outcome.roster_t``), never raises mid-episode
-        n = max(1, len(names))
-        cfg = BoscoConfig.make(n, min(self.roster_t, default_t(n)))
+        tx: Transcript = []
+        epoch = self.epoch(time)
+        self._ensure_epochs(epoch + 1, round, tx)
         hooks = {
             n: tuple(
                 f
@@ -199,15 +201,28 @@ class ConclaveProtocol:
                 and isinstance(f, TransmitHooks)
                 and f.active(n, time)
             )
-            for n in names
+            for n in reports
         }
-        tx: Transcript = []
-        epoch = self.epoch(time)
-        self._ensure_epochs(epoch + 1, round, tx)
-        for n in names:
+        for n in sorted(reports):
             tok = self.members[n].token
             if tok is None or time - tok.issued_at >= self.RENEW_AT * self.lifetime:
-                self._renew(n, epoch, time, round, hooks[n], tx)
+                self._renew(n, epoch, time, round, hooks[n], tx)  # the RSU refuses the revoked
+        # the RSU's revocation list: revoked participants are left out of the round
+        revoked = {n for n in reports if self.revoked.get(n, -1) >= epoch}
+        # contents: a report no participant may accept never reaches consensus or fusion
+        # (every receiver would refuse it: its sender is rejected with the reason)
+        invalid = {}
+        for name, rep in reports.items():
+            if name not in revoked:
+                why = self.validator.problem(rep)
+                if why is not None:
+                    invalid[name] = why
+        reports = {n: r for n, r in reports.items() if n not in invalid and n not in revoked}
+        names = tuple(sorted(reports))
+        # fewer present than the roster: the round tolerates what its n allows (n > 3t),
+        # and says so (``outcome.t`` < ``outcome.roster_t``), never raises mid-episode
+        n = max(1, len(names))
+        cfg = BoscoConfig.make(n, min(self.roster_t, default_t(n)))
         self.decoder.clear()  # frames are round-specific: keep no parses alive across rounds
         # The round allocates many short-lived, acyclic objects (freed by reference counting):
         # automatic cyclic collections in the middle of it would only re-traverse what is alive
@@ -219,9 +234,17 @@ class ConclaveProtocol:
             runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
             for name, why in sorted(invalid.items()):
                 runner.note(name, "invalid-report", self.rsu.name, why)
+            for name in sorted(revoked):
+                until = "the episode" if self.revoked[name] >= _FOREVER else "this epoch"
+                runner.note(name, "revoked", self.rsu.name, f"revoked for {until}")
             outcome = runner.run()
         finally:
             if paused:
                 gc.enable()
+        if self.revocation != "none":
+            until = epoch if self.revocation == "epoch" else _FOREVER
+            for name, reason in outcome.rejected.items():
+                if reason != "revoked":
+                    self.revoked[name] = max(self.revoked.get(name, -1), until)
         self.last_transcript = tuple(tx)
         return outcome

@@ -98,6 +98,7 @@ class RoadsideUnit(KeyHolder):
         self.names: dict[str, bytes] = {}  # name -> uuid
         self.kx_pubs: dict[str, bytes] = {}
         self._nonces: set[bytes] = set()
+        self.revoked: dict[str, int] = {}  # name -> last epoch of its revocation
 
     # --- round distribution ------------------------------------------------------------
     def receive_distribution(self, data: bytes) -> bool:
@@ -188,6 +189,7 @@ class RoadsideUnit(KeyHolder):
             and abs(req.time - time) <= 1.0
             and self.registry.get(c.uuid, req.name) == req.name
             and self.names.get(req.name, c.uuid) == c.uuid
+            and self.revoked.get(req.name, -1) < epoch
             and self.credential_ok(req)
         )
         self._nonces.add(req.nonce)

@@ -287,3 +287,33 @@ def test_bit_flips_in_renewal_and_distribution_rejected(kind):
         b = bytearray(d)
         b[bit // 8] ^= 1 << (bit % 8)
         assert not accepts(bytes(b)), bit
+
+
+IDENTITY = (1).to_bytes(32, "little")  # the Ed25519 identity point (order 1)
+
+
+def test_small_order_and_invalid_keys_are_refused_at_enrollment():
+    """With the identity as its key, signature (identity, 0) verified for any message."""
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+
+    from conclave_env.protocol.credentials import enroll
+    from conclave_env.protocol.crypto import Verifier
+    from conclave_env.protocol.keycheck import ed25519_public_key_ok
+
+    forged = IDENTITY + bytes(32)
+    Ed25519PublicKey.from_public_bytes(IDENTITY).verify(forged, b"anything")  # the library: ok
+    assert not Verifier().verify(IDENTITY, b"sensing", bytes(32), forged)
+    sc = Scenario()
+    m = sc.proto.members["cav_0"]
+    good_kx = m.credential.public.kx_pub
+    p = 2**255 - 19
+    small = [IDENTITY, (p - 1).to_bytes(32, "little"), bytes(32)]  # orders 1, 2, 4
+    for bad in [*small, (p + 1).to_bytes(32, "little"), b"\x02" * 32]:  # + non-canonical, off
+        assert not ed25519_public_key_ok(bad)
+        with pytest.raises(ConfigError) as exc:
+            enroll(bytes(16), bad, good_kx, sc.proto.mnf, sc.proto.gov)
+        assert exc.value.field == "sign_pub"
+    with pytest.raises(ConfigError) as exc:
+        enroll(bytes(16), m.credential.public.sign_pub, bytes(32), sc.proto.mnf, sc.proto.gov)
+    assert exc.value.field == "kx_pub"
+    assert enroll(bytes(16), m.credential.public.sign_pub, good_kx, sc.proto.mnf, sc.proto.gov)

@@ -86,8 +86,10 @@ def test_several_targets_and_faults():
     sc = Scenario(k=2, cavs=6, cises=2)
     for r in range(6):
         out = sc.step(r, faults)
-        if r >= 2:
+        if r == 2:
             assert out.rejected == {"cav_0": "missing", "cis_1": "missing"}
+        elif r > 2:  # revoked for the rest of the epoch (the default policy)
+            assert out.rejected == {"cav_0": "revoked", "cis_1": "revoked"}
         else:
             assert not out.rejected
 
@@ -99,7 +101,8 @@ def test_replay_victim_and_drop_victim_not_blamed():
         out = sc.step(r, (f,))
         assert "cav_0" not in out.rejected
         if r >= 2:
-            assert out.rejected == {"cav_3": "replay"}
+            assert set(out.rejected) == {"cav_3"}
+            assert out.rejected["cav_3"] in ("replay", "revoked")
             assert "cav_0" in out.agreed
 
 
@@ -147,6 +150,7 @@ def test_reasons_vocabulary():
         "forged-value",
         "false-decision",
         "unkeyed-frame",
+        "revoked",
     }
 
 

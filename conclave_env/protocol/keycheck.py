@@ -1,0 +1,82 @@
+"""Public-key validity checks for enrollment: Ed25519 points (canonical, on the curve, not of
+small order) and X25519 keys (no small-order point), in plain integer arithmetic (RFC 8032)."""
+
+from __future__ import annotations
+
+from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey, X25519PublicKey
+
+_P = 2**255 - 19
+_D = -121665 * pow(121666, _P - 2, _P) % _P
+_SQRT_M1 = pow(2, (_P - 1) // 4, _P)
+
+
+def _decode_point(pub: bytes) -> tuple[int, int] | None:
+    """The affine point of a canonical Ed25519 encoding, or None if it is not one."""
+    if len(pub) != 32:
+        return None
+    n = int.from_bytes(pub, "little")
+    y, sign = n & ((1 << 255) - 1), n >> 255
+    if y >= _P:
+        return None  # non-canonical y
+    u, v = (y * y - 1) % _P, (_D * y * y + 1) % _P
+    x2 = u * pow(v, _P - 2, _P) % _P
+    x = pow(x2, (_P + 3) // 8, _P)
+    if (x * x - x2) % _P:
+        x = x * _SQRT_M1 % _P
+        if (x * x - x2) % _P:
+            return None  # not on the curve
+    if x == 0 and sign:
+        return None  # non-canonical sign of x = 0
+    if x & 1 != sign:
+        x = _P - x
+    return x, y
+
+
+def _mul(k: int, x: int, y: int) -> tuple[int, int, int, int]:
+    """[k](x, y) in extended coordinates (X, Y, Z, T), double-and-add (a = -1)."""
+    rx, ry, rz, rt = 0, 1, 1, 0
+    qx, qy, qz, qt = x, y, 1, x * y % _P
+    d2 = 2 * _D % _P
+    while k:
+        if k & 1:
+            a = (ry - rx) * (qy - qx) % _P
+            b = (ry + rx) * (qy + qx) % _P
+            c = rt * d2 * qt % _P
+            dd = 2 * rz * qz % _P
+            e, f, g, h = b - a, dd - c, dd + c, b + a
+            rx, ry, rz, rt = e * f % _P, g * h % _P, f * g % _P, e * h % _P
+        a = (qy - qx) * (qy - qx) % _P
+        b = (qy + qx) * (qy + qx) % _P
+        c = qt * d2 * qt % _P
+        dd = 2 * qz * qz % _P
+        e, f, g, h = b - a, dd - c, dd + c, b + a
+        qx, qy, qz, qt = e * f % _P, g * h % _P, f * g % _P, e * h % _P
+        k >>= 1
+    return rx, ry, rz, rt
+
+
+def ed25519_public_key_ok(pub: bytes) -> bool:
+    """A canonical encoding of a curve point that is not of small order.
+
+    With a small-order key (the identity, for one) a forged signature verifies for any
+    message. Mixed-order keys (a small-order component added) are not refused: checking
+    [L]P = O costs ~8 ms in pure Python per key, and the verifier binds keys to tokens."""
+    pt = _decode_point(pub)
+    if pt is None:
+        return False
+    x8, y8, z8, _ = _mul(8, *pt)
+    return not (x8 % _P == 0 and (y8 - z8) % _P == 0)  # small order: [8]P is the identity
+
+
+def x25519_public_key_ok(pub: bytes) -> bool:
+    """32 bytes whose Diffie-Hellman with a fixed key is not the all-zero (small-order) secret."""
+    if len(pub) != 32:
+        return False
+    try:
+        _X_PROBE.exchange(X25519PublicKey.from_public_bytes(pub))
+    except ValueError:
+        return False
+    return True
+
+
+_X_PROBE = X25519PrivateKey.from_private_bytes(bytes(range(32)))
