@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping
 
+from conclave_env.protocol.credentials import GOV, MNF, credential_digest
 from conclave_env.protocol.crypto import KeyHolder, Verifier
 from conclave_env.protocol.messages import RoundToken, SensingMessage
 from conclave_env.protocol.rsu import token_digest
@@ -44,6 +45,7 @@ class SensingChecker(KeyHolder):
         self._chal: dict[bytes, bytes] = {}
         self._tok: dict[RoundToken, bytes] = {}
         self._results: dict[tuple, str | None] = {}
+        self.stakeholder_pubs: dict[str, bytes] = {}  # public, known to every participant
 
     def chal_digest(self, chal: bytes) -> bytes:
         d = self._chal.get(chal)
@@ -71,6 +73,16 @@ class SensingChecker(KeyHolder):
             self._results.clear()
         out = self._results[key] = self._check(msg, digest, link_sender, round, epoch, round_pubs)
         return out
+
+    def certified(self, cred) -> bool:
+        """Both stakeholders' certificates on the credential verify (each under its own key)."""
+        pubs = self.stakeholder_pubs
+        if MNF not in pubs or GOV not in pubs:
+            return False
+        d = credential_digest(cred.uuid, cred.sign_pub, cred.kx_pub, cred.chal)
+        return self.verifier.verify(pubs[MNF], b"cert", d, cred.cert_mnf) and self.verifier.verify(
+            pubs[GOV], b"cert", d, cred.cert_gov
+        )
 
     def token_digest(self, tok: RoundToken) -> bytes:
         d = self._tok.get(tok)
@@ -102,6 +114,8 @@ class SensingChecker(KeyHolder):
             or tok.chal_digest != self.chal_digest(cred.chal)
         ):
             return "invalid-credential"
+        if not self.certified(cred):
+            return "invalid-credential"  # not enrolled by both stakeholders
         if tok.epoch < epoch - 1:
             return "expired-token"
         pub = round_pubs.get(tok.epoch)

@@ -65,6 +65,10 @@ class Stakeholder(KeyHolder):
     def attest(self, epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
         return sign(self._sign_key, b"attest", attestation_digest(epoch, uuid_r, round_pub))
 
+    def certify(self, uuid: bytes, sign_pub: bytes, kx_pub: bytes, chal: bytes) -> bytes:
+        """This stakeholder's signature on an identity it enrolled (its part of the credential)."""
+        return sign(self._sign_key, b"cert", credential_digest(uuid, sign_pub, kx_pub, chal))
+
     def sign_digest(self, domain: bytes, digest: bytes) -> bytes:
         return sign(self._sign_key, domain, digest)
 
@@ -76,6 +80,13 @@ def enrollment_share(
     return lthash.element(
         kind + b"/" + owner.encode(), prf(enroll_key, kind, uuid, sign_pub, kx_pub)
     )
+
+
+def credential_digest(uuid: bytes, sign_pub: bytes, kx_pub: bytes, chal: bytes) -> bytes:
+    """What each stakeholder's certificate signs: the identity and SHA-256(Chal_c)."""
+    return hashlib.sha256(
+        b"conclave/v1/cert" + uuid + sign_pub + kx_pub + hashlib.sha256(chal).digest()
+    ).digest()
 
 
 def attestation_digest(epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
@@ -110,8 +121,16 @@ def enroll(
         raise ConfigError("kx_pub", "not a valid X25519 public key of large order")
     chal = compose([mnf.chal_share(uuid, sign_pub, kx_pub), gov.chal_share(uuid, sign_pub, kx_pub)])
     resp = compose([mnf.resp_share(uuid, sign_pub, kx_pub), gov.resp_share(uuid, sign_pub, kx_pub)])
+    c = chal.to_bytes()
     return Credential(
-        PublicCredential(uuid, sign_pub, kx_pub, chal.to_bytes()),
+        PublicCredential(
+            uuid,
+            sign_pub,
+            kx_pub,
+            c,
+            mnf.certify(uuid, sign_pub, kx_pub, c),
+            gov.certify(uuid, sign_pub, kx_pub, c),
+        ),
         hashlib.sha256(b"conclave/v1/resp" + resp.to_bytes()).digest(),
     )
 
@@ -141,32 +160,52 @@ def round_private_key(sig_r: bytes, epoch: int) -> Ed25519PrivateKey:
 
 
 def issue_epoch(
-    mnf: Stakeholder, gov: Stakeholder, epoch: int, rsu_kx_pub: bytes, rng: np.random.Generator
+    mnf: Stakeholder, gov: Stakeholder, epoch: int, rsu, rng: np.random.Generator
 ) -> list[tuple[str, bytes]]:
-    """Both stakeholders produce Sig_r for ``epoch`` and send their parts to the RSU, encrypted.
+    """Both stakeholders give the RSU what it needs for ``epoch``'s round key; returns the
+    frames sent (each already delivered to ``rsu``, a ``RoadsideUnit``).
 
-    The stakeholders exchange their round shares with each other (PRF outputs, not secrets),
-    derive the round public key and each attest it. A withdrawn stakeholder takes no part:
-    no Sig_r, no distribution, no round key for that epoch.
+    1. Each stakeholder sends the RSU its LtHash share of Sig_r, encrypted to the RSU alone
+       (the stakeholders do not swap shares: neither one holds Sig_r, so neither can derive
+       the round key and sign tokens).
+    2. The RSU composes Sig_r, derives the round key and shows each stakeholder its public
+       key; each attests it with its own Ed25519 key. Peers accept a round key only with both
+       attestations, and a credential only with both certificates.
+    A withdrawn stakeholder takes no part: no Sig_r, no round key for that epoch.
     """
     uuid_r = rng.bytes(16)
     if mnf.withdrawn or gov.withdrawn:
         return []
-    shares = {s.name: s.round_share(epoch, uuid_r) for s in (mnf, gov)}
-    sig_r = compose(list(shares.values())).to_bytes()
-    round_pub = ed_pub(round_private_key(sig_r, epoch))
     out = []
     for s in (mnf, gov):
+        share = s.round_share(epoch, uuid_r).astype("<u2").tobytes()
+        payload = DistributionPayload(share, s.enroll_key, bytes(32), bytes(64))
+        out.append((s.name, _distribution(s, epoch, uuid_r, payload, rsu.kx_pub, rng)))
+        rsu.receive_distribution(out[-1][1])
+    round_pub = rsu.round_pub_pending(epoch)
+    if round_pub is None:
+        return out
+    for s in (mnf, gov):
         payload = DistributionPayload(
-            shares[s.name].astype("<u2").tobytes(),
-            s.enroll_key,
-            round_pub,
-            s.attest(epoch, uuid_r, round_pub),
+            bytes(len(share)), s.enroll_key, round_pub, s.attest(epoch, uuid_r, round_pub)
         )
-        info = b"dist/" + s.name.encode() + epoch.to_bytes(4, "little")
-        nonce = rng.bytes(12)
-        eph_pub, ct = seal_to(rsu_kx_pub, encode(payload), info, rng.bytes(32), nonce)
-        msg = RoundDistribution(s.name, epoch, uuid_r, eph_pub, nonce, ct, bytes(64))
-        data, _ = seal(msg, lambda d, s=s: s.sign_digest(b"dist", d))
-        out.append((s.name, data))
+        out.append((s.name, _distribution(s, epoch, uuid_r, payload, rsu.kx_pub, rng)))
+        rsu.receive_distribution(out[-1][1])
     return out
+
+
+def _distribution(
+    s: Stakeholder,
+    epoch: int,
+    uuid_r: bytes,
+    payload: DistributionPayload,
+    rsu_kx_pub: bytes,
+    rng: np.random.Generator,
+) -> bytes:
+    """A RoundDistribution: ``payload`` encrypted to the RSU, signed by the stakeholder."""
+    info = b"dist/" + s.name.encode() + epoch.to_bytes(4, "little")
+    nonce = rng.bytes(12)
+    eph_pub, ct = seal_to(rsu_kx_pub, encode(payload), info, rng.bytes(32), nonce)
+    msg = RoundDistribution(s.name, epoch, uuid_r, eph_pub, nonce, ct, bytes(64))
+    data, _ = seal(msg, lambda d: s.sign_digest(b"dist", d))
+    return data

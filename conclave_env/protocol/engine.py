@@ -122,6 +122,7 @@ class ConclaveProtocol:
         self.mnf = Stakeholder(MNF, rng.bytes(32))
         self.gov = Stakeholder(GOV, rng.bytes(32))
         self.stakeholder_pubs = {MNF: self.mnf.public_key, GOV: self.gov.public_key}
+        self.checker.stakeholder_pubs = self.stakeholder_pubs  # peers check both certificates
         self.minter = Minter(self.mnf, self.gov)
         self.rsu = RoadsideUnit(self.stakeholder_pubs, rng, self.verifier)
         self.revoked = {}
@@ -150,11 +151,8 @@ class ConclaveProtocol:
     def _ensure_epochs(self, upto: int, round: int, tx: Transcript) -> None:
         while self._issued < upto:
             self._issued += 1
-            for sender, data in issue_epoch(
-                self.mnf, self.gov, self._issued, self.rsu.kx_pub, self.rng
-            ):
+            for sender, data in issue_epoch(self.mnf, self.gov, self._issued, self.rsu, self.rng):
                 tx.append((round, sender, self.rsu.name, data))
-                self.rsu.receive_distribution(data)
 
     def _renew(
         self, name: str, epoch: int, time: float, round: int, hooks: tuple, tx: Transcript

@@ -33,7 +33,7 @@ from conclave_env.protocol.wire import (
 )
 from conclave_env.report import SensingReport, TrackSet
 
-_CRED = struct.Struct(f"<{UUID}s{KEY}s{KEY}s{CHAL_BYTES}s")
+_CRED = struct.Struct(f"<{UUID}s{KEY}s{KEY}s{CHAL_BYTES}s{SIG}s{SIG}s")
 _TOKEN_TAIL = struct.Struct(f"<I{UUID}s{KEY}s{KEY}s32sd{SIG}s")
 _EPOCH_KEY = struct.Struct(f"<I{UUID}s{KEY}s{SIG}s{SIG}s")
 _U32 = struct.Struct("<I")
@@ -66,6 +66,8 @@ def _write_cred(w: Writer, c: PublicCredential) -> None:
     w.fixed(c.sign_pub, KEY)
     w.fixed(c.kx_pub, KEY)
     w.fixed(c.chal, CHAL_BYTES)
+    w.fixed(c.cert_mnf, SIG)
+    w.fixed(c.cert_gov, SIG)
 
 
 def w_cred(w: Writer, c: PublicCredential) -> None:

@@ -81,7 +81,7 @@ class RoadsideUnit(KeyHolder):
 
     name = "rsu_0"
     _KEYS = ("kx_key",)
-    _KEY_MAPS = ("round_keys",)
+    _KEY_MAPS = ("round_keys", "_pending_keys")
 
     def __init__(
         self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator, verifier: Verifier
@@ -93,6 +93,9 @@ class RoadsideUnit(KeyHolder):
         self.round_keys: dict[int, Ed25519PrivateKey] = {}
         self.epoch_keys: dict[int, EpochKey] = {}
         self._pending: dict[int, dict[str, tuple[bytes, DistributionPayload]]] = {}
+        self._pending_keys: dict[int, Ed25519PrivateKey] = {}  # derived, awaiting attestation
+        self._pending_uuid: dict[int, bytes] = {}
+        self._attestations: dict[int, dict[str, bytes]] = {}
         self.enroll_keys: dict[str, bytes] = {}
         self.registry: dict[bytes, str] = {}  # uuid -> name: one identity per enrollment
         self.names: dict[str, bytes] = {}  # name -> uuid
@@ -123,26 +126,45 @@ class RoadsideUnit(KeyHolder):
             return False
         if not isinstance(payload, DistributionPayload):
             return False
+        if payload.attestation == bytes(len(payload.attestation)):  # step 1: a share of Sig_r
+            parts = self._pending.setdefault(msg.epoch, {})
+            parts[msg.stakeholder] = (msg.uuid_r, payload)
+            if len(parts) == 2:
+                (u1, p1), (u2, p2) = parts[MNF], parts[GOV]
+                if u1 != u2:
+                    return False
+                shares = [np.frombuffer(p.share, dtype="<u2") for p in (p1, p2)]
+                self._pending_keys[msg.epoch] = round_private_key(
+                    compose(shares).to_bytes(), msg.epoch
+                )
+                self._pending_uuid[msg.epoch] = u1
+                self.enroll_keys = {MNF: p1.enroll_key, GOV: p2.enroll_key}
+                del self._pending[msg.epoch]
+            return True
+        # step 2: the stakeholder's attestation of the round public key the RSU showed it
+        key = self._pending_keys.get(msg.epoch)
+        if key is None or self._pending_uuid[msg.epoch] != msg.uuid_r:
+            return False
         d = attestation_digest(msg.epoch, msg.uuid_r, payload.round_pub)
-        if not self.verifier.verify(
+        if payload.round_pub != ed_pub(key) or not self.verifier.verify(
             self.stakeholder_pubs[msg.stakeholder], b"attest", d, payload.attestation
         ):
             return False
-        parts = self._pending.setdefault(msg.epoch, {})
-        parts[msg.stakeholder] = (msg.uuid_r, payload)
-        if len(parts) == 2:
-            (u1, p1), (u2, p2) = parts[MNF], parts[GOV]
-            shares = [np.frombuffer(p.share, dtype="<u2") for p in (p1, p2)]
-            key = round_private_key(compose(shares).to_bytes(), msg.epoch)
-            if u1 != u2 or ed_pub(key) != p1.round_pub or p1.round_pub != p2.round_pub:
-                return False
+        atts = self._attestations.setdefault(msg.epoch, {})
+        atts[msg.stakeholder] = payload.attestation
+        if len(atts) == 2:
             self.round_keys[msg.epoch] = key
             self.epoch_keys[msg.epoch] = EpochKey(
-                msg.epoch, u1, p1.round_pub, p1.attestation, p2.attestation
+                msg.epoch, msg.uuid_r, payload.round_pub, atts[MNF], atts[GOV]
             )
-            self.enroll_keys = {MNF: p1.enroll_key, GOV: p2.enroll_key}
-            del self._pending[msg.epoch]
+            del self._attestations[msg.epoch], self._pending_keys[msg.epoch]
         return True
+
+    def round_pub_pending(self, epoch: int) -> bytes | None:
+        """The public round key derived from Sig_r of ``epoch``, shown to the stakeholders for
+        their attestations (None until both shares arrived)."""
+        key = self._pending_keys.get(epoch)
+        return None if key is None else ed_pub(key)
 
     # --- renewal -------------------------------------------------------------------------
     def credential_ok(self, req: RenewalRequest) -> bool:

@@ -26,6 +26,10 @@ class PublicCredential:
     sign_pub: bytes
     kx_pub: bytes
     chal: bytes  # Chal_c: LtHash of the two stakeholders' shares (2048 bytes)
+    # each stakeholder's own Ed25519 signature over the identity (``credential_digest``):
+    # peers verify both, so neither stakeholder nor the RSU alone can make a credential
+    cert_mnf: bytes = bytes(64)
+    cert_gov: bytes = bytes(64)
 
 
 @dataclass(frozen=True)

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -13,7 +15,7 @@ from conclave_env.errors import ConfigError
 from conclave_env.protocol import ConclaveProtocol, SensingMessage, TransmitHooks, decode, lthash
 from conclave_env.protocol.credentials import Stakeholder, issue_epoch
 from conclave_env.protocol.crypto import open_from
-from conclave_env.protocol.messages import frame_digest
+from conclave_env.protocol.messages import RoundToken, frame_digest
 from conclave_env.protocol.wire import ProtocolError
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario, roster
@@ -42,7 +44,7 @@ def sensing_frames(sc: Scenario, rnd: int) -> dict[str, bytes]:
 
 @pytest.mark.parametrize("with_mnf,with_gov", [(True, False), (False, True), (False, False)])
 def test_credential_minted_without_a_stakeholder_is_rejected(with_mnf, with_gov):
-    sc = Scenario()
+    sc = Scenario(revocation="none")  # the check itself, every round
     m = sc.proto.members["cav_2"]
     forged = sc.proto.minter.mint(m.credential.public, with_mnf=with_mnf, with_gov=with_gov)
     assert forged.public.chal != m.credential.public.chal
@@ -78,10 +80,7 @@ def test_lthash_is_homomorphic_and_domain_bound():
 def test_stakeholder_withdrawal_means_no_round_key():
     sc = Scenario()
     sc.proto.gov.withdrawn = True
-    assert (
-        issue_epoch(sc.proto.mnf, sc.proto.gov, 99, sc.proto.rsu.kx_pub, np.random.default_rng(0))
-        == []
-    )
+    assert issue_epoch(sc.proto.mnf, sc.proto.gov, 99, sc.proto.rsu, np.random.default_rng(0)) == []
     # without new epochs, tokens age out: nobody is accepted once the slack epoch is over
     out = sc.proto.run_round(200, 200.0, {})
     assert out.n == 0
@@ -260,7 +259,8 @@ def test_bit_flips_in_renewal_and_distribution_rejected(kind):
         d, _ = m.renewal_request(m.credential, sc.proto.epoch(t), t, rng)  # fresh nonce
     else:
         frames = [(s, q, d) for r, s, q, d in sc.proto.setup_transcript if d[3] == kind]
-        _, q, d = frames[-1]
+        # kind 9: the last epoch's first frame, a share (its attestations need the pair)
+        _, q, d = frames[-1] if kind == 7 else frames[-4]
 
     def accepts(frame: bytes) -> bool:
         if kind == 6:
@@ -317,3 +317,74 @@ def test_small_order_and_invalid_keys_are_refused_at_enrollment():
         enroll(bytes(16), m.credential.public.sign_pub, bytes(32), sc.proto.mnf, sc.proto.gov)
     assert exc.value.field == "kx_pub"
     assert enroll(bytes(16), m.credential.public.sign_pub, good_kx, sc.proto.mnf, sc.proto.gov)
+
+
+def _presented(sc: Scenario, cred, token) -> bool:
+    """Would cav_0 accept a sensing message from cav_2 presenting ``cred`` and ``token``?"""
+    from conclave_env.protocol.crypto import sign
+    from conclave_env.protocol.messages import seal
+
+    m = sc.proto.members["cav_2"]
+    rnd = 1
+    rep = decode(sensing_frames(sc, 1)["cav_2"]).report
+    msg = SensingMessage(rnd, "cav_2", cred, token, rep, bytes(64))
+    data, _ = seal(msg, lambda d: sign(m.sign_key, b"sensing", d))
+    return accepted(sc, data, "cav_2", rnd)
+
+
+def _token_for(sc: Scenario, cred, round_key) -> RoundToken:
+    from conclave_env.protocol.crypto import sign
+    from conclave_env.protocol.rsu import token_digest
+
+    tok = RoundToken(
+        "cav_2",
+        sc.proto.epoch(1.0),
+        cred.uuid,
+        cred.sign_pub,
+        cred.kx_pub,
+        hashlib.sha256(cred.chal).digest(),
+        1.0,
+        bytes(64),
+    )
+    return replace(tok, signature=sign(round_key, b"token", token_digest(tok)))
+
+
+def test_no_single_stakeholder_authorizes():
+    """Issue 10, finding 3: with a round key from one stakeholder's view, a token for a
+    credential the authority never took part in was accepted by every peer."""
+    sc = Scenario()
+    sc.step(0)
+    sc.step(1)
+    m = sc.proto.members["cav_2"]
+    genuine = m.credential.public
+    rsu_key = sc.proto.rsu.round_keys[sc.proto.epoch(1.0)]
+    assert _presented(sc, genuine, _token_for(sc, genuine, rsu_key))  # the control
+    # (a) the RSU alone (or any holder of the round key): a credential without the
+    # Government's part, with a token signed by the genuine round key
+    without_gov = sc.proto.minter.mint(genuine, with_mnf=True, with_gov=False).public
+    assert not _presented(sc, without_gov, _token_for(sc, without_gov, rsu_key))
+    # ... or with the Government's certificate replaced by the Manufacturer's own signature
+    own = replace(without_gov, cert_gov=without_gov.cert_mnf)
+    assert not _presented(sc, own, _token_for(sc, own, rsu_key))
+    # (b) the Manufacturer alone: it can certify and attest only its own part. What it sees of
+    # the round key's issuance is its own share and the public key: no private round key.
+    mnf_frames = [d for r, s_, q, d in sc.proto.setup_transcript if s_ == "mnf"]
+    assert mnf_frames and all(
+        q == "rsu_0" for r, s_, q, d in sc.proto.setup_transcript if s_ == "mnf"
+    )
+    from conclave_env.protocol.credentials import compose, round_private_key
+
+    e = sc.proto.epoch(1.0)
+    uuid_r = sc.proto.rsu.epoch_keys[e].uuid_r
+    guess = round_private_key(compose([sc.proto.mnf.round_share(e, uuid_r)]).to_bytes(), e)
+    assert not _presented(sc, genuine, _token_for(sc, genuine, guess))
+    # a round key it made up and attested itself is not attested by the Government
+    from conclave_env.protocol.messages import EpochKey
+    from conclave_env.protocol.rsu import epoch_key_ok
+
+    fake = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
+    pub = fake.public_key().public_bytes_raw()
+    att = sc.proto.mnf.attest(e, uuid_r, pub)
+    assert not epoch_key_ok(
+        EpochKey(e, uuid_r, pub, att, att), sc.proto.stakeholder_pubs, sc.proto.verifier
+    )

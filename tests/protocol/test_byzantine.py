@@ -86,8 +86,10 @@ def test_byzantine_king_cannot_place_a_value_the_owner_did_not_sign(kind, loss):
     for r in range(6):
         out = sc.step(r, (f,))  # a fabricated digest used to raise KeyError here
         owners_ok(out)
-        if out.ba_senders:
+        if out.ba_senders and r == 0:
             assert out.rejected.get(KING) == "forged-value", (r, out.rejected, out.evidence)
+        elif r > 0:
+            assert out.rejected.get(KING) in ("forged-value", "revoked"), (r, out.rejected)
         assert set(out.rejected) <= {KING}
 
 
@@ -169,5 +171,6 @@ def test_link_frame_misbehaviour_is_attributed_within_two_rounds(fault, reason):
         out = sc.step(r, (fault,))
         owners_ok(out)
         assert set(out.rejected) <= {"cav_2"}, (r, out.rejected)
-        seen.update(out.rejected)
+        for name, why in out.rejected.items():
+            seen.setdefault(name, why)  # the first reason (then it is revoked)
     assert seen == {"cav_2": reason}

@@ -143,8 +143,10 @@ def test_env_step_never_raises_on_hostile_contents(small_bank, defense, kind):
     f = HostileReportFault("X", ("cav_1",), 1.0, 0.0, kind=kind)
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=3, defense=defense, faults=[f])
     env.reset(seed=0)
-    for _ in range(2):
+    for i in range(2):
         _, _, _, _, infos = env.step({})
         assert infos["cav_1"]["status"] == "rejected"
-        assert infos["cav_1"]["reason"] == "invalid-report"
+        # revoked for the rest of the epoch after the first offence (CONClave's RSU)
+        expect = ("invalid-report",) if i == 0 or defense != "conclave" else ("revoked",)
+        assert infos["cav_1"]["reason"] in expect, infos["cav_1"]["reason"]
         assert all(infos[a]["status"] != "rejected" for a in env.agents if a != "cav_1")
