@@ -94,6 +94,9 @@ class Verdict:
     fused: FusedTracks
     transcript: list[tuple[int, str, str, bytes]] = field(default_factory=list)
     agreed: dict[str, SensingReport] = field(default_factory=dict)
+    #: the protocol's word on the round: "agreed", or "disagreed" when participants not
+    #: rejected ended with different views (then only the slots they all hold are agreed)
+    agreement: str = "agreed"
 
 
 class Defense(ABC):

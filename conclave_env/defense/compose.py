@@ -100,6 +100,7 @@ class ComposedDefense(Defense):
         """The protocol's agreement and rejections (if any), then the trust stage's scores."""
         rejected: dict[str, str] = {}
         transcript: list = []
+        agreement = "agreed"
         if self.protocol is not None:
             outcome = self.protocol.run_round(
                 round_input.round, round_input.time, round_input.reports, round_input.faults
@@ -107,10 +108,11 @@ class ComposedDefense(Defense):
             agreed = {n: r for n, r in outcome.agreed.items() if n not in outcome.rejected}
             rejected = dict(outcome.rejected)
             transcript = outcome.transcript
+            agreement = outcome.status
         else:
             agreed = dict(round_input.reports)
             # hostile contents never reach fusion (issue 10): the same checks as the protocol's
-            for name, why in self.validator.problems(agreed).items():
+            for name in self.validator.problems(agreed):
                 rejected[name] = "invalid-report"
                 del agreed[name]
         result = self.trust.score(round_input.round, round_input.time, agreed)
@@ -127,7 +129,7 @@ class ComposedDefense(Defense):
                 verdicts[p.name] = ParticipantVerdict(trust, flagged, "distrusted", why)
             else:
                 verdicts[p.name] = ParticipantVerdict(trust, False)
-        return Verdict(verdicts, result.fused, list(transcript), agreed)
+        return Verdict(verdicts, result.fused, list(transcript), agreed, agreement)
 
 
 Defense._composer = ComposedDefense

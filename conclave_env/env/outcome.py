@@ -205,5 +205,10 @@ REASON_CODES = {
     "missing": 8,
     "above-registered-error": 9,
     "minimum-range-fov": 10,
+    "invalid-report": 11,
+    "forged-value": 12,
+    "false-decision": 13,
+    "unkeyed-frame": 14,
+    "revoked": 15,
 }
 OTHER_REASON = -1

@@ -344,6 +344,8 @@ class ConclaveParallelEnv(ParallelEnv):
         rmse = error.rmse_m if error is not None else float("nan")
         ghosts = error.ghosts if error is not None else 0
         missed = error.missed if error is not None else 0
+        # the protocol's outcome (always "agreed" without one): "disagreed" is explicit
+        agreement = record.verdict.agreement if record is not None else "agreed"
         if self.info_level == "numeric":
             info = {
                 "round": self.round,
@@ -355,6 +357,7 @@ class ConclaveParallelEnv(ParallelEnv):
                 "rmse_m": float(rmse),
                 "ghosts": ghosts,
                 "missed": missed,
+                "agreement_failed": agreement != "agreed",
                 "truth_faulty": bool(faults),
                 "truth_active": bool(active),
                 "truth_pose": sensing.true_pose[p].copy(),
@@ -371,6 +374,7 @@ class ConclaveParallelEnv(ParallelEnv):
             "status": status,
             "reason": reason,
             "picture": {"rmse_m": _number(rmse), "ghosts": ghosts, "missed": missed},
+            "agreement": agreement,
             "fused": {
                 "position": fused.position,
                 "covariance": fused.covariance,

@@ -174,3 +174,39 @@ def test_link_frame_misbehaviour_is_attributed_within_two_rounds(fault, reason):
         for name, why in out.rejected.items():
             seen.setdefault(name, why)  # the first reason (then it is revoked)
     assert seen == {"cav_2": reason}
+
+
+def test_lossy_rounds_that_cannot_agree_say_so():
+    """No retransmission at 35 % loss: views differ in some rounds; the outcome says so and
+    only the slots every participant holds alike are agreed."""
+    sc = Scenario(k=2, channel_config=ChannelConfig(loss=0.35, attempts=1))
+    statuses = []
+    for r in range(30):
+        out = sc.step(r)
+        judged = [q for q in sc.names if q not in out.rejected]
+        same = len({out.views[q] for q in judged}) == 1
+        assert out.status == ("agreed" if same else "disagreed")
+        for j, a in enumerate(sc.names):
+            column = {out.views[q][j] for q in judged}
+            assert (a in out.disputed) == (len(column) > 1)
+            if a in out.disputed:
+                assert a not in out.agreed
+        statuses.append(out.status)
+    assert "disagreed" in statuses and "agreed" in statuses
+
+
+def test_env_infos_show_a_failed_agreement(small_bank):
+    import conclave_env
+    from conclave_env.defense import Defense
+    from conclave_env.protocol import ConclaveProtocol
+
+    proto = ConclaveProtocol(channel_config=ChannelConfig(loss=0.35, attempts=1))
+    defense = Defense(auth="conclave", consensus="bosco", trust="conclave", protocol=proto)
+    env = conclave_env.parallel_env(bank=small_bank, max_rounds=12, defense=defense)
+    _, infos = env.reset(seed=1)
+    assert all(i["agreement"] == "agreed" for i in infos.values())
+    seen = set()
+    for _ in range(12):
+        _, _, _, _, infos = env.step({})
+        seen |= {i["agreement"] for i in infos.values()}
+    assert seen == {"agreed", "disagreed"}
