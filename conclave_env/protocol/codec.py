@@ -52,7 +52,7 @@ class _Kind:
     read: Callable[[Reader, bytes], Any]
 
 
-_KINDS: dict[type, _Kind] = {
+KINDS: dict[type, _Kind] = {
     SensingMessage: _Kind(1, "signature", SIG, b.w_sensing, b.r_sensing),
     EchoMessage: _Kind(2, "tag", TAG, b.w_echo, b.r_echo),
     VoteMessage: _Kind(3, "tag", TAG, b.w_vote, b.r_vote),
@@ -64,7 +64,7 @@ _KINDS: dict[type, _Kind] = {
     RoundDistribution: _Kind(9, "signature", SIG, b.w_dist, b.r_dist),
     DistributionPayload: _Kind(10, None, 0, b.w_payload, b.r_payload),
 }
-_BY_CODE = {k.code: k for k in _KINDS.values()}
+_BY_CODE = {k.code: k for k in KINDS.values()}
 _ENCODE_ERRORS = (TypeError, AttributeError, ValueError, OverflowError)
 
 
@@ -88,7 +88,7 @@ def _frame(kind: _Kind, body: bytes, trailer_len: int) -> bytes:
 
 def encode(message: Message) -> bytes:
     """The exact wire bytes of ``message``; raises ProtocolError if a field cannot be encoded."""
-    kind = _KINDS.get(type(message))
+    kind = KINDS.get(type(message))
     if kind is None:
         raise ProtocolError(f"not a protocol message: {type(message).__name__}")
     body = _body(kind, message)
@@ -152,7 +152,7 @@ def frame_digest(data: bytes) -> bytes:
 
 def unsigned_frame(message: Message) -> bytes:
     """The frame of ``message`` with a zero trailer, for computing the digest to sign or MAC."""
-    kind = _KINDS[type(message)]
+    kind = KINDS[type(message)]
     if kind.trailer_field is None:
         return encode(message)
     return encode(replace(message, **{kind.trailer_field: bytes(kind.trailer_len)}))
@@ -169,7 +169,7 @@ def seal(message: Message, make_trailer: Callable[[bytes], bytes]) -> tuple[byte
     """Encode once, authenticate the frame digest, append the trailer: (wire bytes, digest).
 
     The trailer field of ``message`` is ignored (it is what gets computed)."""
-    kind = _KINDS[type(message)]
+    kind = KINDS[type(message)]
     head = _frame(kind, _body(kind, message), kind.trailer_len)
     digest = hashlib.sha256(head).digest()
     trailer = make_trailer(digest)

@@ -24,9 +24,9 @@ from conclave_env.protocol.schema import (
     Value,
 )
 from conclave_env.protocol.wire import (
-    _NAME_IN,
     MAX_ENTRIES,
     MAX_TRACKS,
+    NAME_IN,
     ProtocolError,
     Reader,
     Writer,
@@ -249,7 +249,7 @@ def _r_entries(r: Reader, flagged: bool) -> tuple:
     """Parse (name, value[, flag]) entries inline: one pass over the bytes, few calls."""
     n = r.count()
     data, pos, end = r.data, r.pos, r.end
-    names = _NAME_IN
+    names = NAME_IN
     out = []
     for _ in range(n):
         if pos >= end:

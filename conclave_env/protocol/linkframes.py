@@ -19,14 +19,14 @@ from conclave_env.protocol.bodies import (
     w_echo_common,
     w_vote_common,
 )
-from conclave_env.protocol.codec import _KINDS, decode
+from conclave_env.protocol.codec import KINDS, decode
 from conclave_env.protocol.schema import TAG, BaMessage, EchoMessage, Message, VoteMessage
 from conclave_env.protocol.wire import (
-    _NAME_IN,
-    _NAME_OUT,
     HEADER,
     MAGIC,
     MAX_MESSAGE,
+    NAME_IN,
+    NAME_OUT,
     VERSION,
     ProtocolError,
     Reader,
@@ -38,7 +38,7 @@ _LINK = {
     VoteMessage: (w_vote_common, r_vote_common, mk_vote),
     BaMessage: (w_ba_common, r_ba_common, mk_ba),
 }
-_LINK_BY_CODE = {_KINDS[c].code: v for c, v in _LINK.items()}
+_LINK_BY_CODE = {KINDS[c].code: v for c, v in _LINK.items()}
 _HEAD = HEADER.size
 _MIN_LINK = _HEAD + 1 + TAG
 _PREFIX = MAGIC + bytes([VERSION])
@@ -47,7 +47,7 @@ _HEADER_PACK = HEADER.pack
 
 
 def _name_bytes(name: str) -> bytes:
-    enc = _NAME_OUT.get(name)
+    enc = NAME_OUT.get(name)
     if enc is None:
         w = Writer()
         w.name(name)  # validates (and memoizes)
@@ -60,7 +60,7 @@ def link_common(template: EchoMessage | VoteMessage | BaMessage) -> tuple[int, b
     is ``link_head(code, name_bytes(r), common)``."""
     w = Writer()
     _LINK[type(template)][0](w, template)
-    return _KINDS[type(template)].code, w.getvalue()
+    return KINDS[type(template)].code, w.getvalue()
 
 
 def name_bytes(name: str) -> bytes:
@@ -154,7 +154,7 @@ class CachedDecoder:
         start = _HEAD + 1 + data[_HEAD]
         if start > end:
             return self._decode(data)
-        receiver = _NAME_IN.get(data[_HEAD + 1 : start])
+        receiver = NAME_IN.get(data[_HEAD + 1 : start])
         if receiver is None:
             try:
                 receiver = Reader(data, _HEAD, start).name()

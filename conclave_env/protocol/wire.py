@@ -23,8 +23,8 @@ MAX_BLOB = 1 << 16  # ciphertexts
 MAX_TRACKS = 4096
 
 _F64 = struct.Struct("<d")
-_NAME_OUT: dict[str, bytes] = {}  # validated names -> encoded bytes (pure-function caches)
-_NAME_IN: dict[bytes, str] = {}
+NAME_OUT: dict[str, bytes] = {}  # validated names -> encoded bytes (pure-function caches)
+NAME_IN: dict[bytes, str] = {}
 
 
 class ProtocolError(ConclaveError):
@@ -79,15 +79,15 @@ class Writer:
         self.parts.append(bytes(b))
 
     def name(self, s: str) -> None:
-        enc = _NAME_OUT.get(s)
+        enc = NAME_OUT.get(s)
         if enc is None:
             if not isinstance(s, str):
                 raise ProtocolError(f"name must be a string, got {type(s).__name__}")
             data = s.encode("utf-8")
             _check_name(s, len(data))
             enc = bytes([len(data)]) + data
-            if len(_NAME_OUT) < 4096:
-                _NAME_OUT[s] = enc
+            if len(NAME_OUT) < 4096:
+                NAME_OUT[s] = enc
         self.parts.append(enc)
 
     def count(self, n: int) -> None:
@@ -203,7 +203,7 @@ class Reader:
             raise ProtocolError(f"truncated: need {n} bytes at offset {pos + 1}")
         raw = self.data[pos + 1 : pos + 1 + n]
         self.pos = pos + 1 + n
-        hit = _NAME_IN.get(raw)
+        hit = NAME_IN.get(raw)
         if hit is not None:
             return hit
         try:
@@ -211,8 +211,8 @@ class Reader:
         except UnicodeDecodeError as exc:
             raise ProtocolError("name is not valid UTF-8") from exc
         _check_name(s, n)
-        if len(_NAME_IN) < 4096:
-            _NAME_IN[bytes(raw)] = s
+        if len(NAME_IN) < 4096:
+            NAME_IN[bytes(raw)] = s
         return s
 
     def count(self) -> int:
