@@ -68,18 +68,18 @@ def _cov_problem(cov: np.ndarray, lo: float, hi: float) -> str | None:
     """Why the (k, 2, 2) covariances are not symmetric PD with eigenvalues in [lo, hi]."""
     if cov.size == 0:
         return None
-    if (np.abs(cov) > hi).any():  # |entries| <= the largest eigenvalue of a PD matrix
+    flat = cov.reshape(-1, 4)
+    if float(np.abs(flat).max()) > hi:  # |entries| <= the largest eigenvalue of a PD matrix
         return f"variance outside the sensors' physical range [{lo:.3g}, {hi:.3g}] m^2"
-    a, b, c, d = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1]
-    scale = np.maximum(np.abs(a), np.abs(d))
-    if (np.abs(b - c) > 1e-9 * scale + 1e-300).any():
+    a, b, c, d = flat.T
+    if float(np.abs(b - c).max()) > 1e-9 * float(np.abs(flat).max()):
         return "not symmetric"
     half_tr = 0.5 * (a + d)
     disc = np.sqrt(0.25 * (a - d) ** 2 + b * b)
-    small, large = half_tr - disc, half_tr + disc
-    if not (small > 0).all():
+    small = float((half_tr - disc).min())
+    if not small > 0:
         return "not positive definite"
-    if (small < lo).any() or (large > hi).any():
+    if small < lo or float((half_tr + disc).max()) > hi:
         return f"variance outside the sensors' physical range [{lo:.3g}, {hi:.3g}] m^2"
     return None
 
@@ -100,6 +100,96 @@ class ReportValidator:
             self._var[p.name] = ((lo / f) ** 2, (hi * f) ** 2)
         self._center = np.asarray(self.limits.center, float)
 
+    def problems(self, reports: dict[str, SensingReport]) -> dict[str, str]:
+        """``{name: problem}`` for the reports that fail; one vectorized pass over all of them
+        when every report is well-formed (the common case), else report by report."""
+        try:
+            if self._all_fine(reports):
+                return {}
+        except (TypeError, ValueError, AttributeError, IndexError):
+            pass
+        out = {}
+        for name, rep in reports.items():
+            why = self.problem(rep)
+            if why is not None:
+                out[name] = why
+        return out
+
+    def _all_fine(self, reports: dict[str, SensingReport]) -> bool:
+        """True only if every report passes every check of ``problem`` (False: look closer)."""
+        lim = self.limits
+        if not reports:
+            return True
+        reps = list(reports.values())
+        counts, his, los = [], [], []
+        for r in reps:
+            t = r.tracks
+            k = len(t.position)
+            if (
+                k > lim.max_tracks
+                or r.sender not in self._var
+                or type(r.pose) is not np.ndarray
+                or r.pose.shape != (3,)
+                or type(r.pose_cov) is not np.ndarray
+                or r.pose_cov.shape != (2, 2)
+                or t.position.shape != (k, 2)
+                or t.covariance.shape != (k, 2, 2)
+                or t.velocity.shape != (k, 2)
+                or t.size.shape != (k, 2)
+                or t.heading.shape != (k,)
+                or t.confidence.shape != (k,)
+                or not abs(float(r.speed)) <= lim.max_speed_mps
+                or not math.isfinite(float(r.time))
+            ):
+                return False
+            lo, hi = self._var[r.sender]
+            counts.append(k)
+            los.append(lo)
+            his.append(hi)
+        cat = np.concatenate
+        pose = np.stack([r.pose for r in reps])
+        pcov = np.stack([r.pose_cov for r in reps]).reshape(-1, 4)
+        pos = cat([r.tracks.position for r in reps])
+        cov = cat([r.tracks.covariance for r in reps]).reshape(-1, 4)
+        vel = cat([r.tracks.velocity for r in reps])
+        size = cat([r.tracks.size for r in reps])
+        conf = cat([r.tracks.confidence for r in reps])
+        head = cat([r.tracks.heading for r in reps])
+        total = pose.sum() + pcov.sum() + pos.sum() + cov.sum() + vel.sum() + size.sum()
+        if not math.isfinite(float(total + conf.sum() + head.sum())):
+            return False
+        hi_all = max(his)
+        if float(np.abs(pcov).max()) > min(his):
+            return False
+        for flat, lo_k, hi_k in (
+            (pcov, np.full(len(reps), 1e-12), np.array(his)),
+            (cov, np.repeat(los, counts), np.repeat(his, counts)),
+        ):
+            if not len(flat):
+                continue
+            a, b, c, d = flat.T
+            if float(np.abs(flat).max()) > hi_all or float(np.abs(b - c).max()) > 0:
+                return False
+            half_tr = 0.5 * (a + d)
+            disc = np.sqrt(0.25 * (a - d) ** 2 + b * b)
+            if not ((half_tr - disc >= lo_k) & (half_tr + disc <= hi_k) & (half_tr > disc)).all():
+                return False
+        ext2 = lim.extent_m**2
+        dp = pose[:, :2] - self._center
+        if float((dp * dp).sum(axis=1).max()) > ext2:
+            return False
+        if len(pos):
+            d = pos - self._center
+            if float((d * d).sum(axis=1).max()) > ext2:
+                return False
+            if float((vel * vel).sum(axis=1).max()) > lim.max_speed_mps**2:
+                return False
+            if float(size.min()) < 0 or float(size.max()) > lim.max_size_m:
+                return False
+            if float(conf.min()) < 0 or float(conf.max()) > 1:
+                return False
+        return True
+
     def problem(self, report: SensingReport) -> str | None:
         """None if ``report`` is acceptable, else ``"field: why"``. Never raises."""
         try:
@@ -110,28 +200,32 @@ class ReportValidator:
     def _problem(self, r: SensingReport) -> str | None:
         lim = self.limits
         t = r.tracks
-        k = len(t.position)
+        pos, cov, vel, size = t.position, t.covariance, t.velocity, t.size
+        k = len(pos)
         if k > lim.max_tracks:
             return f"tracks: {k} tracks over the limit of {lim.max_tracks}"
-        shapes = {
-            "pose": (r.pose, (3,)),
-            "pose_cov": (r.pose_cov, (2, 2)),
-            "tracks.position": (t.position, (k, 2)),
-            "tracks.covariance": (t.covariance, (k, 2, 2)),
-            "tracks.velocity": (t.velocity, (k, 2)),
-            "tracks.size": (t.size, (k, 2)),
-            "tracks.heading": (t.heading, (k,)),
-            "tracks.confidence": (t.confidence, (k,)),
-        }
-        for name, (arr, shape) in shapes.items():
-            arr = np.asarray(arr)
-            if arr.shape != shape:
-                return f"{name}: shape {arr.shape}, expected {shape}"
-            if not np.isfinite(arr).all():
-                return f"{name}: not finite"
-        for name in ("time", "speed"):
-            if not math.isfinite(float(getattr(r, name))):
-                return f"{name}: not finite"
+        fields = (
+            ("pose", r.pose, (3,)),
+            ("pose_cov", r.pose_cov, (2, 2)),
+            ("tracks.position", pos, (k, 2)),
+            ("tracks.covariance", cov, (k, 2, 2)),
+            ("tracks.velocity", vel, (k, 2)),
+            ("tracks.size", size, (k, 2)),
+            ("tracks.heading", t.heading, (k,)),
+            ("tracks.confidence", t.confidence, (k,)),
+        )
+        total = float(r.time) + float(r.speed)
+        for name, arr, shape in fields:
+            if not isinstance(arr, np.ndarray) or arr.shape != shape:
+                return f"{name}: shape {np.shape(arr)}, expected {shape}"
+            total += float(arr.sum())
+        if not math.isfinite(total):  # a NaN or an infinity somewhere (or an overflow): which
+            for name in ("time", "speed"):
+                if not math.isfinite(float(getattr(r, name))):
+                    return f"{name}: not finite"
+            for name, arr, _ in fields:
+                if not np.isfinite(arr).all():
+                    return f"{name}: not finite"
         if abs(float(r.speed)) > lim.max_speed_mps:
             return f"speed: {float(r.speed):.3g} m/s over {lim.max_speed_mps} m/s"
         lo, hi = self._var.get(r.sender, (0.0, 0.0))
@@ -140,19 +234,22 @@ class ReportValidator:
         why = _cov_problem(np.asarray(r.pose_cov, float)[None], 1e-12, hi)
         if why:
             return f"pose_cov: {why}"
-        why = _cov_problem(np.asarray(t.covariance, float), lo, hi)
+        why = _cov_problem(cov, lo, hi)
         if why:
             return f"tracks.covariance: {why}"
         ext2 = lim.extent_m**2
-        if float(((np.asarray(r.pose[:2], float) - self._center) ** 2).sum()) > ext2:
+        c = self._center
+        if (r.pose[0] - c[0]) ** 2 + (r.pose[1] - c[1]) ** 2 > ext2:
             return f"pose: outside the scene ({lim.extent_m} m from its centre)"
         if k:
-            if (((t.position - self._center) ** 2).sum(axis=1) > ext2).any():
+            d = pos - c
+            if float((d * d).sum(axis=1).max()) > ext2:
                 return f"tracks.position: outside the scene ({lim.extent_m} m from its centre)"
-            if ((t.velocity**2).sum(axis=1) > lim.max_speed_mps**2).any():
+            if float((vel * vel).sum(axis=1).max()) > lim.max_speed_mps**2:
                 return f"tracks.velocity: over {lim.max_speed_mps} m/s"
-            if (t.size < 0).any() or (t.size > lim.max_size_m).any():
+            if float(size.min()) < 0 or float(size.max()) > lim.max_size_m:
                 return f"tracks.size: outside [0, {lim.max_size_m}] m"
-            if (t.confidence < 0).any() or (t.confidence > 1).any():
+            conf = t.confidence
+            if float(conf.min()) < 0 or float(conf.max()) > 1:
                 return "tracks.confidence: outside [0, 1]"
         return None

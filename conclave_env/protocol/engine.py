@@ -209,12 +209,9 @@ class ConclaveProtocol:
         revoked = {n for n in reports if self.revoked.get(n, -1) >= epoch}
         # contents: a report no participant may accept never reaches consensus or fusion
         # (every receiver would refuse it: its sender is rejected with the reason)
-        invalid = {}
-        for name, rep in reports.items():
-            if name not in revoked:
-                why = self.validator.problem(rep)
-                if why is not None:
-                    invalid[name] = why
+        invalid = self.validator.problems(
+            {n: r for n, r in reports.items() if n not in revoked} if revoked else reports
+        )
         reports = {n: r for n, r in reports.items() if n not in invalid and n not in revoked}
         names = tuple(sorted(reports))
         # fewer present than the roster: the round tolerates what its n allows (n > 3t),

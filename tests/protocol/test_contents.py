@@ -150,3 +150,15 @@ def test_env_step_never_raises_on_hostile_contents(small_bank, defense, kind):
         expect = ("invalid-report",) if i == 0 or defense != "conclave" else ("revoked",)
         assert infos["cav_1"]["reason"] in expect, infos["cav_1"]["reason"]
         assert all(infos[a]["status"] != "rejected" for a in env.agents if a != "cav_1")
+
+
+@pytest.mark.parametrize("kind", [None, *KINDS])
+def test_batch_check_equals_report_by_report(kind):
+    """The one-pass check of a round's reports never passes what the per-report check fails."""
+    v = ReportValidator(roster(), ReportLimits(max_tracks=500))
+    reps = make_reports([p.name for p in roster()], 0, np.random.default_rng(2))
+    if kind is not None:
+        reps["cis_0"] = hostile(reps["cis_0"], kind)
+    expect = {n: v.problem(r) for n, r in reps.items() if v.problem(r) is not None}
+    assert v.problems(reps) == expect
+    assert (kind is None) == (expect == {}) or kind == "400-tracks"
