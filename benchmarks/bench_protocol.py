@@ -152,7 +152,7 @@ def hostile_round(rounds: int = 20) -> dict:
     names = [p.name for p in ps]
     out = {}
     for kind in ("tracks_4096", "cov_1e300", "nan"):
-        proto = ConclaveProtocol()
+        proto = ConclaveProtocol(revocation="none")  # checked every round, not revoked
         proto.reset(ps, np.random.default_rng(0))
         rng = np.random.default_rng(1)
         times = []
