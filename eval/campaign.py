@@ -10,12 +10,14 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from queue import Empty
 
 from tqdm import tqdm
 
 from conclave_env.errors import ConfigError
+from conclave_env.workers import exit_with_parent
 from eval.report import build_report, console_table
 from eval.runner import iter_group, run_group
 from eval.spec import CampaignSpec, TestSpec
@@ -39,25 +41,56 @@ def groups_of(tests: list[TestSpec], chunk: int = CHUNK) -> list[list[TestSpec]]
     return out
 
 
+_QUEUE = None  # a worker's channel to the campaign (set by _init_worker)
+
+
+def _init_worker(queue, parent_pid: int) -> None:
+    global _QUEUE
+    _QUEUE = queue
+    exit_with_parent(parent_pid)
+
+
+def _run_group_queued(spec, group, bank) -> None:
+    for item in iter_group(spec, group, bank):
+        _QUEUE.put(item)
+
+
 def _run_local(spec, groups, bank, workers) -> Iterator[list]:
-    """Yields results test by test: workers put each finished test on a shared queue."""
+    """Yields results test by test: workers put each finished test on a shared queue.
+
+    Workers watch the campaign process and end when it dies (SIGKILL included); there is no
+    manager process, so nothing is left running after a kill.
+    """
     if workers == 1:
         for g in groups:
             for item in iter_group(spec, g, bank):
                 yield [item]
         return
     ctx = multiprocessing.get_context("spawn")
-    with ctx.Manager() as manager, ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-        queue = manager.Queue()
-        pending = {pool.submit(run_group, spec, g, bank, queue) for g in groups}
-        while pending:
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                yield [queue.get()]
-            for fut in done:
-                fut.result()  # re-raise a worker's error here
-        while not queue.empty():
-            yield [queue.get()]
+    queue = ctx.Queue()
+    expected = sum(len(g) for g in groups)
+    pool = ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(queue, os.getpid())
+    )
+    with pool:
+        pending = {pool.submit(_run_group_queued, spec, g, bank) for g in groups}
+        received = 0
+        while received < expected:
+            try:
+                item = queue.get(timeout=0.2)
+            except Empty:
+                done = {f for f in pending if f.done()}
+                pending -= done
+                for fut in done:
+                    fut.result()  # re-raise a worker's error here
+                if not pending and queue.empty():
+                    # every group returned: its items are in the pipe, so a longer wait is safe
+                    item = queue.get(timeout=30.0)
+                else:
+                    continue
+            received += 1
+            yield [item]
+    queue.close()
 
 
 def _run_ray(spec, groups, bank, address) -> Iterator[list]:

@@ -32,6 +32,7 @@ from conclave_env.scene.highway import (
     traffic_constants,
 )
 from conclave_env.scene.truth import TABLE_FIELDS, FrameTable
+from conclave_env.workers import exit_with_parent
 
 BANK_FORMAT = 1
 HIGHWAY_ENV_VERSION = version("highway-env")
@@ -137,7 +138,10 @@ def record_bank(
                 bar.update(1)
         else:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            pool = ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
+            )
+            with pool:
                 for job in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
                     job.result()  # a failed scene raises here, before bank.json says complete
                     bar.update(1)
