@@ -33,3 +33,7 @@ class ActionError(ConclaveError, ValueError):
 
 class SceneError(ConclaveError, RuntimeError):
     """A scene bank that is missing, corrupt or incompatible with the configuration."""
+
+
+class EpisodeError(ConclaveError, RuntimeError):
+    """A call out of order in the episode's life, e.g. ``step()`` after the episode ended."""

@@ -123,9 +123,10 @@ def run_campaign(
         raise ConfigError("backend", f"must be 'local' or 'ray', got {backend!r}")
     if address is not None and backend != "ray":
         raise ConfigError("address", "--address goes with --backend ray")
-    workers = workers or os.cpu_count() or 1
-    if workers < 1:
-        raise ConfigError("workers", "must be at least 1")
+    if workers is None:
+        workers = os.cpu_count() or 1
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", f"must be a positive integer, got {workers!r}")
     out = Path(out)
     from conclave_env.scene.bank import SceneBank
 

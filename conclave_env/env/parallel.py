@@ -26,7 +26,7 @@ from conclave_env.env.outcome import (
     picture_error,
 )
 from conclave_env.env.record import RoundRecord
-from conclave_env.errors import ConfigError
+from conclave_env.errors import ConfigError, EpisodeError
 from conclave_env.scene import Scene, make_scene
 from conclave_env.scene.bank import BankSpec, SceneBank
 from conclave_env.scene.truth import TruthWindow
@@ -253,7 +253,7 @@ class ConclaveParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         """Apply each agent's report action, run the defense on the round, then sense the next."""
         if not self.agents:
-            raise RuntimeError("step() after the episode ended: call reset()")
+            raise EpisodeError("step() after the episode ended: call reset()")
         unknown = set(actions) - set(self.agents)
         if unknown:
             raise ConfigError(

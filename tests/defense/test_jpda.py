@@ -120,15 +120,13 @@ def test_large_cluster_is_bounded_and_consistent() -> None:
 @settings(max_examples=40, deadline=None)
 @given(graphs(7, 7))
 def test_lbp_marginals_are_probabilities_from_both_sides(g) -> None:
-    """LBP normalises on the track side; at its fixed point the measurement side sums to <= 1 too,
-    and it stays close to the exact marginals."""
+    """LBP normalises on the track side; at its fixed point the measurement side sums to <= 1 too
+    (accuracy on loops is approximate: test_lbp_exact_on_trees_and_close_on_loops)."""
     row, col, ratio, n_r, n_c = g
     lbp = cluster_marginals(row, col, ratio, max_exact=0)
     assert (lbp >= 0).all()
     assert (np.bincount(row, weights=lbp) <= 1 + 1e-9).all()
     assert (np.bincount(col, weights=lbp) <= 1 + 1e-6).all()
-    exact = association_marginals(row, col, ratio, n_r, n_c, max_exact=99, max_events=10**7)
-    assert np.abs(lbp - exact).max() < 0.2
 
 
 def test_components() -> None:

@@ -15,7 +15,7 @@ import pytest
 from conclave_env.errors import ConfigError
 from eval.campaign import run_campaign
 from eval.spec import CampaignSpec
-from eval.store import COLUMNS, load_rows
+from eval.store import COLUMNS, load_rows, load_traces
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -104,6 +104,66 @@ def test_resume_after_sigkill_equals_uninterrupted(reference, small_bank, tmp_pa
     after = comparable(tmp_path)
     assert after == comparable(reference)
     assert len({r["test_id"] for r in after}) == len(after)  # nothing duplicated
+    traces = [t["test_id"] for t in load_traces(tmp_path)]
+    assert traces and len(set(traces)) == len(traces)  # no trace written twice either
+    assert sorted(traces) == sorted(t["test_id"] for t in load_traces(reference))
+
+
+def test_results_do_not_depend_on_chunk_size(reference, small_bank, tmp_path, monkeypatch):
+    """One test per warm-up (chunks of 1) gives the same rows as the shared warm-up."""
+    import eval.campaign as campaign
+
+    original = campaign.groups_of
+    monkeypatch.setattr(campaign, "groups_of", lambda tests: original(tests, 1))
+    assert len(campaign.groups_of(tiny_spec().tests())) == len(tiny_spec().tests())
+    run_campaign(tiny_spec(), tmp_path, workers=1, bank=small_bank, progress=False)
+    assert comparable(tmp_path) == comparable(reference)
+
+
+def test_deepcopy_fallback_gives_the_same_results(reference, small_bank, tmp_path, monkeypatch):
+    """A defense that cannot be copied repeats the warm-up: same seed, same rows."""
+    import types
+
+    import eval.runner as runner
+
+    calls = []
+
+    def refuse(obj, memo=None):
+        calls.append(type(obj).__name__)
+        raise TypeError("cannot copy")
+
+    monkeypatch.setattr(runner, "copy", types.SimpleNamespace(deepcopy=refuse))
+    run_campaign(tiny_spec(), tmp_path, workers=1, bank=small_bank, progress=False)
+    assert calls  # the fallback was taken
+    assert comparable(tmp_path) == comparable(reference)
+
+
+def test_campaign_with_several_targets(small_bank, tmp_path):
+    """E10 at N = 2 blocks two CAVs: both are targets, and both must be detected."""
+    spec = tiny_spec(faults=["E10"], defenses=["conclave"], severities={"E10": [2.0]})
+    run_campaign(spec, tmp_path, workers=1, bank=small_bank, progress=False)
+    row = next(r for r in load_rows(tmp_path) if r["fault"] == "E10")
+    targets = row["targets"].split()
+    assert len(targets) == 2 and len(set(targets)) == 2
+    assert row["detected"] == "1" and row["detected_by"] == "protocol"
+    assert row["honest"] == "4" and row["false_alarms"] == "0"
+
+
+def test_too_short_bank_is_refused_before_work(tmp_path):
+    from conclave_env.scene.bank import BankSpec, record_bank
+
+    bank = record_bank(BankSpec(scenes=1, duration_s=30.0), tmp_path / "bank", show_progress=False)
+    with pytest.raises(ConfigError) as err:
+        run_campaign(tiny_spec(), tmp_path / "out", workers=1, bank=bank, progress=False)
+    assert err.value.field == "bank" and "30 s" in str(err.value)
+    assert not (tmp_path / "out" / "results.csv").exists()  # nothing written
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True])
+def test_bad_worker_counts_are_refused(small_bank, tmp_path, workers):
+    with pytest.raises(ConfigError) as err:
+        run_campaign(tiny_spec(), tmp_path, workers=workers, bank=small_bank, progress=False)
+    assert err.value.field == "workers"
 
 
 def test_refuses_to_mix_campaigns(reference, small_bank):
