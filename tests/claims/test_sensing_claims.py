@@ -1,0 +1,49 @@
+"""Calibration in the real environment (docs/environment.md, "Local fusion"; docs/trust.md, "The
+SDS reading"): honest reported tracks' squared Mahalanobis error against the true positions
+averages 2, as for a chi-square with 2 degrees of freedom, in highway-env traffic."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+import conclave_env
+
+ROUNDS = 40
+
+
+def reported_nees(bank, rounds: int = ROUNDS) -> dict[str, np.ndarray]:
+    """Per participant: nu' P^-1 nu of every reported track matched to a true vehicle."""
+    env = conclave_env.parallel_env(defense="none", bank=bank, max_rounds=rounds)
+    env.reset(seed=0)
+    out: dict[str, list] = {a: [] for a in env.possible_agents}
+    for _ in range(rounds):
+        env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+        rec = env.unwrapped.last_round
+        window = rec.sensing.window
+        truth = window.position[-1][window.valid[-1]]  # positions at the report time
+        for name, rep in rec.sensing.reports.items():
+            tracks = rep.tracks
+            if len(tracks.position) == 0 or len(truth) == 0:
+                continue
+            d = np.linalg.norm(tracks.position[:, None] - truth[None], axis=-1)
+            rows, cols = linear_sum_assignment(d)
+            ok = d[rows, cols] < 5.0
+            err = tracks.position[rows[ok]] - truth[cols[ok]]
+            cov = tracks.covariance[rows[ok]]
+            out[name] += np.einsum("ki,kij,kj->k", err, np.linalg.inv(cov), err).tolist()
+    env.close()
+    return {a: np.array(v) for a, v in out.items()}
+
+
+def test_reported_tracks_nees_averages_two(small_bank):
+    nees = reported_nees(small_bank)
+    pooled = np.concatenate(list(nees.values()))
+    assert pooled.size > 500  # every participant reported tracks, most rounds
+    # chi-square(2): mean 2, median 2 ln 2 = 1.39. Too small a covariance (localization left
+    # out, E8/E9-like shrinking) pushes both up; too large pulls them down.
+    assert 1.6 < pooled.mean() < 2.5
+    assert 1.0 < np.median(pooled) < 1.8
+    for name, v in nees.items():
+        assert v.size > 50, name
+        assert 1.0 < v.mean() < 3.5, (name, v.mean())

@@ -1,0 +1,37 @@
+"""Regenerate tests/regression/pins.json after an intended change of behaviour.
+
+    PYTHONPATH=. python tests/regression/regen_pins.py
+
+Records the test bank (the one tests/conftest.py uses) into a temporary folder, recomputes the
+transcript digest and the pinned campaign, and rewrites pins.json. Commit it with the reason the
+pinned values changed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+from conclave_env.scene.bank import record_bank  # noqa: E402
+from tests.conftest import SMALL_BANK  # noqa: E402
+from tests.regression import pins  # noqa: E402
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        bank = record_bank(SMALL_BANK, Path(tmp) / "bank", show_progress=True)
+        data = {
+            "transcript": pins.transcript_digest(bank),
+            "campaign": pins.pinned_campaign(bank),
+        }
+    pins.PINS.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {pins.PINS}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""Detection regression, fault by fault: E1-E14 in the environment under CONClave and TruPercept.
+
+For each defense and fault, one severity the defense catches in every run (or 8-9 of 10) of the
+paper-protocol campaign (docs/results/paper/results.csv) is played in one seeded quick-protocol
+run on the test bank; the target must be detected. Severities are the highest ones at which the
+paper campaign saw no false alarm for that defense, so under CONClave no honest participant may
+be flagged either, including in the run's fault-free test.
+
+Left out, on purpose:
+- TruPercept on E7-E12: the paper campaign shows it misses them (0-2 of 10 at every severity:
+  it trusts the wire, E10-E12, and does not see localization or covariance faults, E7-E9).
+- False alarms under TruPercept: the documented behaviour (README.md, "What it measures") is that
+  honest reporters' scores fall beside a faulty one (26 % false alarms), so only its detection of
+  the target is asserted.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from eval.runner import run_group
+from eval.spec import CampaignSpec
+
+CONCLAVE = {
+    "E1": 5.0,
+    "E2": 10.0,
+    "E3": 9.0,
+    "E4": 0.5,
+    "E5": 1.0,
+    "E6": 1.0,
+    "E7": 100.0,
+    "E8": 95.0,
+    "E9": 50.0,
+    "E10": 1.0,
+    "E11": 1.0,
+    "E12": 1.0,
+    "E13": 1.0,
+    "E14": 5.0,
+}
+TRUPERCEPT = {
+    "E1": 8.0,
+    "E2": 2.0,
+    "E3": 2.0,
+    "E4": 0.5,
+    "E5": 1.0,
+    "E6": 1.0,
+    "E13": 1.0,
+    "E14": 1.0,
+}
+SEVERITIES = {"conclave": CONCLAVE, "trupercept": TRUPERCEPT}
+
+pytestmark = pytest.mark.slow
+
+
+def campaign_rows(defense: str, bank) -> dict[str, dict]:
+    """One quick-protocol run (seed 0, fault start 120-150 s) of every fault at its severity."""
+    sev = SEVERITIES[defense]
+    spec = CampaignSpec.create(
+        "quick",
+        faults=list(sev),
+        defenses=[defense],
+        runs=1,
+        severities={f: [s] for f, s in sev.items()},
+    )
+    rows = [row for row, _ in run_group(spec, spec.tests(), bank)]
+    return {row["fault"]: row for row in rows}
+
+
+@pytest.fixture(scope="module")
+def results(small_bank):
+    cache: dict[str, dict] = {}
+
+    def get(defense: str) -> dict[str, dict]:
+        if defense not in cache:
+            cache[defense] = campaign_rows(defense, small_bank)
+        return cache[defense]
+
+    return get
+
+
+@pytest.mark.parametrize("fault", list(CONCLAVE))
+def test_conclave_detects_without_false_alarm(results, fault):
+    row = results("conclave")[fault]
+    assert row["detected"] == 1, row
+    assert row["false_alarms"] == 0, row
+
+
+def test_conclave_fault_free_run_raises_no_alarm(results):
+    row = results("conclave")["none"]
+    assert row["false_alarms"] == 0 and row["honest"] == 6, row
+
+
+@pytest.mark.parametrize("fault", list(TRUPERCEPT))
+def test_trupercept_detects(results, fault):
+    row = results("trupercept")[fault]
+    assert row["detected"] == 1, row
