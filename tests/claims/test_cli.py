@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def conclave(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
     return subprocess.run(
-        [sys.executable, str(ROOT / "conclave_cli.py"), *args],
+        [sys.executable, "-m", "conclave_cli", *args],
         capture_output=True,
         text=True,
         env=env,

@@ -46,7 +46,8 @@ def _alive(pid: int) -> bool:
 def test_sigkilled_campaign_leaves_no_workers(small_bank, tmp_path):
     cmd = [
         sys.executable,
-        str(ROOT / "conclave_cli.py"),
+        "-m",
+        "conclave_cli",
         "eval",
         "--faults",
         "E1,E6",

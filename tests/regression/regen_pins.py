@@ -1,9 +1,10 @@
 """Regenerate tests/regression/pins.json after an intended change of behaviour.
 
-    PYTHONPATH=. python tests/regression/regen_pins.py
+    PYTHONPATH=. python tests/regression/regen_pins.py [BANK]
 
-Records the test bank (the one tests/conftest.py uses) into a temporary folder, recomputes the
-transcript digest and the pinned campaign, and rewrites pins.json. Commit it with the reason the
+Records the test bank (the one tests/conftest.py uses) into a temporary folder, or uses BANK if
+it holds that bank already, recomputes the transcript digest and the pinned campaign, and
+rewrites pins.json. Commit it with the reason the
 pinned values changed.
 """
 
@@ -24,7 +25,8 @@ from tests.regression import pins  # noqa: E402
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        bank = record_bank(SMALL_BANK, Path(tmp) / "bank", show_progress=True)
+        folder = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tmp) / "bank"
+        bank = record_bank(SMALL_BANK, folder, show_progress=True)  # no-op if already recorded
         data = {
             "transcript": pins.transcript_digest(bank),
             "campaign": pins.pinned_campaign(bank),

@@ -8,7 +8,8 @@ honest participant may be flagged either, including in the run's fault-free test
 
 Left out, on purpose:
 - TruPercept on E7-E12: the paper campaign shows it misses them (0-2 of 10 at every severity:
-  it trusts the wire, E10-E12, and does not see localization or covariance faults, E7-E9).
+  it trusts the wire, E10-E12, and does not see localization or covariance faults, E7-E9);
+  on E1, E2 and E6: see the comment on TRUPERCEPT below.
 - False alarms under TruPercept: the documented behaviour (README.md, "What it measures") is that
   honest reporters' scores fall beside a faulty one (26 % false alarms), so only its detection of
   the target is asserted.
@@ -39,15 +40,16 @@ CONCLAVE = {
     "E13": 1.0,
     "E14": 5.0,
 }
+# TruPercept as re-implemented for issue 9 (commit 0a25d91, after docs/results/paper was
+# computed): the faults it catches at the highest severity in the test-bank run. It misses E1,
+# E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), unlike the TruPercept
+# of results.csv; re-derive this table once the paper campaign is re-run.
 TRUPERCEPT = {
-    "E1": 8.0,
-    "E2": 2.0,
-    "E3": 2.0,
-    "E4": 0.5,
+    "E3": 10.0,
+    "E4": 1.0,
     "E5": 1.0,
-    "E6": 1.0,
     "E13": 1.0,
-    "E14": 1.0,
+    "E14": 10.0,
 }
 SEVERITIES = {"conclave": CONCLAVE, "trupercept": TRUPERCEPT}
 

@@ -63,7 +63,7 @@ def test_report_rebuilds_the_paper_summary(tmp_path):
     (folder / "summary.json").unlink()
     (folder / "report.md").unlink()
     done = subprocess.run(
-        [sys.executable, str(ROOT / "conclave_cli.py"), "report", str(folder)],
+        [sys.executable, "-m", "conclave_cli", "report", str(folder)],
         capture_output=True,
         text=True,
         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"},
