@@ -5,6 +5,7 @@ averages 2, as for a chi-square with 2 degrees of freedom, in highway-env traffi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.optimize import linear_sum_assignment
 
 import conclave_env
@@ -47,3 +48,23 @@ def test_reported_tracks_nees_averages_two(small_bank):
     for name, v in nees.items():
         assert v.size > 50, name
         assert 1.0 < v.mean() < 3.5, (name, v.mean())
+
+
+@pytest.mark.slow
+def test_honest_sds_is_near_one_in_the_environment(small_bank):
+    """docs/trust.md: CONClave's score (mean SDS) of an honest reporter is about 1, here in
+    recorded highway-env traffic rather than a synthetic scene. A reading off by the Rayleigh
+    mean (sqrt(pi/2) = 1.25x) or squared (4/pi = 1.27x) moves the fleet's mean out of range."""
+    env = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=110)
+    env.reset(seed=0)
+    scores = []
+    while env.agents:
+        zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        _, _, _, _, infos = env.step(zeros)
+        scores.append([infos[a]["trust"] for a in env.possible_agents])
+    env.close()
+    late = np.array(scores[80:], float)  # every participant is scored by then
+    assert np.isfinite(late).all()
+    per_participant = late.mean(axis=0)
+    assert ((0.75 < per_participant) & (per_participant < 1.35)).all(), per_participant
+    assert 0.9 < per_participant.mean() < 1.15, per_participant
