@@ -1,6 +1,9 @@
-"""Calibration in the real environment (docs/environment.md, "Local fusion"; docs/trust.md, "The
-SDS reading"): honest reported tracks' squared Mahalanobis error against the true positions
-averages 2, as for a chi-square with 2 degrees of freedom, in highway-env traffic."""
+"""Calibration in the real environment with ideal sensing (docs/environment.md, "Local fusion";
+docs/trust.md, SDS readings): honest reported tracks' squared Mahalanobis error against the true
+positions averages 2, as for a chi-square with 2 degrees of freedom, in highway-env traffic, and
+CONClave's honest score is about 1. The default imperfect sensors depart from their registered
+model on purpose (conclave_env/sensing/imperfect.py), so they are not what these claims are
+about."""
 
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ ROUNDS = 40
 
 def reported_nees(bank, rounds: int = ROUNDS) -> dict[str, np.ndarray]:
     """Per participant: nu' P^-1 nu of every reported track matched to a true vehicle."""
-    env = conclave_env.parallel_env(defense="none", bank=bank, max_rounds=rounds)
+    env = conclave_env.parallel_env(defense="none", bank=bank, max_rounds=rounds, sensing="ideal")
     env.reset(seed=0)
     out: dict[str, list] = {a: [] for a in env.possible_agents}
     for _ in range(rounds):
@@ -55,7 +58,9 @@ def test_honest_sds_is_near_one_in_the_environment(small_bank):
     """docs/trust.md: CONClave's score (mean SDS) of an honest reporter is about 1, here in
     recorded highway-env traffic rather than a synthetic scene. A reading off by the Rayleigh
     mean (sqrt(pi/2) = 1.25x) or squared (4/pi = 1.27x) moves the fleet's mean out of range."""
-    env = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=110)
+    env = conclave_env.parallel_env(
+        defense="conclave", bank=small_bank, max_rounds=110, sensing="ideal"
+    )
     env.reset(seed=0)
     scores = []
     while env.agents:
