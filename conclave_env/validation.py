@@ -13,8 +13,10 @@ Bounds (``ReportLimits``, documented defaults):
   offset (b_d, b_r) divided by it, to the largest error at the sensor's range
   (b + x * range_m) times it; no registered sensor: 0.05 m .. 5 m before the factor;
 - positions (tracks and own pose) within ``extent_m`` (default 1000 m) of the scene centre;
-  speeds within ``max_speed_mps`` (default 100 m/s), box sizes in [0, ``max_size_m``] (30 m),
-  confidences in [0, 1].
+  speeds within ``max_speed_mps`` (default 1000 m/s: no vehicle, but an honest local tracker's
+  new track started from clutter or an outlier reaches 234 m/s in 600 fault-free rounds, and a
+  100 m/s bound rejected honest CAVs in 13 % of paper-protocol tests), box sizes in
+  [0, ``max_size_m``] (30 m), confidences in [0, 1].
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ class ReportLimits:
     max_tracks: int = 64
     extent_m: float = 1000.0
     center: tuple[float, float] = (0.0, 0.0)
-    max_speed_mps: float = 100.0
+    max_speed_mps: float = 1000.0
     max_size_m: float = 30.0
     std_factor: float = 100.0
 
