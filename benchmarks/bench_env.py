@@ -1,7 +1,9 @@
 """Environment throughput: rounds/s (bank and live) vs raw highway-env.
 
-Measured with defense="none" (the JPDA/UKF fusion of every report, no trust) and with
-defense="plain" (gated information fusion, the foundation's own), bank and live.
+Measured on bank scenes with every registered pipeline of issue 12's targets: defense="conclave"
+(the full CONClave round: protocol, trust, JPDA/UKF fusion), "trupercept", "none" (the JPDA/UKF
+fusion of every report, no trust) and "plain" (gated information fusion); live scenes with "none".
+Rounds are timed after ``--warmup`` rounds (TruPercept scores nothing during its warm-up).
 
 Prints JSON. Raw highway-env is ``intersection-v0`` with policy frequency 1 (one step = 1 s of
 simulated time, like one round), reset on termination as a user would. Peak RSS is the
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -48,13 +51,19 @@ def raw_highway(steps: int) -> dict:
     }
 
 
-def conclave_rounds(scene: str, rounds: int, bank: Path | None, defense: str = "none") -> dict:
+def conclave_rounds(
+    scene: str, rounds: int, bank: Path | None, defense: str = "none", warmup: int = 0
+) -> dict:
     import conclave_env
 
     kwargs = {"bank": bank} if bank else {}
-    env = conclave_env.parallel_env(scene=scene, defense=defense, max_rounds=rounds + 1, **kwargs)
+    env = conclave_env.parallel_env(
+        scene=scene, defense=defense, max_rounds=warmup + rounds + 1, **kwargs
+    )
     env.reset(seed=0)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    for _ in range(warmup):
+        env.step(zeros)
     vehicles = []
     times = []
     for _ in range(rounds):
@@ -71,30 +80,49 @@ def conclave_rounds(scene: str, rounds: int, bank: Path | None, defense: str = "
     }
 
 
+#: bank pipelines timed, and issue 12's targets for them (rounds/s; x raw highway-env steps/s)
+BANK_TARGETS = {
+    "conclave": {"rounds_per_s": 350, "speedup_vs_raw": 15},
+    "trupercept": {"rounds_per_s": 500},
+    "none": {},
+    "plain": {},
+}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--rounds", type=int, default=200)
+    parser.add_argument("--warmup", type=int, default=60)
     parser.add_argument("--raw-steps", type=int, default=200)
     parser.add_argument(
         "--bank", type=Path, default=None, help="bank folder (default bank if omitted)"
     )
+    parser.add_argument(
+        "--defenses", default=",".join(BANK_TARGETS), help="bank pipelines to time, comma-separated"
+    )
     args = parser.parse_args()
     raw = raw_highway(args.raw_steps)
-    bank = conclave_rounds("bank", args.rounds, args.bank)
-    bank_plain = conclave_rounds("bank", args.rounds, args.bank, "plain")
+    bank = {}
+    for defense in [d.strip() for d in args.defenses.split(",") if d.strip()]:
+        row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup)
+        row["speedup_vs_raw"] = row["rounds_per_s"] / raw["steps_per_s"]
+        row["targets"] = BANK_TARGETS.get(defense, {})
+        bank[defense] = row
     live = conclave_rounds("live", min(args.rounds, 100), args.bank)
+    raw_after = raw_highway(args.raw_steps)  # the machine's speed may drift: raw around the rest
+    raw_ms = (raw["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     out = {
+        "load_average_1min": round(os.getloadavg()[0], 2),
         "raw_highway_env": raw,
+        "raw_highway_env_after": raw_after,
         "bank": bank,
-        "bank_plain": bank_plain,
         "live": live,
-        "bank_speedup_vs_raw": bank["rounds_per_s"] / raw["steps_per_s"],
-        "bank_plain_speedup_vs_raw": bank_plain["rounds_per_s"] / raw["steps_per_s"],
-        "live_time_ratio_vs_raw": live["ms_per_round_mean"] / raw["ms_per_sim_s"],
+        "live_time_ratio_vs_raw": live["ms_per_round_mean"] / raw_ms,
+        "live_speedup_vs_raw": raw_ms / live["ms_per_round_mean"],
         "live_time_ratio_per_vehicle": (live["ms_per_round_mean"] / live["mean_vehicles"])
-        / (raw["ms_per_sim_s"] / raw["mean_vehicles"]),
-        "targets": {"bank_speedup_vs_raw": ">= 20", "live_time_ratio_vs_raw": "<= 1.3"},
+        / (raw_ms / raw["mean_vehicles"]),
+        "targets": {"live_speedup_vs_raw": ">= 1.3"},
         "peak_rss_mb": peak_kb / 1024,
     }
     print(json.dumps(out, indent=2))
