@@ -40,6 +40,7 @@ def register_envs() -> None:
             gymnasium.register(
                 id=env_id,
                 entry_point="conclave_env.env.attacker:AttackerEnv",
+                vector_entry_point="conclave_env.env.vector:make_vector_env",
                 disable_env_checker=False,
             )
 
