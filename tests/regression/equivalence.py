@@ -61,7 +61,9 @@ def episode_digest(bank: Path | None, defense: str, case: str) -> str:
         if bank
         else {"scene": "live", "max_rounds": LIVE_ROUNDS}
     )
-    env = conclave_env.parallel_env(defense=defense, faults=_faults(case), **scene)
+    env = conclave_env.parallel_env(
+        defense=defense, faults=_faults(case), info_level="full", **scene
+    )
     rng = np.random.default_rng(SEED)
     h = hashlib.sha256()
     obs, infos = env.reset(seed=SEED)
