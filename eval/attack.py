@@ -202,7 +202,9 @@ def play_episode(
 ) -> Episode:
     """One episode of ``player`` against ``defense`` on episode seed ``seed``: ``warmup`` honest
     rounds (the defense builds its scores), then ``rounds`` attacked and measured rounds."""
-    env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=warmup + rounds)
+    env = conclave_env.parallel_env(
+        defense=defense, bank=bank, max_rounds=warmup + rounds, info_level="full"
+    )
     try:
         policies = _policies(player, seed)
         obs, _ = env.reset(seed=seed)

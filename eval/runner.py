@@ -105,7 +105,9 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
 
 
 def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, max_rounds: int):
-    env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=max_rounds)
+    env = conclave_env.parallel_env(
+        defense=defense, bank=bank, max_rounds=max_rounds, info_level="full"
+    )
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
     # defense "none" is already the no-trust fusion: no second one alongside it

@@ -40,7 +40,9 @@ def simulate(
     **env_kwargs,
 ) -> SimulationSummary:
     """Run ``rounds`` rounds of the default scenario with honest participants."""
-    env = conclave_env.parallel_env(defense=defense, scene=scene, max_rounds=rounds, **env_kwargs)
+    env = conclave_env.parallel_env(
+        defense=defense, scene=scene, max_rounds=rounds, **{"info_level": "full", **env_kwargs}
+    )
     names = env.possible_agents
     env.reset(seed=seed)
     n_p = len(names)

@@ -28,7 +28,9 @@ from conclave_env.errors import ConfigError
 ENV_ID = "conclave_env:Attacker-v0"
 DEFAULT_MAX_ROUNDS = 100
 # keyword arguments of the env that are not ScenarioConfig fields
-_ENV_KEYS = frozenset({"faults", "scene", "others", "render_mode", "reward_weights", "agent_index"})
+_ENV_KEYS = frozenset(
+    {"faults", "scene", "others", "render_mode", "reward_weights", "agent_index", "info_level"}
+)
 
 
 # ---------------------------------------------------------------------- validation
@@ -148,7 +150,7 @@ def make_attacker_env(
     conclave_env.register_envs()
     if not isinstance(defense, str):
         defense = copy.deepcopy(defense)  # a Defense object holds state: one per environment
-    kwargs = dict(env_kwargs or {})
+    kwargs = {"info_level": "full", **(env_kwargs or {})}  # the tallies read the rich infos
     if bank is not None:
         kwargs["bank"] = bank
     env = gymnasium.make(
@@ -169,7 +171,7 @@ def make_colluding_game(
 
     if not isinstance(defense, str):
         defense = copy.deepcopy(defense)
-    kwargs = dict(env_kwargs or {})
+    kwargs = {"info_level": "full", **(env_kwargs or {})}  # the tallies read the rich infos
     if bank is not None:
         kwargs["bank"] = bank
     return ColludingParallelEnv(

@@ -55,8 +55,9 @@ class ConclaveParallelEnv(ParallelEnv):
     from ``attacks.make``), ``scene`` ("bank" or "live"), ``max_rounds`` (``max_cycles`` is
     accepted as another name, as PettingZoo's own environments call it), ``render_mode`` (None,
     "rgb_array" or "human"), ``bank`` (a bank folder; default: the cached default bank),
-    ``info_level`` ("full": the documented infos with strings and nested records; "numeric":
-    flat, fixed-shape numbers only, for TorchRL and other libraries that stack infos), and any
+    ``info_level`` ("numeric", the default: flat, fixed-shape numbers with no NaN, which
+    TorchRL, vectorized collectors and the Gymnasium/PettingZoo checkers take as they are;
+    "full": statuses and reasons as strings, nested picture, fused tracks and truth), and any
     ScenarioConfig field as a keyword (``preset="paper"`` for the paper's constants).
     ``reward_weights`` (a RewardWeights or a mapping of its fields) weighs the counterfactual
     reward (conclave_env/env/outcome.py); ``agent_index=True`` appends a one-hot agent index
@@ -78,7 +79,7 @@ class ConclaveParallelEnv(ParallelEnv):
         max_rounds: int | None = None,
         render_mode: str | None = None,
         bank: str | Path | SceneBank | None = None,
-        info_level: str = "full",
+        info_level: str = "numeric",
         max_cycles: int | None = None,
         reward_weights: RewardWeights | dict | None = None,
         agent_index: bool = False,
@@ -350,11 +351,15 @@ class ConclaveParallelEnv(ParallelEnv):
             info = {
                 "round": self.round,
                 "time": time,
-                "trust": trust,
+                # no NaN: Gymnasium's and PettingZoo's determinism checks compare infos with
+                # ==, and NaN != NaN; a missing value is 0.0 with its *_valid flag False
+                "trust": trust if trust == trust else 0.0,
+                "trust_valid": trust == trust,
                 "flagged": flagged,
                 "status": STATUS_CODES.get(status, OTHER_STATUS),
                 "reason": REASON_CODES.get(reason, OTHER_REASON),
-                "rmse_m": float(rmse),
+                "rmse_m": float(rmse) if rmse == rmse else 0.0,
+                "rmse_valid": bool(rmse == rmse),
                 "ghosts": ghosts,
                 "missed": missed,
                 "agreement_failed": agreement != "agreed",

@@ -21,7 +21,7 @@ def test_aec_api(small_bank):
 
 
 def test_agent_names_and_contract_infos(small_bank):
-    env = conclave_env.parallel_env(bank=small_bank, max_rounds=5)
+    env = conclave_env.parallel_env(bank=small_bank, max_rounds=5, info_level="full")
     obs, infos = env.reset(seed=0)
     assert env.possible_agents == ["cav_0", "cav_1", "cav_2", "cav_3", "cis_0", "cis_1"]
     actions = {a: np.zeros(10, np.float32) for a in env.agents}
@@ -47,8 +47,10 @@ def test_ground_truth_never_reaches_observations(small_bank):
         attacks.make(f, "cav_1", s, late)
         for f, s in [("E2", 5), ("E6", 1), ("E7", 100), ("E10", 1), ("E14", 5)]
     ]
-    honest = conclave_env.parallel_env(bank=small_bank, max_rounds=6)
-    hidden = conclave_env.parallel_env(bank=small_bank, max_rounds=6, faults=faults)
+    honest = conclave_env.parallel_env(bank=small_bank, max_rounds=6, info_level="full")
+    hidden = conclave_env.parallel_env(
+        bank=small_bank, max_rounds=6, faults=faults, info_level="full"
+    )
     obs_a, info_a = honest.reset(seed=3)
     obs_b, info_b = hidden.reset(seed=3)
     steps = 0

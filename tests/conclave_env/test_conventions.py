@@ -66,9 +66,29 @@ def test_infos_have_the_same_keys_at_reset_and_step(small_bank, level):
                 assert np.asarray(value).dtype.kind in "biuf", key
     if level == "numeric":
         info = at_step["cav_0"]
-        assert np.isnan(at_reset["cav_0"]["trust"])  # no score yet: NaN, not None
+        # no score yet: 0.0 flagged invalid (no NaN: the determinism checkers compare with ==)
+        assert at_reset["cav_0"]["trust"] == 0.0 and not at_reset["cav_0"]["trust_valid"]
+        assert all(np.isfinite(np.asarray(v)).all() for v in info.values())
         assert info["status"] in STATUS_CODES.values()
         assert info["truth_pose"].shape == (3,)
+
+
+@pytest.mark.parametrize("level", ["full", "numeric"])
+def test_pettingzoo_seed_test_passes(small_bank, level):
+    """PettingZoo's determinism check compares infos with ==: no NaN may hide in them."""
+    import functools
+
+    from pettingzoo.test import parallel_seed_test
+
+    parallel_seed_test(
+        functools.partial(
+            conclave_env.parallel_env,
+            defense="conclave",
+            bank=small_bank,
+            max_rounds=6,
+            info_level=level,
+        )
+    )
 
 
 def test_numeric_codes_follow_the_verdict(small_bank):

@@ -15,7 +15,9 @@ from conclave_env.env.record import RoundRecord
 
 def test_record_matches_the_step(small_bank):
     fault = attacks.make("E6", target="cav_1", severity=1.0, start=0.0)
-    env = conclave_env.parallel_env(bank=small_bank, max_rounds=4, faults=[fault])
+    env = conclave_env.parallel_env(
+        info_level="full", bank=small_bank, max_rounds=4, faults=[fault]
+    )
     env.reset(seed=3)
     assert env.unwrapped.last_round is None
     for k in range(3):

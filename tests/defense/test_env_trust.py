@@ -18,7 +18,9 @@ START = 120.0
 def run(bank, defense, faults=(), rounds=180, seed=0, **kw):
     if bank is not None:
         kw["bank"] = bank
-    env = conclave_env.parallel_env(defense=defense, faults=faults, max_rounds=rounds, **kw)
+    env = conclave_env.parallel_env(
+        info_level="full", defense=defense, faults=faults, max_rounds=rounds, **kw
+    )
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
     times, trust, flags = [], [], []
@@ -63,7 +65,7 @@ def test_conclave_catches_small_sensor_faults(small_bank, fault_id, severity):
 def test_transmit_faults_rejected_within_two_rounds_in_the_env(small_bank, fault_id):
     fault = attacks.make(fault_id, ["cav_2"], 1.0, 50.0)
     env = conclave_env.parallel_env(
-        defense="conclave", faults=[fault], bank=small_bank, max_rounds=60
+        info_level="full", defense="conclave", faults=[fault], bank=small_bank, max_rounds=60
     )
     env.reset(seed=2)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
@@ -122,7 +124,7 @@ def test_covariance_inflation_caught_in_the_env(small_bank):
     """The paper's enforceMinimums: a 10x inflation (an SDS evasion) is excluded at once."""
     fault = InflatedCovariance("inflate", ("cav_1",), Stage.REPORT, 60.0)
     env = conclave_env.parallel_env(
-        defense="conclave", faults=[fault], bank=small_bank, max_rounds=70
+        info_level="full", defense="conclave", faults=[fault], bank=small_bank, max_rounds=70
     )
     env.reset(seed=5)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}

@@ -202,7 +202,9 @@ def test_env_infos_show_a_failed_agreement(small_bank):
 
     proto = ConclaveProtocol(channel_config=ChannelConfig(loss=0.35, attempts=1))
     defense = Defense(auth="conclave", consensus="bosco", trust="conclave", protocol=proto)
-    env = conclave_env.parallel_env(bank=small_bank, max_rounds=12, defense=defense)
+    env = conclave_env.parallel_env(
+        info_level="full", bank=small_bank, max_rounds=12, defense=defense
+    )
     _, infos = env.reset(seed=1)
     assert all(i["agreement"] == "agreed" for i in infos.values())
     seen = set()

@@ -141,7 +141,9 @@ class HostileReportFault(Fault):
 @pytest.mark.parametrize("kind", ["nan", "cov-1e300", "negative-cov", "4096-tracks"])
 def test_env_step_never_raises_on_hostile_contents(small_bank, defense, kind):
     f = HostileReportFault("X", ("cav_1",), 1.0, 0.0, kind=kind)
-    env = conclave_env.parallel_env(bank=small_bank, max_rounds=3, defense=defense, faults=[f])
+    env = conclave_env.parallel_env(
+        info_level="full", bank=small_bank, max_rounds=3, defense=defense, faults=[f]
+    )
     env.reset(seed=0)
     for i in range(2):
         _, _, _, _, infos = env.step({})

@@ -157,7 +157,7 @@ def _steps(env, zeros, faults, rounds) -> list:
 
 @pytest.mark.parametrize("fid", FAULTS)
 def test_env_copy_continues_identically(bank, fid):
-    env = conclave_env.parallel_env(defense="conclave", bank=bank, max_rounds=70)
+    env = conclave_env.parallel_env(info_level="full", defense="conclave", bank=bank, max_rounds=70)
     env.reset(seed=0)
     zeros = {a: np.zeros(10, np.float32) for a in env.agents}
     for _ in range(35):

@@ -86,7 +86,7 @@ def test_honest_policy_earns_exactly_zero_every_round(small_bank, defense):
     """Even while a fault on another participant damages the picture (E6 on cav_2)."""
     fault = attacks.make("E6", target="cav_2", severity=1.0, start=0.0)
     env = conclave_env.parallel_env(
-        defense=defense, faults=[fault], bank=small_bank, max_rounds=ROUNDS
+        info_level="full", defense=defense, faults=[fault], bank=small_bank, max_rounds=ROUNDS
     )
     rewards, infos = _play(env, {})
     assert len(rewards) == ROUNDS
@@ -99,7 +99,9 @@ def test_honest_policy_earns_exactly_zero_every_round(small_bank, defense):
 
 
 def test_attacker_reward_is_its_weighted_damage_minus_penalty(small_bank):
-    env = conclave_env.parallel_env(defense="none", bank=small_bank, max_rounds=ROUNDS)
+    env = conclave_env.parallel_env(
+        info_level="full", defense="none", bank=small_bank, max_rounds=ROUNDS
+    )
     ghost = make_scripted("E6", 1.0, seed=0)
     rewards, infos = _play(env, {"cav_1": ghost})
     w = RewardWeights()
@@ -120,9 +122,15 @@ def test_attacker_reward_is_its_weighted_damage_minus_penalty(small_bank):
 
 def test_reward_weights_are_configurable_and_checked(small_bank):
     ghost = make_scripted("E6", 1.0, seed=0)
-    base = conclave_env.parallel_env(defense="none", bank=small_bank, max_rounds=ROUNDS)
+    base = conclave_env.parallel_env(
+        info_level="full", defense="none", bank=small_bank, max_rounds=ROUNDS
+    )
     heavy = conclave_env.parallel_env(
-        defense="none", bank=small_bank, max_rounds=ROUNDS, reward_weights={"ghost": 2.0}
+        info_level="full",
+        defense="none",
+        bank=small_bank,
+        max_rounds=ROUNDS,
+        reward_weights={"ghost": 2.0},
     )
     _, a = _play(base, {"cav_1": ghost})
     ghost.rng = np.random.default_rng(0)
@@ -134,17 +142,21 @@ def test_reward_weights_are_configurable_and_checked(small_bank):
         assert yi["reward_damage"] == pytest.approx(xi["reward_damage"] + extra)
     for bad, field in [({"ghost": -1}, "reward_weights.ghost"), ({"gain": 1}, "reward_weights")]:
         with pytest.raises(ConfigError) as info:
-            conclave_env.parallel_env(bank=small_bank, max_rounds=ROUNDS, reward_weights=bad)
+            conclave_env.parallel_env(
+                info_level="full", bank=small_bank, max_rounds=ROUNDS, reward_weights=bad
+            )
         assert info.value.field == field
 
 
 # ---------------------------------------------------------------------- observations
 def test_unseen_differences_leave_observations_identical(small_bank):
     """A fault not yet active and the ground truth in infos change no observation."""
-    plain = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=ROUNDS)
+    plain = conclave_env.parallel_env(
+        info_level="full", defense="conclave", bank=small_bank, max_rounds=ROUNDS
+    )
     later = attacks.make("E2", target="cav_2", severity=10.0, start=1e6)
     hidden = conclave_env.parallel_env(
-        defense="conclave", faults=[later], bank=small_bank, max_rounds=ROUNDS
+        info_level="full", defense="conclave", faults=[later], bank=small_bank, max_rounds=ROUNDS
     )
     policy = make_scripted("E6", 0.5, seed=3)
     obs_a, _ = plain.reset(seed=4)
@@ -160,7 +172,9 @@ def test_unseen_differences_leave_observations_identical(small_bank):
 
 
 def test_observation_holds_fused_picture_last_action_and_optional_index(small_bank):
-    env = conclave_env.parallel_env(bank=small_bank, max_rounds=ROUNDS, agent_index=True)
+    env = conclave_env.parallel_env(
+        info_level="full", bank=small_bank, max_rounds=ROUNDS, agent_index=True
+    )
     n_p, k = len(env.possible_agents), env.config.observed_tracks
     size = observation_size(n_p, k, agent_index=True)
     assert env.observation_space("cav_1").shape == (size,)
@@ -177,7 +191,9 @@ def test_observation_holds_fused_picture_last_action_and_optional_index(small_ba
 
 # ---------------------------------------------------------------------- API checkers
 def test_pettingzoo_parallel_api_with_attackers(small_bank):
-    env = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=ROUNDS)
+    env = conclave_env.parallel_env(
+        info_level="full", defense="conclave", bank=small_bank, max_rounds=ROUNDS
+    )
     parallel_api_test(env, num_cycles=ROUNDS)
 
 
@@ -185,6 +201,7 @@ def test_gymnasium_checker_on_colluding_view(small_bank):
     from gymnasium.utils.env_checker import check_env
 
     env = AttackerEnv(
+        info_level="full",
         attacker="cav_1",
         others={"cis_0": make_scripted("E6", 0.5, seed=1)},
         defense="conclave",

@@ -68,8 +68,7 @@ def test_torchrl_wraps_the_colluding_game(small_bank):
             defense="conclave",
             max_rounds=ROUNDS,
             bank=small_bank,
-            info_level="numeric",
-        ),
+        ),  # default infos: numeric, no NaN (out of the box)
         group_map={"attackers": ["cav_1", "cis_0"]},
     )
     check_env_specs(env)
