@@ -70,7 +70,9 @@ def _rate(rows: list[dict]) -> float:
 
 def plot_ttd(rows: list[dict], path: Path) -> None:
     """Mean time to detection per fault and severity (the form of the paper's Figure 3)."""
-    defenses = [d for d in dict.fromkeys(r["defense"] for r in rows) if d != "none"]
+    # a defense that detected nothing (e.g. "none", which scores nobody) has no time to plot
+    detecting = {r["defense"] for r in rows if int(r["detected"])}
+    defenses = [d for d in dict.fromkeys(r["defense"] for r in rows) if d in detecting]
     title = "Mean time to detection (undetected severities left out)"
     _per_fault_grid(rows, defenses, _mttd, "MTTD (s)", (0, 62), title, path)
 

@@ -110,8 +110,10 @@ def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, ma
     )
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
-    # defense "none" is already the no-trust fusion: no second one alongside it
-    trace = Trace.empty(env.possible_agents, env.config.participants(), defense != "none")
+    # a defense whose trust stage is NoTrust ("none") already fuses without trust: no second
+    # no-trust fusion alongside it
+    shadow = type(getattr(env.defense, "trust", None)) is not NoTrust
+    trace = Trace.empty(env.possible_agents, env.config.participants(), shadow)
     round_s = env.config.round_s
     # rounds ending before the fault start are fault-free for every test of the run
     while (env.round + 1) * round_s < start:

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +59,18 @@ def pinned_campaign(bank: Path) -> list[dict]:
         row.pop("wall_s", None)
     rows = json.loads(json.dumps(rows))  # the types the pin file holds (inf/NaN as JSON floats)
     return sorted(rows, key=lambda r: r["test_id"])
+
+
+@contextlib.contextmanager
+def regen_bank(argv: list[str]):
+    """The test bank for the regen scripts: ``argv[1]`` if given (recorded there if absent),
+    else a temporary folder removed afterwards."""
+    from conclave_env.scene.bank import record_bank
+    from tests.conftest import SMALL_BANK
+
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(argv[1]) if len(argv) > 1 else Path(tmp) / "bank"
+        yield record_bank(SMALL_BANK, folder, show_progress=True)  # no-op if recorded
 
 
 def load() -> dict:

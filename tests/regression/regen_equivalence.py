@@ -11,21 +11,16 @@ from __future__ import annotations
 
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from conclave_env.scene.bank import record_bank  # noqa: E402
-from tests.conftest import SMALL_BANK  # noqa: E402
-from tests.regression import equivalence  # noqa: E402
+from tests.regression import equivalence, pins  # noqa: E402
 
 
 def main() -> None:
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tmp) / "bank"
-        bank = record_bank(SMALL_BANK, folder, show_progress=True)  # no-op if already recorded
+    with pins.regen_bank(sys.argv) as bank:
         digests = equivalence.all_digests(bank)
     equivalence.EQUIVALENCE.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
     print(f"wrote {equivalence.EQUIVALENCE}: {len(digests)} digests")
