@@ -45,10 +45,13 @@ def recorder(
             self.last_checkpoint = 0
             self.last_eval = 0
             self.eval_s = 0.0  # wall time of periodic evaluations, left out of steps/s
+            self.start_steps = 0
             self.best = -np.inf
 
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
+            # a resumed run starts past 0: rates and periods count from here
+            self.start_steps = self.last_checkpoint = self.last_eval = int(self.num_timesteps)
             write_json_atomic(record["config"], out / CONFIG_JSON)
             if progress:
                 from tqdm.auto import tqdm
@@ -79,7 +82,8 @@ def recorder(
                         self.logger.record_mean(f"attack/{key}", row[key])
             wall = time.perf_counter() - self.start - self.eval_s
             if wall > 0:
-                self.logger.record("time/env_steps_per_s", self.num_timesteps / wall)
+                steps = self.num_timesteps - self.start_steps
+                self.logger.record("time/env_steps_per_s", steps / wall)
             if self.bar is not None:
                 self.bar.update(self.training_env.num_envs)
                 if record["episodes"]:
@@ -124,7 +128,11 @@ def recorder(
                 timesteps_done=int(self.num_timesteps),
                 wall_s=round(wall, 3),
                 eval_s=round(self.eval_s, 3),
-                steps_per_s=round(self.num_timesteps / train_s, 2) if train_s > 0 else None,
+                steps_per_s=(
+                    round((self.num_timesteps - self.start_steps) / train_s, 2)
+                    if train_s > 0
+                    else None
+                ),
             )
             write_json_atomic(record, out / TRAINING_JSON)
 

@@ -49,7 +49,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         dest="attacker",
         default="cav_1",
         help="participant(s) the policy plays (cav_0.., cis_0..; comma-separated for "
-        "colluding attackers sharing one policy), default cav_1",
+        "colluding attackers), default cav_1",
+    )
+    p.add_argument(
+        "--policies",
+        choices=["shared", "separate"],
+        default="shared",
+        help="colluding attackers: one shared policy (default) or one policy each, trained "
+        "in turns (out/<attacker>/)",
+    )
+    p.add_argument(
+        "--turns",
+        type=positive_int,
+        default=4,
+        help="with --policies separate: training turns per attacker, default 4",
     )
     p.add_argument(
         "--algorithm",
@@ -114,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
         write_json_atomic,
     )
 
+    if args.policies == "separate":
+        return _run_separate(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
     try:
         model = train_attacker(
@@ -160,4 +175,43 @@ def run(args: argparse.Namespace) -> int:
             f"(eval reward {meta['best']['mean_reward']:.3f})"
         )
     print(f"model: {model}")
+    return 0
+
+
+def _run_separate(args: argparse.Namespace) -> int:
+    """One policy per colluding attacker, trained in turns, evaluated together."""
+    from training.separate import evaluate_separately, train_separately
+    from training.train import format_evaluation, write_json_atomic
+
+    try:
+        models = train_separately(
+            defense=args.defense,
+            attackers=args.attacker,
+            algorithm=args.algorithm,
+            timesteps=args.timesteps,
+            turns=args.turns,
+            seed=args.seed,
+            out=args.out,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+            progress=not args.no_progress,
+            tensorboard=not args.no_tensorboard,
+            torch_threads=args.torch_threads,
+        )
+        result = evaluate_separately(
+            models,
+            defense=args.defense,
+            episodes=args.eval_episodes,
+            seed=args.seed + 1_000_000,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+        )
+    except ConclaveError as exc:
+        print(f"conclave train: error: {exc}", file=sys.stderr)
+        return 2
+    write_json_atomic(result, args.out / "evaluation.json")
+    result = {**result, "algorithm": args.algorithm, "max_rounds": args.max_rounds}
+    print(format_evaluation(result))
+    for name, path in models.items():
+        print(f"model of {name}: {path}")
     return 0

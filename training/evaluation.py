@@ -77,17 +77,23 @@ def play(
 
 
 def play_colluding(
-    game, policy: Callable[[np.ndarray], np.ndarray], episodes: int, seed: int
+    game,
+    policy: Callable[[np.ndarray], np.ndarray] | Mapping[str, Callable[[np.ndarray], np.ndarray]],
+    episodes: int,
+    seed: int,
 ) -> dict[str, Any]:
-    """``policy`` plays every attacker of a ColludingParallelEnv; per-attacker statistics pooled
-    (returns are per attacker and episode)."""
+    """``policy`` plays every attacker of a ColludingParallelEnv (or, a mapping, each attacker
+    its own); per-attacker statistics pooled (returns are per attacker and episode)."""
+    policies = (
+        policy if isinstance(policy, Mapping) else dict.fromkeys(game.possible_agents, policy)
+    )
     returns, tallies = [], []
     for i in range(episodes):
         obs, _ = game.reset(seed=seed + i)
         totals = dict.fromkeys(game.possible_agents, 0.0)
         tally = {a: EpisodeTally() for a in game.possible_agents}
         while game.agents:
-            obs, rewards, _, _, infos = game.step({a: policy(obs[a]) for a in game.agents})
+            obs, rewards, _, _, infos = game.step({a: policies[a](obs[a]) for a in game.agents})
             for a in rewards:
                 totals[a] += float(rewards[a])
                 tally[a].add(infos[a])

@@ -185,6 +185,7 @@ def train_attacker(
     eval_episodes: int = 2,
     tensorboard: bool = True,
     torch_threads: int = 1,
+    resume: bool = False,
     **env_kwargs: Any,
 ) -> Path:
     """Train a learned attacker against ``defense``; returns the path of ``out/model.zip``.
@@ -203,7 +204,9 @@ def train_attacker(
     ``eval_every`` (default: the checkpoint period; 0: never) the period of the deterministic
     evaluation on ``eval_episodes`` fixed episodes that keeps best_model.zip;
     ``tensorboard`` writes SB3's TensorBoard logs when the package is installed;
-    ``torch_threads`` (default 1) caps torch's threads in this process; ``env_kwargs`` go to
+    ``torch_threads`` (default 1) caps torch's threads in this process; ``resume`` continues
+    the model already in ``out`` (its timestep count, curve and checkpoints go on; the
+    algorithm's own settings are the saved model's); ``env_kwargs`` go to
     the env (``faults``, ``others``, ``reward_weights``, ``agent_index``, ``scene``, or
     ScenarioConfig fields such as ``preset``).
     Bad input raises ConfigError naming the field, before anything is built or written.
@@ -241,16 +244,22 @@ def train_attacker(
     vec_env = _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed)
     try:
         tb = str(out / TENSORBOARD_DIR) if tensorboard and _tensorboard_available() else None
+        previous = _previous_run(out) if resume else None
         try:
-            model = getattr(sb3, algorithm)(
-                "MlpPolicy",
-                vec_env,
-                seed=seed,
-                device="cpu",
-                verbose=0,
-                tensorboard_log=tb,
-                **algo_kwargs,
-            )
+            if previous is not None:
+                model = getattr(sb3, algorithm).load(
+                    out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
+                )
+            else:
+                model = getattr(sb3, algorithm)(
+                    "MlpPolicy",
+                    vec_env,
+                    seed=seed,
+                    device="cpu",
+                    verbose=0,
+                    tensorboard_log=tb,
+                    **algo_kwargs,
+                )
         except TypeError as exc:
             raise ConfigError("algo_kwargs", f"not accepted by {algorithm}: {exc}") from None
         out.mkdir(parents=True, exist_ok=True)
@@ -283,6 +292,10 @@ def train_attacker(
             "evaluations": [],
             "checkpoints": [],
         }
+        if previous is not None:  # the curve goes on from the saved run
+            for key in ("episodes", "evaluations", "checkpoints"):
+                record[key] = list(previous.get(key, []))
+            record["config"]["timesteps"] += previous["config"]["timesteps"]
         evaluate = None
         if eval_every:
 
@@ -303,7 +316,11 @@ def train_attacker(
 
         callback = recorder(out, record, checkpoint_every, progress, evaluate, eval_every)
         model.learn(
-            total_timesteps=timesteps, callback=callback, progress_bar=False, tb_log_name="run"
+            total_timesteps=timesteps,
+            callback=callback,
+            progress_bar=False,
+            tb_log_name="run",
+            reset_num_timesteps=previous is None,
         )
         path = save_model_atomic(model, out / MODEL_FILE)
         record["model"] = MODEL_FILE
@@ -317,6 +334,18 @@ def train_attacker(
     finally:
         vec_env.close()
     return path
+
+
+def _previous_run(out: Path) -> dict | None:
+    """The saved run in ``out`` to resume (training.json beside model.zip), or None."""
+    import json
+
+    if not (out / MODEL_FILE).is_file():
+        return None
+    try:
+        return json.loads((out / TRAINING_JSON).read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError("resume", f"{out / TRAINING_JSON}: cannot read ({exc})") from None
 
 
 def _predict(model, observation: np.ndarray) -> np.ndarray:
