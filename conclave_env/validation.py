@@ -170,7 +170,12 @@ class ReportValidator:
             if not len(flat):
                 continue
             a, b, c, d = flat.T
-            if float(np.abs(flat).max()) > hi_all or float(np.abs(b - c).max()) > 0:
+            mag = np.abs(flat)
+            if float(mag.max()) > hi_all:
+                return False
+            # round-off asymmetry as ``problem`` allows it (1e-9 of the report's largest
+            # entry), checked per matrix: at most each report's own allowance
+            if not (np.abs(b - c) <= 1e-9 * mag.max(axis=1)).all():
                 return False
             half_tr = 0.5 * (a + d)
             disc = np.sqrt(0.25 * (a - d) ** 2 + b * b)

@@ -164,3 +164,22 @@ def test_batch_check_equals_report_by_report(kind):
     expect = {n: v.problem(r) for n, r in reps.items() if v.problem(r) is not None}
     assert v.problems(reps) == expect
     assert (kind is None) == (expect == {}) or kind == "400-tracks"
+
+
+def test_batch_check_takes_round_off_asymmetry_as_the_per_report_check_does():
+    """Covariances from a filter are symmetric only up to round-off (1e-17 here, as the env's
+    trackers produce them): the one-pass check accepts them, as ``problem`` does, instead of
+    falling back to checking report by report; a real asymmetry still fails both."""
+    v = ReportValidator(roster())
+    reps = make_reports([p.name for p in roster()], 0, np.random.default_rng(3))
+    t = reps["cis_0"].tracks
+    cov = t.covariance.copy()
+    cov[:, 0, 1] += 5e-17
+    reps["cis_0"] = reps["cis_0"].with_tracks(replace(t, covariance=cov))
+    assert v.problem(reps["cis_0"]) is None
+    assert v._all_fine(reps)
+    assert v.problems(reps) == {}
+    cov[:, 0, 1] += 1e-3
+    reps["cis_0"] = reps["cis_0"].with_tracks(replace(t, covariance=cov))
+    assert not v._all_fine(reps)
+    assert v.problems(reps) == {"cis_0": "tracks.covariance: not symmetric"}
