@@ -42,26 +42,59 @@ class SensingPhase:
             for f in hooks:
                 cred = f.tamper_credential(a, cred, p.minter)
                 tok = f.tamper_token(a, tok, dict(m.archive))
-            msg = SensingMessage(rnd, a, cred.public, tok, self.reports[a], bytes(64))
+            report = self.reports[a]
+            msg = SensingMessage(rnd, a, cred.public, tok, report, bytes(64))
             data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
-            self.by_digest[digest] = self.reports[a]
+            self.by_digest[digest] = report
             self._sealed[id(data)] = (data, digest)  # seal hashed the frame already
+            # ``data`` is ``encode`` of ``msg`` with its signature: its parse is that message
+            # (encode/decode round-trip exactly), so the frame is not parsed back
+            self._sensing_memo[id(data)] = (
+                data,
+                SensingMessage(rnd, a, msg.credential, tok, report, data[-64:]),
+                digest,
+            )
             acc[a][a] = intern(digest)
             row = delays[ia]
-            witnessed = None  # the witness's verdict on ``data`` (the same for every copy)
             if not hooks:
+                # every copy is ``data``: the witness's verdict is the same for all of them,
+                # and a receiver's depends only on the round key it holds for the token's
+                # epoch (the check is cached by it): computed once per distinct key
                 sent.complete.add(a)
+                tx.extend([(rnd, a, q, data) for q in names if q != a])
+                got, witnessed = verdict(data, a, rsu, self.rsu_pubs)
+                if witnessed is None and n > 1:
+                    rsu_valid[a].add(got[1])
+                epoch = tok.epoch
+                seen: dict = {}
+                for iq, q in enumerate(names):
+                    if q == a:
+                        continue
+                    if witnessed is not None:  # noted once per copy on the air
+                        note(a, *witnessed)
+                    if row[iq] > deadline:
+                        continue
+                    pubs = members[q].round_pubs
+                    pub = pubs.get(epoch)
+                    hit = seen.get(pub)
+                    if hit is None:
+                        hit = seen[pub] = verdict(data, a, q, pubs)
+                    got, why = hit
+                    if why is not None:
+                        note(a, why[0], q, why[2])
+                    else:
+                        acc[q][a] = intern(got[1])
+                        peer_tokens[q][a] = got[0].token
+                        arrive[q].append(row[iq])
+                continue
+            witnessed = None  # the witness's verdict on ``data`` (the same for every copy)
             for iq, q in enumerate(names):
                 if q == a:
                     continue
-                if hooks:
-                    pkt = self.emit(a, q, data)
-                    if pkt is None:
-                        continue
-                    sent.pairs.add((a, q))
-                else:
-                    pkt = data
-                    tx.append((rnd, a, q, pkt))
+                pkt = self.emit(a, q, data)
+                if pkt is None:
+                    continue
+                sent.pairs.add((a, q))
                 if pkt is data and witnessed is not None:
                     got, why = witnessed
                 else:
