@@ -38,11 +38,14 @@ def worst(reasons: set[str]) -> str:
 class SensingChecker(KeyHolder):
     """Validates sensing messages: freshness, identity binding, token window, signatures."""
 
-    _SHALLOW = ("_chal", "_tok", "_results")  # caches of immutable values
+    _SHALLOW = ("_chal", "_tok", "_results", "_certified")  # caches of immutable values
 
     def __init__(self, verifier: Verifier) -> None:
         self.verifier = verifier
         self._chal: dict[bytes, bytes] = {}
+        # id(credential) -> (credential, MNF key, GOV key, verdict): the same credential
+        # object is shown round after round; kept alive with its entry, so ids stay unique
+        self._certified: dict[int, tuple] = {}
         self._tok: dict[RoundToken, bytes] = {}
         self._results: dict[tuple, str | None] = {}
         self.stakeholder_pubs: dict[str, bytes] = {}  # public, known to every participant
@@ -79,10 +82,18 @@ class SensingChecker(KeyHolder):
         pubs = self.stakeholder_pubs
         if MNF not in pubs or GOV not in pubs:
             return False
+        mnf, gov = pubs[MNF], pubs[GOV]
+        hit = self._certified.get(id(cred))
+        if hit is not None and hit[0] is cred and hit[1] == mnf and hit[2] == gov:
+            return hit[3]
         d = credential_digest(cred.uuid, cred.sign_pub, cred.kx_pub, cred.chal)
-        return self.verifier.verify(pubs[MNF], b"cert", d, cred.cert_mnf) and self.verifier.verify(
-            pubs[GOV], b"cert", d, cred.cert_gov
+        ok = self.verifier.verify(mnf, b"cert", d, cred.cert_mnf) and self.verifier.verify(
+            gov, b"cert", d, cred.cert_gov
         )
+        if len(self._certified) > 10_000:
+            self._certified.clear()
+        self._certified[id(cred)] = (cred, mnf, gov, ok)
+        return ok
 
     def token_digest(self, tok: RoundToken) -> bytes:
         d = self._tok.get(tok)

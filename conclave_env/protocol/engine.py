@@ -13,7 +13,7 @@ from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol.bosco import MIN_ROSTER, BoscoConfig, default_t
-from conclave_env.protocol.channel import ChannelConfig
+from conclave_env.protocol.channel import Channel, ChannelConfig
 from conclave_env.protocol.checks import SensingChecker
 from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
 from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
@@ -101,6 +101,9 @@ class ConclaveProtocol:
         self.checker = SensingChecker(self.verifier)
         self.decoder = CachedDecoder()
         self.link_keys = LinkKeys()
+        #: (key signature, table) of the last round's link table (linkauth.py, link_table)
+        self.link_table_cache: tuple | None = None
+        self.channel_cache: Channel | None = None  # the last round's (round.py)
         self._ready = False
 
     # --- episode setup -------------------------------------------------------------------
@@ -134,6 +137,7 @@ class ConclaveProtocol:
             cred = enroll(rng.bytes(16), ed_pub(sk), x_pub(xk), self.mnf, self.gov)
             self.members[name] = Member(name, sk, xk, cred)
         self.peer_tokens: dict[str, dict[str, RoundToken]] = {n: {} for n in self.members}
+        self.link_table_cache = None
         self.last_transcript: tuple[tuple[int, str, str, bytes], ...] = ()
         self.setup_transcript: Transcript = []
         self._issued = -1

@@ -115,11 +115,9 @@ class LinkAuth:
         if hit[1] and kind is EchoMessage:
             ids = self.entry_ids(entries, self.names)
             if ids is not None:
-                ia, idx = self.idx[a], self.idx
-                for q in receivers:
-                    iq = idx.get(q)
-                    if iq is not None:
-                        self.echo_on_air[ia, iq] = ids
+                idx = self.idx
+                cols = [iq for q in receivers if (iq := idx.get(q)) is not None]
+                self.echo_on_air[self.idx[a], cols] = ids
         return hit[1]
 
     def _content_ok(self: RoundRunner, kind: type, a: str, entries: tuple) -> bool:
@@ -137,8 +135,9 @@ class LinkAuth:
                 return True  # malformed: noted where votes are read
             ia = self.idx[a]
             decided = np.array([e[2] for e in entries], bool)
-            others = np.delete(self.echo_on_air[:, ia, :], ia, axis=0)
-            support = 1 + (others == ids[None, :]).sum(axis=0)  # its own echo counts once
+            heard = self.echo_on_air[:, ia, :] == ids  # (sender, slot): echoed a's value to a
+            # its own echo counts once (row ia is what a sent itself: nothing, -1)
+            support = 1 + heard.sum(axis=0) - heard[ia]
             if (
                 not self.cfg.weakly_one_step
                 or (decided & (support < self.cfg.decide_threshold)).any()
@@ -216,6 +215,7 @@ class LinkAuth:
         lookup = self.p.decoder.lookup
         rnd = self.round
         pack = _PACK
+        tx = self.tx
         table = self.link_table()
         for ia, a in enumerate(names):
             receivers, cols, enc, keys, rkeys, same = table[ia]
@@ -223,10 +223,11 @@ class LinkAuth:
                 receivers, enc = receivers[:-1], enc[:-1]
             if not receivers:
                 continue
-            code, common = link_common(build(a))
+            template = build(a)
+            code, common = link_common(template)
             size = len(common) + _TAG
             if size + max(map(len, enc)) + _HEAD > MAX_MESSAGE:
-                link_heads(build(a), receivers)  # raises the precise error
+                link_heads(template, receivers)  # raises the precise error
             heads, tags, frames = [], [], []
             for name, k in zip(enc, keys, strict=False):  # keys may hold one more (the RSU)
                 head = pack(MAGIC, VERSION, code, len(name) + size) + name + common
@@ -240,15 +241,39 @@ class LinkAuth:
                 tags.append(tag)
                 frames.append(head + tag)
             row, t0 = delays[ia], send_time[a]
-            first = lookup(frames[0])
-            entries = None  # the common entries if the sender's own frames pass the witness
-            if (
-                type(first) is kind
-                and first.sender == a
-                and first.round == rnd
-                and first.receiver == receivers[0]
-            ):
-                entries = first.entries
+            # the parse of the sender's first frame, as the witness reads it: ``frames[0]`` is
+            # ``encode`` of the template to receivers[0] with its tag, and encode/decode
+            # round-trip exactly, so the template (a fresh message from a, this round) stands
+            # for it; the entries are the common contents of every frame built here
+            first = template
+            entries = template.entries
+            if not self.hooks.get(a):  # every frame goes on the air exactly as built
+                tx.extend(zip(repeat(rnd), repeat(a), receivers, frames))
+                sent.complete.add(a)
+                if not self.witness_content(kind, first, receivers):
+                    continue  # not acceptable content: no receiver takes it
+                for j, q in enumerate(receivers):
+                    tag = tags[j]
+                    if tag == _NO_KEY:
+                        # the sender had not authenticated us yet (not blamed), unless it had
+                        self.witness_unkeyed(kind, first, q)
+                        continue
+                    arr = t0 + row[cols[j]]
+                    if arr > deadline:
+                        continue
+                    if not same[j]:  # the receiver does not hold the sender's key: compute
+                        own = rkeys[j]
+                        if own is None:
+                            continue
+                        h = own.state.copy()
+                        h.update(heads[j])
+                        if not compare_digest(h.digest(), tag):
+                            self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                            if q == rsu:
+                                self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                            continue
+                    got[q].append((arr, ia, entries))
+                continue
             on_air = list(self._put_on_air(a, receivers, frames, sent))
             if entries is not None:  # the witness reads the sender's common contents once
                 same_bytes = [q for j, q, pkt in on_air if pkt is frames[j]]
@@ -303,6 +328,30 @@ class LinkAuth:
         rsu, index, names, macs = self.rsu.name, self.channel.index, self.names, self._macs
         mac_for, members = self.p.link_keys.mac_for, self.p.members
         peer_tokens = self.p.peer_tokens
+        # the table is a pure function of the roster and of the X25519 keys each side holds
+        # for the other (MACs are derived from those alone): kept across rounds while they stay
+        rsu_pubs = self.rsu.kx_pubs
+        signature = (
+            names,
+            rsu,
+            self.rsu.kx_pub,
+            tuple(
+                (
+                    members[a].credential.public.kx_pub,
+                    members[a].rsu_kx_pub,
+                    rsu_pubs.get(a),
+                    tuple(
+                        None if (tok := peer_tokens[a].get(q)) is None else tok.kx_pub
+                        for q in names
+                    ),
+                )
+                for a in names
+            ),
+        )
+        kept = self.p.link_table_cache
+        if kept is not None and kept[0] == signature:
+            table = self._link_table = kept[1]
+            return table
         rows = []
         for a in names:
             rs = [q for q in names if q != a]
@@ -328,6 +377,7 @@ class LinkAuth:
                 for k, r in zip(keys, rkeys, strict=True)
             ]
             table.append((rs, cols, enc, keys, rkeys, same))
+        self.p.link_table_cache = (signature, table)
         return table
 
     def _put_on_air(

@@ -54,7 +54,11 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self.idx = {nm: i for i, nm in enumerate(names)}
         self.rsu = proto.rsu
         self.cc = proto.channel_config
-        self.channel = Channel(self.cc, (*names, self.rsu.name))
+        nodes = (*names, self.rsu.name)
+        kept = proto.channel_cache  # a Channel is a pure function of its config and nodes
+        if kept is None or kept.config is not self.cc or kept.nodes != nodes:
+            kept = proto.channel_cache = Channel(self.cc, nodes)
+        self.channel = kept
         self.ev = Evidence()
         self.values: list[bytes | None] = [None]
         self.ids: dict[bytes, int] = {}
@@ -151,6 +155,20 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             ids = np.array(out, np.int64)
         self._entry_cache[id(entries)] = (entries, ids)
         return ids
+
+    def entries_of(
+        self, ids: np.ndarray, names: tuple[str, ...], values: list, flags: list | None = None
+    ) -> tuple:
+        """The (name, value[, flag]) entries of value ids ``ids`` over ``names``; their
+        ``entry_ids`` is ``ids`` (each value is interned once), recorded as such."""
+        vals = [values[v] for v in ids.tolist()]
+        if flags is None:
+            entries = tuple(zip(names, vals, strict=True))
+        else:
+            entries = tuple(zip(names, vals, flags, strict=True))
+        if tuple(names) == self.names:
+            self._entry_cache[id(entries)] = (entries, np.array(ids, np.int64))
+        return entries
 
     def witness_missing(self, sent: Sent, senders, receivers, what: str) -> None:
         """The RSU notes every link of ``senders`` to ``receivers`` with nothing sent."""

@@ -33,13 +33,7 @@ class VotingPhases:
         t_echo = cc.sensing_timeout_s + cc.echo_timeout_s
         got = self.link_phase(
             EchoMessage,
-            lambda a: EchoMessage(
-                self.round,
-                a,
-                "",
-                tuple(zip(names, [values[v] for v in own[a].tolist()], strict=True)),
-                b"",
-            ),
+            lambda a: EchoMessage(self.round, a, "", self.entries_of(own[a], names, values), b""),
             self.echo_send,
             t_echo,
             False,
@@ -51,14 +45,7 @@ class VotingPhases:
                 self.round,
                 a,
                 "",
-                tuple(
-                    zip(
-                        names,
-                        [values[v] for v in self.value[a].tolist()],
-                        self.decided[a].tolist(),
-                        strict=True,
-                    )
-                ),
+                self.entries_of(self.value[a], names, values, self.decided[a].tolist()),
                 b"",
             ),
             vote_send,
