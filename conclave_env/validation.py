@@ -149,46 +149,46 @@ class ReportValidator:
             los.append(lo)
             his.append(hi)
         cat = np.concatenate
-        pose = np.stack([r.pose for r in reps])
-        pcov = np.stack([r.pose_cov for r in reps]).reshape(-1, 4)
+        pose = cat([r.pose for r in reps]).reshape(-1, 3)
         pos = cat([r.tracks.position for r in reps])
-        cov = cat([r.tracks.covariance for r in reps]).reshape(-1, 4)
         vel = cat([r.tracks.velocity for r in reps])
         size = cat([r.tracks.size for r in reps])
         conf = cat([r.tracks.confidence for r in reps])
-        head = cat([r.tracks.heading for r in reps])
-        total = pose.sum() + pcov.sum() + pos.sum() + cov.sum() + vel.sum() + size.sum()
-        if not math.isfinite(float(total + conf.sum() + head.sum())):
+        # pose covariances first, then every track's: one row per 2x2 matrix
+        covs = cat(
+            (
+                cat([r.pose_cov for r in reps]).reshape(-1, 4),
+                cat([r.tracks.covariance for r in reps]).reshape(-1, 4),
+            )
+        )
+        heads = cat([r.tracks.heading for r in reps])
+        total = pose.sum() + covs.sum() + pos.sum() + vel.sum() + size.sum() + heads.sum()
+        if not math.isfinite(float(total + conf.sum())):
             return False
-        hi_all = max(his)
-        if float(np.abs(pcov).max()) > min(his):
+        # per matrix: the bounds of its report's sender (pose: 1e-12 .. the largest)
+        his_a = np.array(his)
+        lo = cat((np.full(len(reps), 1e-12), np.repeat(los, counts)))
+        hi = cat((his_a, np.repeat(his_a, counts)))
+        a, b, c, d = covs.T
+        mag = np.abs(covs).max(axis=1)
+        if not (mag <= hi).all():  # first: bounded entries cannot overflow below
             return False
-        for flat, lo_k, hi_k in (
-            (pcov, np.full(len(reps), 1e-12), np.array(his)),
-            (cov, np.repeat(los, counts), np.repeat(his, counts)),
-        ):
-            if not len(flat):
-                continue
-            a, b, c, d = flat.T
-            mag = np.abs(flat)
-            if float(mag.max()) > hi_all:
-                return False
+        half_tr = 0.5 * (a + d)
+        disc = np.sqrt(0.25 * (a - d) ** 2 + b * b)
+        if not (
             # round-off asymmetry as ``problem`` allows it (1e-9 of the report's largest
             # entry), checked per matrix: at most each report's own allowance
-            if not (np.abs(b - c) <= 1e-9 * mag.max(axis=1)).all():
-                return False
-            half_tr = 0.5 * (a + d)
-            disc = np.sqrt(0.25 * (a - d) ** 2 + b * b)
-            if not ((half_tr - disc >= lo_k) & (half_tr + disc <= hi_k) & (half_tr > disc)).all():
-                return False
+            (np.abs(b - c) <= 1e-9 * mag)
+            & (half_tr - disc >= lo)
+            & (half_tr + disc <= hi)
+            & (half_tr > disc)
+        ).all():
+            return False
         ext2 = lim.extent_m**2
-        dp = pose[:, :2] - self._center
-        if float((dp * dp).sum(axis=1).max()) > ext2:
+        where = cat((pose[:, :2], pos)) - self._center  # own positions and tracks'
+        if float((where * where).sum(axis=1).max()) > ext2:
             return False
         if len(pos):
-            d = pos - self._center
-            if float((d * d).sum(axis=1).max()) > ext2:
-                return False
             if float((vel * vel).sum(axis=1).max()) > lim.max_speed_mps**2:
                 return False
             if float(size.min()) < 0 or float(size.max()) > lim.max_size_m:
