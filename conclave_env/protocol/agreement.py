@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from hmac import compare_digest
+from itertools import repeat
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG
 from conclave_env.protocol.linkauth import Sent
+from conclave_env.protocol.linkframes import link_heads
 from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
 
@@ -28,6 +31,8 @@ class AgreementPhase:
         inputs = np.stack([self.value[q][cols] for q in names])
         pos = {s: j for j, s in enumerate(s_names)}
         lookup = self.p.decoder.lookup
+        table = self.link_table()
+        timeout = self.cc.ba_step_timeout_s
 
         def exchange(phase: int, step: int, out: np.ndarray) -> np.ndarray:
             delays = self.channel.draw(self.p.rng).tolist()
@@ -42,10 +47,13 @@ class AgreementPhase:
                     for s, v in zip(s_names, out[ia].tolist(), strict=True)
                     if v >= 0
                 )
+                template = BaMessage(self.round, a, "", phase, step, entries, b"")
+                if not self.hooks.get(a):
+                    self._ba_unhooked(template, ia, out[ia], delays[ia], timeout, table, recv)
+                    sent.complete.add(a)
+                    continue
                 others = [q for q in names if q != a]
-                frames = self.link_frames(
-                    BaMessage(self.round, a, "", phase, step, entries, b""), others
-                )
+                frames = self.link_frames(template, others)
                 for q, pkt in self.send_all(a, others, frames, sent):
                     ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
                     msg = self.link_frame(pkt, BaMessage, a, q, ok)
@@ -75,3 +83,48 @@ class AgreementPhase:
         for iq, q in enumerate(names):
             if self.ba_set[q]:
                 self.view[q][cols] = final[iq]
+
+    def _ba_unhooked(
+        self: RoundRunner,
+        template: BaMessage,
+        ia: int,
+        ids: np.ndarray,
+        delays: list[float],
+        timeout: float,
+        table: list,
+        recv: np.ndarray,
+    ) -> None:
+        """One BA step's frames of a sender without transmit faults, all put on the air
+        exactly as built: the outcome of the reference path (parse, witness, tag check,
+        re-interning the entries) in one pass. The template stands for every frame's parse
+        (encode/decode round-trip exactly; the frames differ only in receiver and tag), the
+        witness's content verdict is the same for every copy (one entries object), a
+        receiver holding the sender's key computes the sender's tag, and the entries' value
+        ids are ``ids`` itself (each value is interned once), so an accepting receiver's row
+        is ``ids``. Notes come in the reference order."""
+        receivers, cols, _, keys, rkeys, same = table[ia]
+        receivers = receivers[:-1]  # the RSU (last) is no party to agreement
+        a, kind = template.sender, BaMessage
+        heads = link_heads(template, receivers)
+        tags = [NO_KEY_TAG if k is None else k.tag(h) for h, k in zip(heads, keys, strict=False)]
+        frames = [h + t for h, t in zip(heads, tags, strict=True)]
+        self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
+        content = None
+        idx = self.idx
+        for j, q in enumerate(receivers):
+            tag = tags[j]
+            unkeyed = tag == NO_KEY_TAG
+            accepted = False
+            if delays[cols[j]] <= timeout and not unkeyed:  # ``link_frame``'s receiver check
+                if same[j]:
+                    accepted = True
+                elif rkeys[j] is not None:
+                    accepted = compare_digest(rkeys[j].tag(heads[j]), tag)
+                    if not accepted:
+                        self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+            if unkeyed:
+                self.witness_unkeyed(kind, template, q)
+            if content is None:  # later copies: the same verdict, and nothing noted again
+                content = self.witness_content(kind, template, [q])
+            if content and accepted:
+                recv[idx[q], ia] = ids

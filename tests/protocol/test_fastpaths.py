@@ -19,6 +19,7 @@ from conclave_env.protocol.hooks import TransmitHooks
 from conclave_env.protocol.messages import CachedDecoder
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
+from tests.protocol.test_byzantine import LinkForger, king_forges, undecided
 
 _SC = Scenario(seed=7)
 for _r in range(2):
@@ -133,4 +134,32 @@ def test_shortcuts_for_unmodified_frames_match_reference_checks(faults, kw):
     (the witness's verdict and the sender's MAC stand for them); same outcome either way."""
     fast = _outcomes(faults, **kw)
     slow = _outcomes(lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)), **kw)
+    assert fast == slow
+
+
+@pytest.mark.parametrize(
+    "faults",
+    [
+        lambda names: (LinkForger("undecided", ("cav_0",), 0, 0, rewrite=undecided),),
+        lambda names: (LinkForger("king", ("cav_0",), 0, 0, rewrite=king_forges("fabricated")),),
+        lambda names: (LinkForger("king", ("cav_0",), 0, 0, rewrite=king_forges("other")),),
+    ],
+)
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"channel_config": ChannelConfig(loss=0.1, jitter_s=0.03)},
+        {"cavs": 8, "cises": 4},  # t = 3: phase king every round, four phases
+    ],
+)
+def test_phase_king_shortcuts_for_unhooked_senders_match_reference_checks(faults, kw):
+    """Phase king forced every round (a Byzantine participant votes undecided, and as king
+    forges values): the BA steps of senders without transmit faults take the one-pass path,
+    the same outcome as every frame checked on the reference path."""
+    fast = _outcomes(faults, rounds=3, **kw)
+    assert any(o[4] for o in fast)  # phase king ran
+    slow = _outcomes(
+        lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)), rounds=3, **kw
+    )
     assert fast == slow
