@@ -18,7 +18,7 @@ import gymnasium
 import numpy as np
 
 from conclave_env.scene.base import Scene, SceneGeometry, register_scene
-from conclave_env.scene.regulation import FastRegulatedRoad
+from conclave_env.scene.regulation import FastRegulatedRoad, FastRoadNetwork
 from conclave_env.scene.truth import FrameTable
 
 with warnings.catch_warnings():
@@ -61,12 +61,15 @@ class _TrafficEnv(IntersectionEnv):
         self.cavs: list[IDMVehicle | None] = []
         self.cav_truth_ids: list[int] = []
 
-    fast_regulation = True
+    #: highway-env's road with pruned searches (conclave_env/scene/regulation.py); False runs
+    #: highway-env's own classes (the same traffic, slower)
+    fast_road = True
 
     def _make_road(self) -> None:
         super()._make_road()
-        if self.fast_regulation:
+        if self.fast_road:
             self.road.__class__ = FastRegulatedRoad
+            self.road.network.__class__ = FastRoadNetwork
 
     def define_spaces(self) -> None:
         """No ego agent: highway-env's observation and action spaces are not used."""

@@ -43,20 +43,50 @@ def test_live_traffic_600s():
     check_traffic(FrameTable.stack(frames), 4, 600.0)
 
 
-def test_fast_regulation_decides_like_highway_env():
+def test_fast_road_decides_like_highway_env():
     from conclave_env.scene.highway import _TrafficEnv
     from conclave_env.scene.truth import FrameTable
 
     def run(fast: bool):
-        old = _TrafficEnv.fast_regulation
-        _TrafficEnv.fast_regulation = fast
+        old = _TrafficEnv.fast_road
+        _TrafficEnv.fast_road = fast
         try:
             scene = LiveScene(4, 5)
             return FrameTable.stack([scene.reset(3)] + [scene.advance(5) for _ in range(60)])
         finally:
-            _TrafficEnv.fast_regulation = old
+            _TrafficEnv.fast_road = old
 
     assert run(True).equals(run(False))
+
+
+def test_fast_road_searches_answer_like_highway_env():
+    """Closest lane and neighbours, at random positions and headings over the whole map."""
+    from highway_env.road.road import Road, RoadNetwork
+
+    from conclave_env.scene.highway import LiveScene
+
+    scene = LiveScene(4, 5)
+    scene.reset(5)
+    for _ in range(10):
+        scene.advance(5)
+    road = scene.highway_env.road
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-110, 110, (3000, 2))
+    points[:1000] = rng.uniform(-25, 25, (1000, 2))  # the junction, where lanes overlap
+    for xy in points:
+        heading = float(rng.uniform(-np.pi, np.pi))
+        for h in (heading, None):
+            assert road.network.get_closest_lane_index(xy, h) == RoadNetwork.get_closest_lane_index(
+                road.network, xy, h
+            )
+    graph = road.network.graph
+    lanes = [(a, b, k) for a, to in graph.items() for b, g in to.items() for k in range(len(g))]
+    for _ in range(4):  # vehicles at several moments, against every lane (on and near it)
+        scene.advance(5)
+        for vehicle in road.vehicles:
+            for lane_index in lanes:
+                want = Road.neighbour_vehicles(road, vehicle, lane_index)
+                assert road.neighbour_vehicles(vehicle, lane_index) == want
 
 
 @pytest.mark.parametrize("kind", ["bank", "live"])
