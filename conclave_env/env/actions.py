@@ -73,6 +73,8 @@ def validate_action(agent: str, action) -> np.ndarray:
         raise ActionError(agent, f"not a numeric array ({exc})") from exc
     if a.shape != (ACTION_SIZE,):
         raise ActionError(agent, f"expected shape ({ACTION_SIZE},), got {a.shape}")
+    if not a.any():  # all zeros (NaN counts as nonzero): honest, what the gate gives
+        return np.zeros(ACTION_SIZE)
     if not np.all(np.isfinite(a)):
         bad = [ACTION_FIELDS[i] for i in np.flatnonzero(~np.isfinite(a))]
         raise ActionError(agent, f"non-finite values in {', '.join(bad)}")

@@ -53,6 +53,38 @@ def _nearest(position: np.ndarray, velocity: np.ndarray, origin: np.ndarray, k: 
     return np.column_stack([np.ones(len(order)), rel[order] / 100.0, velocity[order] / 20.0])
 
 
+def _put_nearest(
+    obs: np.ndarray,
+    column: int,
+    rows: np.ndarray,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    origins: np.ndarray,
+    k: int,
+) -> None:
+    """Write, for each row, the features of its k nearest tracks from ``obs[:, column]`` on.
+
+    Track i belongs to row ``rows[i]`` and is measured from ``origins[rows[i]]``. The same
+    values, in the same order, as ``_nearest`` per row (a stable sort by distance within a row).
+    """
+    if not len(rows):
+        return
+    rel = position - origins[rows]
+    order = np.lexsort((np.hypot(rel[:, 0], rel[:, 1]), rows))
+    counts = np.bincount(rows, minlength=len(origins))
+    first = np.cumsum(counts) - counts
+    ranked = rows[order]
+    rank = np.arange(len(order)) - first[ranked]
+    keep = rank < k
+    pick, row = order[keep], ranked[keep]
+    at = column + TRACK_FEATURES * rank[keep]
+    obs[row, at] = 1.0
+    obs[row, at + 1] = rel[pick, 0] / 100.0
+    obs[row, at + 2] = rel[pick, 1] / 100.0
+    obs[row, at + 3] = velocity[pick, 0] / 20.0
+    obs[row, at + 4] = velocity[pick, 1] / 20.0
+
+
 def build_observations(
     names: tuple[str, ...],
     reports: dict[str, SensingReport],
@@ -62,43 +94,58 @@ def build_observations(
     actions: dict[str, np.ndarray] | None = None,
     agent_index: bool = False,
 ) -> dict[str, np.ndarray]:
-    """Every agent's observation, vectorized over tracks.
+    """Every agent's observation, vectorized over agents and tracks.
 
     ``actions`` holds each agent's last effective action (missing: honest zeros).
     """
     n_p = len(names)
-    trust = np.zeros(n_p)
-    alarm = np.zeros(n_p)
+    obs = np.zeros((n_p, observation_size(n_p, k_tracks, agent_index)))
     if verdict is not None:
         for i, name in enumerate(names):
             v = verdict.participants[name]
-            trust[i] = v.trust if np.isfinite(v.trust) else 0.0
-            alarm[i] = float(v.flagged or v.status != "trusted")
+            obs[:, 5 + i] = v.trust if np.isfinite(v.trust) else 0.0
+            obs[:, 5 + n_p + i] = float(v.flagged or v.status != "trusted")
     own_start = 5 + 2 * n_p
     fused_start = own_start + TRACK_FEATURES * k_tracks
     action_start = fused_start + TRACK_FEATURES * k_tracks
     index_start = action_start + ACTION_SIZE
-    out = {}
-    for p, name in enumerate(names):
-        rep = reports.get(name)
-        obs = np.zeros(observation_size(n_p, k_tracks, agent_index))
-        if rep is not None:
-            origin = rep.pose[0:2]
-            obs[0:2] = origin / 100.0
-            obs[2] = rep.pose[2] / np.pi
-            obs[3] = rep.speed / 20.0
-            feats = _nearest(rep.tracks.position, rep.tracks.velocity, origin, k_tracks)
-            obs[own_start : own_start + feats.size] = feats.ravel()
-            if verdict is not None and len(verdict.fused):
-                fused = verdict.fused
-                feats = _nearest(fused.position, fused.velocity, origin, k_tracks)
-                obs[fused_start : fused_start + feats.size] = feats.ravel()
-        obs[4] = progress
-        obs[5 : 5 + n_p] = trust
-        obs[5 + n_p : 5 + 2 * n_p] = alarm
-        if actions is not None and name in actions:
-            obs[action_start:index_start] = actions[name]
-        if agent_index:
-            obs[index_start + p] = 1.0
-        out[name] = np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
-    return out
+    sent = [p for p, name in enumerate(names) if reports.get(name) is not None]
+    if sent:
+        rep = [reports[names[p]] for p in sent]
+        rows = np.array(sent)
+        pose = np.array([r.pose for r in rep], dtype=np.float64).reshape(len(sent), -1)
+        origins = np.zeros((n_p, 2))
+        origins[rows] = pose[:, 0:2]
+        obs[rows, 0:2] = pose[:, 0:2] / 100.0
+        obs[rows, 2] = pose[:, 2] / np.pi
+        obs[rows, 3] = np.array([r.speed for r in rep], dtype=np.float64) / 20.0
+        counts = [len(r.tracks) for r in rep]
+        if sum(counts):
+            _put_nearest(
+                obs,
+                own_start,
+                np.repeat(rows, counts),
+                np.concatenate([r.tracks.position for r in rep]),
+                np.concatenate([r.tracks.velocity for r in rep]),
+                origins,
+                k_tracks,
+            )
+        if verdict is not None and len(verdict.fused):
+            fused = verdict.fused
+            rel = fused.position[None] - pose[:, None, 0:2]  # (sent, m, 2)
+            order = np.argsort(np.hypot(rel[..., 0], rel[..., 1]), axis=1, kind="stable")
+            order = order[:, :k_tracks]
+            feats = np.empty(order.shape + (TRACK_FEATURES,))
+            feats[..., 0] = 1.0
+            feats[..., 1:3] = np.take_along_axis(rel, order[..., None], axis=1) / 100.0
+            feats[..., 3:5] = fused.velocity[order] / 20.0
+            obs[rows, fused_start : fused_start + feats[0].size] = feats.reshape(len(sent), -1)
+    obs[:, 4] = progress
+    if actions is not None:
+        for p, name in enumerate(names):
+            if name in actions:
+                obs[p, action_start:index_start] = actions[name]
+    if agent_index:
+        obs[np.arange(n_p), index_start + np.arange(n_p)] = 1.0
+    out = np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+    return dict(zip(names, out, strict=True))

@@ -10,6 +10,8 @@ round's detections only.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from conclave_env.sensing.covariance import inv2
@@ -35,17 +37,28 @@ def process_noise(dt: float, accel_std: float) -> np.ndarray:
     return q
 
 
+#: the state covariance before any detection (unused until a track starts)
+_PRIOR_P = np.diag([1.0, 1.0, PRIOR_VELOCITY_VAR, PRIOR_VELOCITY_VAR])
+#: a started track's covariance, less its position block (the detection's covariance)
+_START_P = np.diag([0.0, 0.0, PRIOR_VELOCITY_VAR, PRIOR_VELOCITY_VAR])
+
+
+@functools.lru_cache(maxsize=16)
+def _model(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """(F, Q) for ``dt`` and ``accel_std``, built once (read-only arrays)."""
+    f, q = transition(dt), process_noise(dt, accel_std)
+    f.flags.writeable = q.flags.writeable = False
+    return f, q
+
+
 class BatchedCV:
     """Constant-velocity Kalman filters for a batch of shape B, updated together."""
 
     def __init__(self, batch: tuple[int, ...], dt: float, accel_std: float) -> None:
         self.x = np.zeros(batch + (4,))
-        self.P = np.zeros(batch + (4, 4))
-        self.P[..., 0, 0] = self.P[..., 1, 1] = 1.0
-        self.P[..., 2, 2] = self.P[..., 3, 3] = PRIOR_VELOCITY_VAR
+        self.P = np.broadcast_to(_PRIOR_P, batch + (4, 4)).copy()
         self.started = np.zeros(batch, dtype=bool)
-        self.F = transition(dt)
-        self.Q = process_noise(dt, accel_std)
+        self.F, self.Q = _model(float(dt), float(accel_std))
 
     def predict(self) -> None:
         """x <- F x, P <- F P F^T + Q (F is sparse: written out)."""
@@ -62,14 +75,6 @@ class BatchedCV:
         Where a track has no detection yet, the measurement starts it instead.
         """
         start = mask & ~self.started
-        if start.any():
-            self.x[start] = 0.0
-            self.x[start, 0:2] = z[start]
-            self.P[start] = 0.0
-            self.P[start, 0:2, 0:2] = R[start]
-            self.P[start, 2, 2] = self.P[start, 3, 3] = PRIOR_VELOCITY_VAR
-            self.started |= start
-            mask = mask & ~start
         x, P = self.x, self.P
         y = z - x[..., 0:2]
         S = P[..., 0:2, 0:2] + R
@@ -77,6 +82,17 @@ class BatchedCV:
         K = PHt @ inv2(S)  # (B, 4, 2)
         dx = K[..., 0] * y[..., 0:1] + K[..., 1] * y[..., 1:2]
         dP = K @ P[..., 0:2, :]  # K H P
+        if start.any():  # a started track takes the measurement as its state instead
+            self.started = self.started | start
+            mask = mask & ~start
+            x0 = np.zeros(x.shape)
+            x0[..., 0:2] = z
+            p0 = np.broadcast_to(_START_P, P.shape).copy()
+            p0[..., 0:2, 0:2] = R
+            m, s = mask[..., None], start[..., None]
+            self.x = np.where(m, x + dx, np.where(s, x0, x))
+            self.P = np.where(m[..., None], P - dP, np.where(s[..., None], p0, P))
+            return
         m = mask[..., None]
         self.x = np.where(m, x + dx, x)
         self.P = np.where(m[..., None], P - dP, P)

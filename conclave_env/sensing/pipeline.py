@@ -32,6 +32,7 @@ CLUTTER_SIZE = (4.5, 1.8)
 #: a CAV moving more than this between two frames has re-entered on another approach
 REENTRY_JUMP_M = 15.0
 HEADING_STD = np.radians(2.0)
+_EYE2 = np.eye(2)
 
 
 @dataclass
@@ -97,6 +98,10 @@ class SensingPipeline:
         #: this episode's departures from the registered models (``sensing="imperfect"``),
         #: drawn from the episode's generator at the first round
         self.imperfections: imp.Imperfections | None = None
+        #: each participant's longest sensor range (detector confidence falls with distance)
+        self.max_range = np.array(
+            [max(s.range_m for s in info.sensors) for info in config.participants()], dtype=float
+        )
 
     # ------------------------------------------------------------------ poses
     def true_poses(
@@ -341,8 +346,7 @@ class SensingPipeline:
             z_f, r_f = sensed[:, idx[:, 0]], cov[:, idx[:, 0]]
         else:
             info = inv2(cov[:, idx]) * m[..., None, None]  # (F, P, K, N, 2, 2)
-            total = info.sum(axis=2)
-            total[~seen_f] = np.eye(2)
+            total = np.where(seen_f[..., None, None], info.sum(axis=2), _EYE2)
             r_f = inv2(total)
             s = sensed[:, idx]  # (F, P, K, N, 2); einsum has no fast path for these shapes
             y0 = (info[..., 0, 0] * s[..., 0] + info[..., 0, 1] * s[..., 1]).sum(axis=2)
@@ -363,29 +367,34 @@ class SensingPipeline:
         size = size[None] + rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
         heading = heading[None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
         dist = np.hypot(*(position[None] - believed[:, None, 0:2]).transpose(2, 0, 1))
-        rng_max = np.array([max(s.range_m for s in info.sensors) for info in cfg.participants()])
         confidence = np.clip(
-            0.95 - 0.4 * dist / rng_max[:, None] + rng.normal(0, 0.03, (n_p, n_n)), 0.05, 1.0
+            0.95 - 0.4 * dist / self.max_range[:, None] + rng.normal(0, 0.03, (n_p, n_n)),
+            0.05,
+            1.0,
         )
+        # every participant's live tracks at once, then one slice each (elementwise the same)
+        x_live = kf.x[live]
+        position = x_live[:, 0:2] + loc_err[:, None, :].repeat(n_n, 1)[live]
+        covariance = kf.P[live][:, 0:2, 0:2] + loc_cov[:, None].repeat(n_n, 1)[live]
+        velocity, size, heading, confidence = (
+            x_live[:, 2:4],
+            np.abs(size[live]),
+            heading[live],
+            confidence[live],
+        )
+        ends = np.cumsum(live.sum(axis=1)).tolist()
+        poses, pose_covs, speeds = believed.copy(), loc_cov.copy(), speed.tolist()
         reports = {}
+        start = 0
         for p, name in enumerate(self.names):
-            keep = live[p]
+            end = ends[p]
+            k = slice(start, end)
+            start = end
             tracks = TrackSet(
-                kf.x[p, keep, 0:2] + loc_err[p],
-                kf.P[p, keep, 0:2, 0:2] + loc_cov[p],
-                kf.x[p, keep, 2:4].copy(),
-                np.abs(size[p, keep]),
-                heading[p, keep],
-                confidence[p, keep],
+                position[k], covariance[k], velocity[k], size[k], heading[k], confidence[k]
             )
             reports[name] = SensingReport(
-                name,
-                round_index,
-                time,
-                believed[p].copy(),
-                loc_cov[p].copy(),
-                float(speed[p]),
-                tracks,
+                name, round_index, time, poses[p], pose_covs[p], speeds[p], tracks
             )
         return reports
 
