@@ -35,16 +35,17 @@ def picture_error(fused: FusedTracks, truth_xy: np.ndarray, seen: np.ndarray) ->
     ref = truth_xy[seen]
     if len(fused) == 0 or len(ref) == 0:
         return PictureError(float("nan"), 0, len(fused), len(ref))
-    d = np.linalg.norm(fused.position[:, None, :] - ref[None, :, :], axis=-1)
+    d_all = np.linalg.norm(fused.position[:, None, :] - truth_xy[None, :, :], axis=-1)
+    d = d_all[:, seen]
     rows, cols = linear_sum_assignment(np.where(d <= MATCH_GATE_M, d, 1e6))
     ok = d[rows, cols] <= MATCH_GATE_M
     n = int(ok.sum())
     rmse = float(np.sqrt(np.mean(d[rows[ok], cols[ok]] ** 2))) if n else float("nan")
     # a fused track beyond the gate of every seen vehicle but near an unseen one is no ghost
-    near_any = (
-        np.linalg.norm(fused.position[:, None] - truth_xy[None], axis=-1) <= MATCH_GATE_M
-    ).any(1)
-    ghosts = int(len(fused) - n - np.sum(near_any & ~np.isin(np.arange(len(fused)), rows[ok])))
+    near_any = (d_all <= MATCH_GATE_M).any(1)
+    matched = np.zeros(len(fused), dtype=bool)
+    matched[rows[ok]] = True
+    ghosts = int(len(fused) - n - np.count_nonzero(near_any & ~matched))
     return PictureError(rmse, n, max(ghosts, 0), int(len(ref) - n))
 
 

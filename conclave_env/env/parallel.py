@@ -239,7 +239,7 @@ class ConclaveParallelEnv(ParallelEnv):
             agent_index=self.agent_index,
         )
         self._observations = obs
-        infos = {a: self._info(a) for a in self.agents}
+        infos = self._infos()
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -268,14 +268,16 @@ class ConclaveParallelEnv(ParallelEnv):
         # what each participant sent last round (overheard; replay uses it)
         previous = self._record.sent if self._record is not None else {}
         reports, honest = {}, {}
+        tampering = [f for f in self.faults if f.stage == Stage.REPORT]
         for p, name in enumerate(self.config.agent_names):
             report = sensing.reports[name]
             if not sensing.present[p]:
                 continue
-            context = ReportContext(center, geometry.radius, sensing.true_pose[p])
-            for fault in self.faults:
-                if fault.stage == Stage.REPORT and fault.active(name, time):
-                    report = fault.tamper_report(report, self.np_random, context)
+            if tampering:
+                context = ReportContext(center, geometry.radius, sensing.true_pose[p])
+                for fault in tampering:
+                    if fault.active(name, time):
+                        report = fault.tamper_report(report, self.np_random, context)
             honest[name] = report
             if name in checked:
                 report = apply_action(report, checked[name], self.config, center, previous)
@@ -303,7 +305,7 @@ class ConclaveParallelEnv(ParallelEnv):
         rewards, self._reward_info = attacker_rewards(
             self.agents, self._attackers, damage, caught, self.reward_weights
         )
-        infos = {a: self._info(a) for a in self.agents}
+        infos = self._infos()
         self.round += 1
         truncated = self.round >= self.max_rounds
         obs_reports = dict(sensing.reports)
@@ -328,72 +330,84 @@ class ConclaveParallelEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _info(self, agent: str) -> dict:
-        """The agent's infos: the same keys at reset and at every step (see docs/environment.md)."""
+    def _infos(self) -> dict[str, dict]:
+        """Every live agent's infos: the same keys at reset and at every step (docs/environment.md).
+
+        What all agents share (the round, its time, the picture's error, the fused tracks) is
+        computed once; each agent's dict is its own.
+        """
         record = self._record
         sensing = self._pending if record is None else record.sensing
-        p = self.possible_agents.index(agent)
         time = float(sensing.window.times[-1])
-        v = record.verdict.participants[agent] if record is not None else None
-        trust = float(v.trust) if v is not None else float("nan")
-        flagged = bool(v.flagged) if v is not None else False
-        status = v.status if v is not None else "trusted"
-        reason = v.reason if v is not None else None
-        faults = [f.fault_id for f in self.faults if agent in f.target]
-        active = [f.fault_id for f in self.faults if f.active(agent, time)]
         error = record.error if record is not None else None
         rmse = error.rmse_m if error is not None else float("nan")
         ghosts = error.ghosts if error is not None else 0
         missed = error.missed if error is not None else 0
         # the protocol's outcome (always "agreed" without one): "disagreed" is explicit
         agreement = record.verdict.agreement if record is not None else "agreed"
-        if self.info_level == "numeric":
+        numeric = self.info_level == "numeric"
+        if not numeric:
+            # the same arrays for every agent: no copies
+            fused = record.verdict.fused if record is not None else _NO_TRACKS
+            picture = {"rmse_m": _number(rmse), "ghosts": ghosts, "missed": missed}
+        index = {a: p for p, a in enumerate(self.possible_agents)}
+        infos = {}
+        for agent in self.agents:
+            p = index[agent]
+            v = record.verdict.participants[agent] if record is not None else None
+            trust = float(v.trust) if v is not None else float("nan")
+            flagged = bool(v.flagged) if v is not None else False
+            status = v.status if v is not None else "trusted"
+            reason = v.reason if v is not None else None
+            faults = [f.fault_id for f in self.faults if agent in f.target]
+            active = [f.fault_id for f in self.faults if f.active(agent, time)]
+            if numeric:
+                info = {
+                    "round": self.round,
+                    "time": time,
+                    # no NaN: Gymnasium's and PettingZoo's determinism checks compare infos with
+                    # ==, and NaN != NaN; a missing value is 0.0 with its *_valid flag False
+                    "trust": trust if trust == trust else 0.0,
+                    "trust_valid": trust == trust,
+                    "flagged": flagged,
+                    "status": STATUS_CODES.get(status, OTHER_STATUS),
+                    "reason": REASON_CODES.get(reason, OTHER_REASON),
+                    "rmse_m": float(rmse) if rmse == rmse else 0.0,
+                    "rmse_valid": bool(rmse == rmse),
+                    "ghosts": ghosts,
+                    "missed": missed,
+                    "agreement_failed": agreement != "agreed",
+                    "truth_faulty": bool(faults),
+                    "truth_active": bool(active),
+                    "truth_pose": sensing.true_pose[p].copy(),
+                }
+                info.update(self._reward_info[agent])  # reward components (numbers)
+                infos[agent] = info
+                continue
             info = {
                 "round": self.round,
                 "time": time,
-                # no NaN: Gymnasium's and PettingZoo's determinism checks compare infos with
-                # ==, and NaN != NaN; a missing value is 0.0 with its *_valid flag False
-                "trust": trust if trust == trust else 0.0,
-                "trust_valid": trust == trust,
+                "trust": _number(trust),
                 "flagged": flagged,
-                "status": STATUS_CODES.get(status, OTHER_STATUS),
-                "reason": REASON_CODES.get(reason, OTHER_REASON),
-                "rmse_m": float(rmse) if rmse == rmse else 0.0,
-                "rmse_valid": bool(rmse == rmse),
-                "ghosts": ghosts,
-                "missed": missed,
-                "agreement_failed": agreement != "agreed",
-                "truth_faulty": bool(faults),
-                "truth_active": bool(active),
-                "truth_pose": sensing.true_pose[p].copy(),
+                "status": status,
+                "reason": reason,
+                "picture": dict(picture),
+                "agreement": agreement,
+                "fused": {
+                    "position": fused.position,
+                    "covariance": fused.covariance,
+                    "velocity": fused.velocity,
+                },
+                "truth": {
+                    "faulty": bool(faults),
+                    "faults": faults,
+                    "active_faults": active,
+                    "true_pose": sensing.true_pose[p].tolist(),
+                },
             }
-            info.update(self._reward_info[agent])  # reward components (numbers)
-            return info
-        # the same arrays for every agent: no copies
-        fused = record.verdict.fused if record is not None else _NO_TRACKS
-        info = {
-            "round": self.round,
-            "time": time,
-            "trust": _number(trust),
-            "flagged": flagged,
-            "status": status,
-            "reason": reason,
-            "picture": {"rmse_m": _number(rmse), "ghosts": ghosts, "missed": missed},
-            "agreement": agreement,
-            "fused": {
-                "position": fused.position,
-                "covariance": fused.covariance,
-                "velocity": fused.velocity,
-            },
-            "truth": {
-                "faulty": bool(faults),
-                "faults": faults,
-                "active_faults": active,
-                "true_pose": sensing.true_pose[p].tolist(),
-            },
-        }
-        info.update(self._reward_info[agent])  # reward components (conclave_env/env/outcome.py)
-        return info
+            info.update(self._reward_info[agent])  # reward components (outcome.py)
+            infos[agent] = info
+        return infos
 
     # ------------------------------------------------------------------ extras
     def observe(self) -> dict[str, np.ndarray]:

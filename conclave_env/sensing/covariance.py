@@ -33,10 +33,16 @@ def oriented_covariance(
     sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray
 ) -> np.ndarray:
     """R(theta) diag(sa^2, sc^2) R(theta)^T, written out per element (no matmul needed)."""
-    c, s = np.cos(theta), np.sin(theta)
+    return oriented_covariance_cs(sigma_along, sigma_cross, np.cos(theta), np.sin(theta))
+
+
+def oriented_covariance_cs(
+    sigma_along: np.ndarray, sigma_cross: np.ndarray, c: np.ndarray, s: np.ndarray
+) -> np.ndarray:
+    """``oriented_covariance`` from cos(theta) and sin(theta), for callers that have them."""
     a, b = sigma_along**2, sigma_cross**2
     cc, ss = c * c, s * s
-    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b), np.shape(theta)) + (2, 2))
+    out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b), np.shape(c)) + (2, 2))
     out[..., 0, 0] = cc * a + ss * b
     out[..., 1, 1] = ss * a + cc * b
     out[..., 0, 1] = out[..., 1, 0] = c * s * (a - b)
@@ -47,10 +53,20 @@ def sample_oriented(
     rng: np.random.Generator, sigma_along: np.ndarray, sigma_cross: np.ndarray, theta: np.ndarray
 ) -> np.ndarray:
     """Draw errors from N(0, oriented_covariance(...)); shape ``theta.shape + (2,)``."""
-    eps = rng.standard_normal(theta.shape + (2,))
+    return sample_oriented_cs(rng, sigma_along, sigma_cross, np.cos(theta), np.sin(theta))
+
+
+def sample_oriented_cs(
+    rng: np.random.Generator,
+    sigma_along: np.ndarray,
+    sigma_cross: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+) -> np.ndarray:
+    """``sample_oriented`` from cos(theta) and sin(theta) (the same draws, the same values)."""
+    eps = rng.standard_normal(np.shape(c) + (2,))
     along, cross = eps[..., 0] * sigma_along, eps[..., 1] * sigma_cross
-    c, s = np.cos(theta), np.sin(theta)
-    out = np.empty(theta.shape + (2,))
+    out = np.empty(np.shape(c) + (2,))
     out[..., 0] = c * along - s * cross
     out[..., 1] = s * along + c * cross
     return out

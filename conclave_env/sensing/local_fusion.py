@@ -74,25 +74,26 @@ class BatchedCV:
 
         Where a track has no detection yet, the measurement starts it instead.
         """
-        start = mask & ~self.started
+        started = self.started
         x, P = self.x, self.P
+        start = mask & ~started
+        mask = mask & started  # tracks started before: the Kalman update
+        if start.any():  # a new track takes the measurement as its state
+            self.started = started | start
+            x0 = np.zeros(x.shape)
+            x0[..., 0:2] = z
+            p0 = np.broadcast_to(_START_P, P.shape).copy()
+            p0[..., 0:2, 0:2] = R
+            x = self.x = np.where(start[..., None], x0, x)
+            P = self.P = np.where(start[..., None, None], p0, P)
+        if not mask.any():
+            return
         y = z - x[..., 0:2]
         S = P[..., 0:2, 0:2] + R
         PHt = P[..., :, 0:2]  # (B, 4, 2)
         K = PHt @ inv2(S)  # (B, 4, 2)
         dx = K[..., 0] * y[..., 0:1] + K[..., 1] * y[..., 1:2]
         dP = K @ P[..., 0:2, :]  # K H P
-        if start.any():  # a started track takes the measurement as its state instead
-            self.started = self.started | start
-            mask = mask & ~start
-            x0 = np.zeros(x.shape)
-            x0[..., 0:2] = z
-            p0 = np.broadcast_to(_START_P, P.shape).copy()
-            p0[..., 0:2, 0:2] = R
-            m, s = mask[..., None], start[..., None]
-            self.x = np.where(m, x + dx, np.where(s, x0, x))
-            self.P = np.where(m[..., None], P - dP, np.where(s[..., None], p0, P))
-            return
         m = mask[..., None]
         self.x = np.where(m, x + dx, x)
         self.P = np.where(m[..., None], P - dP, P)

@@ -20,7 +20,8 @@ from conclave_env.sensing.covariance import (
     axis_sigmas,
     inv2,
     oriented_covariance,
-    sample_oriented,
+    oriented_covariance_cs,
+    sample_oriented_cs,
 )
 from conclave_env.sensing.local_fusion import BatchedCV
 from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
@@ -33,6 +34,7 @@ CLUTTER_SIZE = (4.5, 1.8)
 REENTRY_JUMP_M = 15.0
 HEADING_STD = np.radians(2.0)
 _EYE2 = np.eye(2)
+_CLUTTER_BOX = np.array(CLUTTER_SIZE, dtype=float)
 
 
 @dataclass
@@ -127,7 +129,7 @@ class SensingPipeline:
         if n_f > 1:
             jump = np.linalg.norm(np.diff(pose[:, : self.n_cavs, 0:2], axis=0), axis=-1)
             jumped = jump > REENTRY_JUMP_M  # (F-1, C)
-            after = np.flip(np.cumsum(np.flip(jumped, 0), 0), 0) > 0  # a jump still to come
+            after = np.cumsum(jumped[::-1], 0)[::-1] > 0  # a jump still to come
             present[:-1, : self.n_cavs] &= ~after
         pose[:, self.n_cavs :] = self.cis_pose
         return pose, speed, present, col
@@ -165,8 +167,11 @@ class SensingPipeline:
         imperf = self.imperfections if real else None
 
         # localize: one error draw per participant per round, along its heading
-        loc_cov = self.localization_cov(true_pose[:, 2], speed)
         b_long, x_long, b_lat, x_lat = self.loc_params.T
+        v = np.abs(speed)
+        sig_long, sig_lat = b_long + x_long * v, b_lat + x_lat * v
+        cos_h, sin_h = np.cos(true_pose[:, 2]), np.sin(true_pose[:, 2])
+        loc_cov = oriented_covariance_cs(sig_long, sig_lat, cos_h, sin_h)  # localization_cov
         scale = np.ones(n_p)
         for f in active:
             if f.stage == Stage.LOCALIZE:
@@ -175,10 +180,7 @@ class SensingPipeline:
                         scale[p] *= f.localization_scale(name)
         if imperf is not None:
             scale = scale * imperf.localization_scale
-        v = np.abs(speed)
-        loc_err = sample_oriented(
-            rng, scale * (b_long + x_long * v), scale * (b_lat + x_lat * v), true_pose[:, 2]
-        )
+        loc_err = sample_oriented_cs(rng, scale * sig_long, scale * sig_lat, cos_h, sin_h)
         believed = true_pose.copy()
         believed[:, 0:2] += loc_err
 
@@ -229,22 +231,25 @@ class SensingPipeline:
             detect &= ~imp.round_dropout(rng, n_s, n_n)[None]
         # measurement: the relative vector as the (possibly mis-mounted) sensor reports it
         seen_bearing = bearing - yaw_true[None, :, None]
+        cos_b, sin_b = np.cos(seen_bearing), np.sin(seen_bearing)
         sig_a, sig_c = axis_sigmas(
             dist, self.b_d[:, None], self.x_d[:, None], self.b_r[:, None], self.x_r[:, None]
         )
         if imperf is None:
-            noise = sample_oriented(rng, sig_a, sig_c, seen_bearing)
+            noise = sample_oriented_cs(rng, sig_a, sig_c, cos_b, sin_b)
         else:  # actual noise: scaled, heavy-tailed (the reported covariance stays the model's)
             k = imperf.noise_scale[None, :, None] * imp.outlier_factor(rng, sig_a.shape)
-            noise = sample_oriented(rng, k * sig_a, k * sig_c, seen_bearing)
-        rel = np.stack([np.cos(seen_bearing), np.sin(seen_bearing)], -1) * dist[..., None]
+            noise = sample_oriented_cs(rng, k * sig_a, k * sig_c, cos_b, sin_b)
+        rel = np.empty(dist.shape + (2,))
+        rel[..., 0] = cos_b * dist
+        rel[..., 1] = sin_b * dist
         sensed = s_xy[:, :, None, :] + rel + noise  # in the participant's own (true-pose) frame
         if imperf is not None:
             h = window.heading
             velocity = window.speed[..., None] * np.stack([np.cos(h), np.sin(h)], -1)
             sensed = sensed + imp.jitter_offset(rng, velocity, n_s)
         true_error = sensed - window.position[:, None, :, :]
-        cov = oriented_covariance(sig_a, sig_c, seen_bearing)
+        cov = oriented_covariance_cs(sig_a, sig_c, cos_b, sin_b)
         measured = sensed + loc_err[owner][None, :, None, :]
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
@@ -311,12 +316,12 @@ class SensingPipeline:
         c_sensed[f, s, col] = s_xy[f, s] + dist[:, None] * np.column_stack(
             [np.cos(seen), np.sin(seen)]
         )
-        c_cov = np.tile(np.eye(2), (n_f, n_s, k, 1, 1))
+        c_cov = np.broadcast_to(_EYE2, (n_f, n_s, k, 2, 2)).copy()
         c_cov[f, s, col] = oriented_covariance(sig_a, sig_c, seen)
         pos, size, heading = boxes
         boxes = (
             np.concatenate([pos, c_sensed[f, s, col]]),
-            np.concatenate([size, np.tile(CLUTTER_SIZE, (k, 1))]),
+            np.concatenate([size, np.broadcast_to(_CLUTTER_BOX, (k, 2))]),
             np.concatenate([heading, rng.uniform(-np.pi, np.pi, k)]),
         )
         return (
