@@ -78,7 +78,7 @@ class BatchedCV:
         x, P = self.x, self.P
         start = mask & ~started
         mask = mask & started  # tracks started before: the Kalman update
-        if start.any():  # a new track takes the measurement as its state
+        if np.count_nonzero(start):  # a new track takes the measurement as its state
             self.started = started | start
             x0 = np.zeros(x.shape)
             x0[..., 0:2] = z
@@ -86,7 +86,7 @@ class BatchedCV:
             p0[..., 0:2, 0:2] = R
             x = self.x = np.where(start[..., None], x0, x)
             P = self.P = np.where(start[..., None, None], p0, P)
-        if not mask.any():
+        if not np.count_nonzero(mask):
             return
         y = z - x[..., 0:2]
         S = P[..., 0:2, 0:2] + R

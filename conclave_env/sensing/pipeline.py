@@ -337,8 +337,6 @@ class SensingPipeline:
         cfg = self.config
         n_f, n_s, n_n = detect.shape
         n_p = len(self.names)
-        kf = BatchedCV((n_p, n_n), 1.0 / cfg.frame_hz, cfg.accel_noise)
-        last_seen = np.full((n_p, n_n), -1)
         slots = self.sensor_slots  # (P, K) sensor index of each participant's k-th sensor
         has = slots >= 0
         idx = np.where(has, slots, 0)
@@ -359,15 +357,26 @@ class SensingPipeline:
             z_f = np.empty(y0.shape + (2,))
             z_f[..., 0] = r_f[..., 0, 0] * y0 + r_f[..., 0, 1] * y1
             z_f[..., 1] = r_f[..., 1, 0] * y0 + r_f[..., 1, 1] * y1
+        ever = seen_f.any(axis=0)  # (P, N)
+        last_seen = np.where(ever, n_f - 1 - np.argmax(seen_f[::-1], axis=0), -1)
+        live = last_seen >= n_f - cfg.live_frames
+        # the filters of objects a participant detected this round (every other filter keeps
+        # its prior, and is reported only if ``live_frames`` exceeds the round: then all run)
+        run = np.flatnonzero(ever if not np.count_nonzero(live & ~ever) else np.ones_like(ever))
+        kf = BatchedCV(run.shape, 1.0 / cfg.frame_hz, cfg.accel_noise)
+        z_r, r_r = z_f.reshape(n_f, -1, 2)[:, run], r_f.reshape(n_f, -1, 2, 2)[:, run]
+        seen_r = seen_f.reshape(n_f, -1)[:, run]
         for f in range(n_f):
             if f:
                 kf.predict()
-            seen = seen_f[f]
-            if not seen.any():
-                continue
-            kf.update(z_f[f], r_f[f], seen)
-            last_seen[seen] = f
-        live = last_seen >= n_f - cfg.live_frames
+            seen = seen_r[f]
+            if np.count_nonzero(seen):
+                kf.update(z_r[f], r_r[f], seen)
+        state = np.zeros((n_p * n_n, 4))
+        state[run] = kf.x
+        state_cov = np.zeros((n_p * n_n, 4, 4))
+        state_cov[run] = kf.P
+        state, state_cov = state.reshape(n_p, n_n, 4), state_cov.reshape(n_p, n_n, 4, 4)
         position, size, heading = boxes
         size = size[None] + rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
         heading = heading[None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
@@ -378,9 +387,9 @@ class SensingPipeline:
             1.0,
         )
         # every participant's live tracks at once, then one slice each (elementwise the same)
-        x_live = kf.x[live]
+        x_live = state[live]
         position = x_live[:, 0:2] + loc_err[:, None, :].repeat(n_n, 1)[live]
-        covariance = kf.P[live][:, 0:2, 0:2] + loc_cov[:, None].repeat(n_n, 1)[live]
+        covariance = state_cov[live][:, 0:2, 0:2] + loc_cov[:, None].repeat(n_n, 1)[live]
         velocity, size, heading, confidence = (
             x_live[:, 2:4],
             np.abs(size[live]),
