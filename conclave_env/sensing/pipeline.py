@@ -82,6 +82,8 @@ class SensingPipeline:
         for s_index, p in enumerate(owner):
             k = int((self.sensor_owner[:s_index] == p).sum())
             self.sensor_slots[p, k] = s_index
+        self._slot_mask = self.sensor_slots >= 0
+        self._slot_index = np.where(self._slot_mask, self.sensor_slots, 0)
         self.sensor_kind = tuple(s.kind for s in specs)
         arr = lambda name: np.array([getattr(s, name) for s in specs], dtype=float)  # noqa: E731
         self.fov = np.radians(arr("fov_deg"))
@@ -337,35 +339,35 @@ class SensingPipeline:
         cfg = self.config
         n_f, n_s, n_n = detect.shape
         n_p = len(self.names)
-        slots = self.sensor_slots  # (P, K) sensor index of each participant's k-th sensor
-        has = slots >= 0
-        idx = np.where(has, slots, 0)
-        # a frame's detections of one object by several own sensors, fused in information form
-        # first (for a linear filter this equals updating with each in turn), for every frame
-        # at once; then one filter update per frame
+        has, idx = self._slot_mask, self._slot_index  # (P, K): each participant's k-th sensor
         m = detect[:, idx] & has[None, :, :, None]  # (F, P, K, N)
         seen_f = m.any(axis=2)  # (F, P, N)
-        if slots.shape[1] == 1:
-            z_f, r_f = sensed[:, idx[:, 0]], cov[:, idx[:, 0]]
-        else:
-            info = inv2(cov[:, idx]) * m[..., None, None]  # (F, P, K, N, 2, 2)
-            total = np.where(seen_f[..., None, None], info.sum(axis=2), _EYE2)
-            r_f = inv2(total)
-            s = sensed[:, idx]  # (F, P, K, N, 2); einsum has no fast path for these shapes
-            y0 = (info[..., 0, 0] * s[..., 0] + info[..., 0, 1] * s[..., 1]).sum(axis=2)
-            y1 = (info[..., 1, 0] * s[..., 0] + info[..., 1, 1] * s[..., 1]).sum(axis=2)
-            z_f = np.empty(y0.shape + (2,))
-            z_f[..., 0] = r_f[..., 0, 0] * y0 + r_f[..., 0, 1] * y1
-            z_f[..., 1] = r_f[..., 1, 0] * y0 + r_f[..., 1, 1] * y1
         ever = seen_f.any(axis=0)  # (P, N)
         last_seen = np.where(ever, n_f - 1 - np.argmax(seen_f[::-1], axis=0), -1)
         live = last_seen >= n_f - cfg.live_frames
         # the filters of objects a participant detected this round (every other filter keeps
         # its prior, and is reported only if ``live_frames`` exceeds the round: then all run)
         run = np.flatnonzero(ever if not np.count_nonzero(live & ~ever) else np.ones_like(ever))
+        p_r, n_r = np.divmod(run, n_n)
+        seen_r = seen_f.reshape(n_f, -1)[:, run]  # (F, B)
+        # a frame's detections of one object by several own sensors, fused in information form
+        # first (for a linear filter this equals updating with each in turn), for every frame
+        # at once; then one filter update per frame
+        if idx.shape[1] == 1:
+            z_r, r_r = sensed[:, idx[p_r, 0], n_r], cov[:, idx[p_r, 0], n_r]
+        else:
+            sensors, objects = idx[p_r], n_r[:, None]  # (B, K), (B, 1)
+            m_r = detect[:, sensors, objects] & has[p_r][None]  # (F, B, K)
+            info = inv2(cov[:, sensors, objects]) * m_r[..., None, None]  # (F, B, K, 2, 2)
+            total = np.where(seen_r[..., None, None], info.sum(axis=2), _EYE2)
+            r_r = inv2(total)
+            s = sensed[:, sensors, objects]  # (F, B, K, 2); einsum has no fast path here
+            y0 = (info[..., 0, 0] * s[..., 0] + info[..., 0, 1] * s[..., 1]).sum(axis=2)
+            y1 = (info[..., 1, 0] * s[..., 0] + info[..., 1, 1] * s[..., 1]).sum(axis=2)
+            z_r = np.empty(y0.shape + (2,))
+            z_r[..., 0] = r_r[..., 0, 0] * y0 + r_r[..., 0, 1] * y1
+            z_r[..., 1] = r_r[..., 1, 0] * y0 + r_r[..., 1, 1] * y1
         kf = BatchedCV(run.shape, 1.0 / cfg.frame_hz, cfg.accel_noise)
-        z_r, r_r = z_f.reshape(n_f, -1, 2)[:, run], r_f.reshape(n_f, -1, 2, 2)[:, run]
-        seen_r = seen_f.reshape(n_f, -1)[:, run]
         for f in range(n_f):
             if f:
                 kf.predict()
