@@ -82,6 +82,7 @@ class SensingPipeline:
         for s_index, p in enumerate(owner):
             k = int((self.sensor_owner[:s_index] == p).sum())
             self.sensor_slots[p, k] = s_index
+        self._frame_ok: dict[int, np.ndarray] = {}
         self._slot_mask = self.sensor_slots >= 0
         self._slot_index = np.where(self._slot_mask, self.sensor_slots, 0)
         self.sensor_kind = tuple(s.kind for s in specs)
@@ -106,6 +107,15 @@ class SensingPipeline:
         self.max_range = np.array(
             [max(s.range_m for s in info.sensors) for info in config.participants()], dtype=float
         )
+
+    def _frames_sampled(self, n_f: int) -> np.ndarray:
+        """(F, S) the frames each sensor samples in a round of ``n_f`` frames (read-only)."""
+        cache = self._frame_ok
+        if n_f not in cache:
+            ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[None, :]
+            ok.flags.writeable = False
+            cache[n_f] = ok
+        return cache[n_f]
 
     # ------------------------------------------------------------------ poses
     def true_poses(
@@ -216,9 +226,7 @@ class SensingPipeline:
             own_col_f[last][None],
             cfg.n_rays,
         )[0]
-        frame_ok = (np.arange(n_f)[:, None] % self.every[None, :]) == (n_f - 1) % self.every[
-            None, :
-        ]
+        frame_ok = self._frames_sampled(n_f)
         own = own_col_f[:, owner][..., None] == np.arange(n_n)  # (F, S, N)
         detect = (
             in_view

@@ -9,10 +9,30 @@ and TruPercept's visibility.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 #: slack of the angular pre-test of occluders (radians), far above the rounding of the bearings
 _CULL_MARGIN = 1e-9
+#: corner signs of a box along its length and its width
+_LENGTH_SIGN = np.array([1, 1, -1, -1])
+_WIDTH_SIGN = np.array([1, -1, -1, 1])
+
+
+@functools.lru_cache(maxsize=8)
+def _ray_fractions(n_rays: int) -> np.ndarray:
+    """Where the rays cross a target's interval, as fractions of it (read-only)."""
+    t = (np.arange(n_rays) + 0.5) / n_rays
+    t.flags.writeable = False
+    return t
+
+
+@functools.lru_cache(maxsize=8)
+def _ray_index(n_rays: int) -> np.ndarray:
+    r = np.arange(n_rays)
+    r.flags.writeable = False
+    return r
 
 
 def wrap(angle: np.ndarray) -> np.ndarray:
@@ -25,8 +45,8 @@ def box_corners(
 ) -> np.ndarray:
     """Corners of oriented boxes: shape ``center.shape[:-1] + (4, 2)``."""
     c, s = np.cos(heading)[..., None], np.sin(heading)[..., None]
-    hl = (length / 2)[..., None] * np.array([1, 1, -1, -1])
-    hw = (width / 2)[..., None] * np.array([1, -1, -1, 1])
+    hl = (length / 2)[..., None] * _LENGTH_SIGN
+    hw = (width / 2)[..., None] * _WIDTH_SIGN
     return np.stack([c * hl - s * hw, s * hl + c * hw], -1) + center[..., None, :]
 
 
@@ -79,10 +99,10 @@ def visible_fraction(
     own = idx == self_index[..., :, None]  # (..., S, N)
     usable = valid[..., None, :] & ~own
     # rays over each target's interval
-    t = (np.arange(n_rays) + 0.5) / n_rays
+    t = _ray_fractions(n_rays)
     rays = c_bear[..., None] + lo[..., None] + (hi - lo)[..., None] * t  # (..., S, N, R)
     nearer = dist[..., None, :] < dist[..., :, None]  # (..., S, N(target), K)
-    blocker = nearer & usable[..., None, :] & ~np.eye(n, dtype=bool)
+    blocker = nearer & usable[..., None, :] & (idx[:, None] != idx)
     # only (target, occluder) pairs whose angular intervals can meet are tested ray by ray: a
     # ray of j inside k's interval puts their centres at most ext_j + ext_k apart on the circle
     ext = np.maximum(-lo, hi)
@@ -104,7 +124,7 @@ def visible_fraction(
         # ray r of target j against occluder k: offset from k's centre bearing
         d = wrap(rays[tgt] - c_bear[occ][:, None])  # (pairs, R)
         inside = (d >= lo[occ][:, None]) & (d <= hi[occ][:, None])
-        flat = np.ravel_multi_index(tgt, rays.shape[:-1])[:, None] * n_rays + np.arange(n_rays)
+        flat = np.ravel_multi_index(tgt, rays.shape[:-1])[:, None] * n_rays + _ray_index(n_rays)
         blocked.reshape(-1)[flat[inside]] = True
     frac = 1.0 - np.count_nonzero(blocked, axis=-1) / n_rays  # = blocked.mean(-1)
     return np.where(usable, frac, 0.0)
