@@ -139,7 +139,8 @@ class SensingPipeline:
         present[:, : self.n_cavs] = ok
         # a CAV that re-entered on another approach during the round senses from then on only
         if n_f > 1:
-            jump = np.linalg.norm(np.diff(pose[:, : self.n_cavs, 0:2], axis=0), axis=-1)
+            step = np.diff(pose[:, : self.n_cavs, 0:2], axis=0)
+            jump = np.sqrt(np.add.reduce(step * step, axis=-1))  # np.linalg.norm(step, axis=-1)
             jumped = jump > REENTRY_JUMP_M  # (F-1, C)
             after = np.cumsum(jumped[::-1], 0)[::-1] > 0  # a jump still to come
             present[:-1, : self.n_cavs] &= ~after
