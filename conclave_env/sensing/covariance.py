@@ -43,9 +43,10 @@ def oriented_covariance_cs(
     a, b = sigma_along**2, sigma_cross**2
     cc, ss = c * c, s * s
     out = np.empty(np.broadcast_shapes(np.shape(a), np.shape(b), np.shape(c)) + (2, 2))
-    out[..., 0, 0] = cc * a + ss * b
-    out[..., 1, 1] = ss * a + cc * b
-    out[..., 0, 1] = out[..., 1, 0] = c * s * (a - b)
+    np.add(cc * a, ss * b, out=out[..., 0, 0])
+    np.add(ss * a, cc * b, out=out[..., 1, 1])
+    np.multiply(c * s, a - b, out=out[..., 0, 1])
+    out[..., 1, 0] = out[..., 0, 1]
     return out
 
 
@@ -67,8 +68,8 @@ def sample_oriented_cs(
     eps = rng.standard_normal(np.shape(c) + (2,))
     along, cross = eps[..., 0] * sigma_along, eps[..., 1] * sigma_cross
     out = np.empty(np.shape(c) + (2,))
-    out[..., 0] = c * along - s * cross
-    out[..., 1] = s * along + c * cross
+    np.subtract(c * along, s * cross, out=out[..., 0])
+    np.add(s * along, c * cross, out=out[..., 1])
     return out
 
 
@@ -77,10 +78,11 @@ def inv2(m: np.ndarray) -> np.ndarray:
     a, b, c, d = m[..., 0, 0], m[..., 0, 1], m[..., 1, 0], m[..., 1, 1]
     inv_det = 1.0 / (a * d - b * c)
     out = np.empty(m.shape)
-    out[..., 0, 0] = d * inv_det
-    out[..., 0, 1] = -b * inv_det
-    out[..., 1, 0] = -c * inv_det
-    out[..., 1, 1] = a * inv_det
+    # the products written in place: d * inv_det, -b * inv_det, -c * inv_det, a * inv_det
+    np.multiply(d, inv_det, out=out[..., 0, 0])
+    np.multiply(np.negative(b), inv_det, out=out[..., 0, 1])
+    np.multiply(np.negative(c), inv_det, out=out[..., 1, 0])
+    np.multiply(a, inv_det, out=out[..., 1, 1])
     return out
 
 

@@ -86,7 +86,8 @@ class BatchedCV:
             p0[..., 0:2, 0:2] = R
             x = self.x = np.where(start[..., None], x0, x)
             P = self.P = np.where(start[..., None, None], p0, P)
-        if not np.count_nonzero(mask):
+        updated = np.count_nonzero(mask)
+        if not updated:
             return
         y = z - x[..., 0:2]
         S = P[..., 0:2, 0:2] + R
@@ -94,6 +95,9 @@ class BatchedCV:
         K = PHt @ inv2(S)  # (B, 4, 2)
         dx = K[..., 0] * y[..., 0:1] + K[..., 1] * y[..., 1:2]
         dP = K @ P[..., 0:2, :]  # K H P
+        if updated == mask.size:  # every filter updated: np.where would pick every update
+            self.x, self.P = x + dx, P - dP
+            return
         m = mask[..., None]
         self.x = np.where(m, x + dx, x)
         self.P = np.where(m[..., None], P - dP, P)

@@ -383,30 +383,26 @@ class SensingPipeline:
             seen = seen_r[f]
             if np.count_nonzero(seen):
                 kf.update(z_r[f], r_r[f], seen)
-        state = np.zeros((n_p * n_n, 4))
-        state[run] = kf.x
-        state_cov = np.zeros((n_p * n_n, 4, 4))
-        state_cov[run] = kf.P
-        state, state_cov = state.reshape(n_p, n_n, 4), state_cov.reshape(n_p, n_n, 4, 4)
         position, size, heading = boxes
-        size = size[None] + rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
-        heading = heading[None] + rng.normal(0.0, HEADING_STD, (n_p, n_n))
-        dist = np.hypot(*(position[None] - believed[:, None, 0:2]).transpose(2, 0, 1))
+        size_noise = rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
+        heading_noise = rng.normal(0.0, HEADING_STD, (n_p, n_n))
+        confidence_noise = rng.normal(0, 0.03, (n_p, n_n))
+        # every participant's live tracks at once (participant-major, as live[p] per p), then
+        # one slice each; each value is computed as for the whole (P, N) grid
+        p_l, n_l = np.nonzero(live)
+        at = np.searchsorted(run, p_l * n_n + n_l)  # the live tracks' filters
+        x_live = kf.x[at]
+        tracked = x_live[:, 0:2] + loc_err[p_l]
+        covariance = kf.P[at][:, 0:2, 0:2] + loc_cov[p_l]
+        velocity = x_live[:, 2:4]
+        rel = position[n_l] - believed[p_l, 0:2]
+        dist = np.hypot(rel[:, 0], rel[:, 1])
         confidence = np.clip(
-            0.95 - 0.4 * dist / self.max_range[:, None] + rng.normal(0, 0.03, (n_p, n_n)),
-            0.05,
-            1.0,
+            0.95 - 0.4 * dist / self.max_range[p_l] + confidence_noise[p_l, n_l], 0.05, 1.0
         )
-        # every participant's live tracks at once, then one slice each (elementwise the same)
-        x_live = state[live]
-        position = x_live[:, 0:2] + loc_err[:, None, :].repeat(n_n, 1)[live]
-        covariance = state_cov[live][:, 0:2, 0:2] + loc_cov[:, None].repeat(n_n, 1)[live]
-        velocity, size, heading, confidence = (
-            x_live[:, 2:4],
-            np.abs(size[live]),
-            heading[live],
-            confidence[live],
-        )
+        size = np.abs(size[n_l] + size_noise[p_l, n_l])
+        heading = heading[n_l] + heading_noise[p_l, n_l]
+        position = tracked
         ends = np.cumsum(live.sum(axis=1)).tolist()
         poses, pose_covs, speeds = believed.copy(), loc_cov.copy(), speed.tolist()
         reports = {}
