@@ -90,8 +90,8 @@ def test_action_for_unknown_agent(env):
 
 
 def test_out_of_range_actions_are_clipped(small_bank):
-    a = conclave_env.parallel_env(bank=small_bank, max_rounds=3)
-    b = conclave_env.parallel_env(bank=small_bank, max_rounds=3)
+    a = conclave_env.parallel_env(bank=small_bank, max_rounds=3, info_level="full")
+    b = conclave_env.parallel_env(bank=small_bank, max_rounds=3, info_level="full")
     a.reset(seed=4)
     b.reset(seed=4)
     big = np.array([0, 0, 0, 0, 5.0, -7.0, 0, 0, 0, 0])
