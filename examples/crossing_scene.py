@@ -1,6 +1,7 @@
 """A new scene: two straight roads crossing at (50, 0), vehicles at constant speed.
 
-Registered as ``scene="crossing"``: ``parallel_env(scene="crossing")`` after importing this file.
+Registered as ``scene="crossing"``: ``parallel_env(scene="crossing")`` after importing this file;
+and as a map banks can be recorded on (``BankSpec(scene="crossing")``).
 Its geometry moves the junction, so faults, actions, the CISs and the renderer follow it.
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from conclave_env.scene import Scene, SceneGeometry, register_scene
+from conclave_env.scene.bank import BankSpec, register_map
 from conclave_env.scene.truth import FrameTable
 
 ROAD_M = 150.0  # each road runs 150 m through the centre; vehicles loop around it
@@ -62,3 +64,11 @@ class CrossingScene(Scene):
 def crossing(config, bank) -> CrossingScene:
     """``scene="crossing"`` (``bank`` is unused: this scene computes its traffic)."""
     return CrossingScene(config.n_cavs, config.frame_hz, config.max_vehicles)
+
+
+def record_crossing(spec: BankSpec) -> CrossingScene:
+    """The traffic ``record_bank(BankSpec(scene="crossing", ...))`` records: scene k = reset(k)."""
+    return CrossingScene(spec.n_cavs, spec.frame_hz, spec.max_vehicles)
+
+
+register_map("crossing", CrossingScene.geometry, record_crossing)

@@ -159,5 +159,6 @@ def test_entry_points_reach_a_fresh_conclave_process(tmp_path):
         proc = subprocess.run(run, capture_output=True, text=True, env=env, timeout=120)
         assert proc.returncode == 0, proc.stderr
         out[cmd] = " ".join(proc.stdout.split())
-    assert "E14, E15" in out["eval"] and "plain, confirm" in out["eval"]
-    assert "plain,confirm}" in out["train"]
+    # the entry-point defense comes after the built-in ones (and their registered variants)
+    assert "E14, E15" in out["eval"] and re.search(r"plain, [\w, -]*confirm\b", out["eval"])
+    assert re.search(r"plain,[\w,-]*confirm}", out["train"])

@@ -10,21 +10,25 @@ recording leaves nothing half-written.
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 import multiprocessing
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
 from conclave_env.errors import ConfigError, SceneError
 from conclave_env.io import atomic_write, atomic_write_text
-from conclave_env.scene.base import Scene, register_scene
+from conclave_env.scene.base import Scene, SceneGeometry, register_scene
 from conclave_env.scene.highway import (
+    DEFAULT_BASE_SEED,
     DEFAULT_SPAWN_PROBABILITY,
     INTERSECTION,
     LiveScene,
@@ -36,8 +40,38 @@ from conclave_env.workers import exit_with_parent
 
 BANK_FORMAT = 1
 HIGHWAY_ENV_VERSION = version("highway-env")
+
+
 #: maps a bank can be recorded on: name -> (geometry, road builder for drawing)
-MAPS = {"intersection": (INTERSECTION, intersection_road)}
+@dataclass(frozen=True)
+class BankMap:
+    """A map banks can be recorded on.
+
+    ``live(spec)`` builds the live scene that computes the traffic a bank of ``spec`` records
+    (scene ``k`` of the bank is its ``reset(k)``); ``geometry`` is what the replay gives the
+    environment; ``road()`` draws its lanes (None: no lanes). ``module`` is imported by the
+    recording workers first, so a map registered outside this package records in parallel too.
+    """
+
+    geometry: SceneGeometry
+    live: Callable[[BankSpec], Scene]
+    road: Callable[[], Any] | None = None
+    module: str | None = None
+
+
+MAPS: dict[str, BankMap] = {}
+
+
+def register_map(
+    name: str,
+    geometry: SceneGeometry,
+    live: Callable[[BankSpec], Scene],
+    road: Callable[[], Any] | None = None,
+) -> None:
+    """Let banks be recorded on map ``name`` (``BankSpec(scene=name)``): see BankMap."""
+    if not isinstance(name, str) or not name:
+        raise ConfigError("name", f"a map needs a non-empty name, got {name!r}")
+    MAPS[name] = BankMap(geometry, live, road, getattr(live, "__module__", None))
 
 
 @dataclass(frozen=True)
@@ -49,7 +83,7 @@ class BankSpec:
     frame_hz: int = 5
     n_cavs: int = 4
     max_vehicles: int = 12
-    base_seed: int = 20240623
+    base_seed: int = DEFAULT_BASE_SEED
     format: int = BANK_FORMAT
     #: the map the traffic runs on (a key of MAPS)
     scene: str = "intersection"
@@ -88,13 +122,9 @@ def record_scene(spec: BankSpec, index: int) -> FrameTable:
     """Run highway-env live for one scene of the bank and return every truth frame."""
     if spec.scene not in MAPS:
         raise SceneError(f"cannot record map {spec.scene!r} (known: {sorted(MAPS)})")
-    scene = LiveScene(
-        spec.n_cavs,
-        spec.frame_hz,
-        max_vehicles=spec.max_vehicles,
-        spawn_probability=spec.spawn_probability,
-        base_seed=spec.base_seed,
-    )
+    scene = MAPS[spec.scene].live(spec)
+    if (scene.n_cavs, scene.frame_hz) != (spec.n_cavs, spec.frame_hz):
+        raise SceneError(f"map {spec.scene!r}: its live scene gives another n_cavs or frame_hz")
     tables = [scene.reset(index)]
     for _ in range(int(round(spec.duration_s))):
         tables.append(scene.advance(spec.frame_hz))
@@ -102,8 +132,25 @@ def record_scene(spec: BankSpec, index: int) -> FrameTable:
     return FrameTable.stack(tables)
 
 
-def _record_to_file(spec: BankSpec, index: int, out: Path) -> int:
-    """Record scene ``index`` into ``out`` atomically (a worker's job)."""
+def _live_intersection(spec: BankSpec) -> LiveScene:
+    """highway-env's intersection, seeded ``spec.base_seed + k`` for scene ``k``."""
+    return LiveScene(
+        spec.n_cavs,
+        spec.frame_hz,
+        max_vehicles=spec.max_vehicles,
+        spawn_probability=spec.spawn_probability,
+        base_seed=spec.base_seed,
+    )
+
+
+register_map("intersection", INTERSECTION, _live_intersection, intersection_road)
+
+
+def _record_to_file(spec: BankSpec, index: int, out: Path, module: str | None = None) -> int:
+    """Record scene ``index`` into ``out`` atomically (a worker's job; ``module`` registers the
+    map in a fresh worker)."""
+    if module is not None and spec.scene not in MAPS:
+        importlib.import_module(module)
     table = record_scene(spec, index)
     arrays = {f: getattr(table, f) for f in ("times", *TABLE_FIELDS, "cav_ids")}
 
@@ -142,7 +189,9 @@ def record_bank(
                 workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
             )
             with pool:
-                for job in as_completed([pool.submit(_record_to_file, spec, k, out) for k in todo]):
+                module = MAPS[spec.scene].module if spec.scene in MAPS else None
+                jobs = [pool.submit(_record_to_file, spec, k, out, module) for k in todo]
+                for job in as_completed(jobs):
                     job.result()  # a failed scene raises here, before bank.json says complete
                     bar.update(1)
     # bank.json last: its presence means the bank is complete
@@ -192,7 +241,7 @@ class BankScene(Scene):
         if bank.spec.scene not in MAPS:
             raise SceneError(f"{bank.folder}: unknown map {bank.spec.scene!r}")
         self.bank = bank
-        self.geometry, self._road = MAPS[bank.spec.scene]
+        self.geometry, self._road = MAPS[bank.spec.scene].geometry, MAPS[bank.spec.scene].road
         self.frame_hz = bank.spec.frame_hz
         self.n_cavs = bank.spec.n_cavs
         self.scenes = bank.spec.scenes
@@ -202,8 +251,8 @@ class BankScene(Scene):
         self.scene_index = 0
 
     def road(self):
-        """The map's highway-env road, for drawing its lanes."""
-        return self._road()
+        """The map's highway-env road, for drawing its lanes (None: the map draws none)."""
+        return self._road() if self._road is not None else None
 
     @property
     def time(self) -> float:

@@ -33,6 +33,8 @@ SIMULATION_HZ = 15
 #: Distinct live scenes: scene k runs highway-env with seed ``base_seed + k``.
 LIVE_SCENES = 2**31 - 1
 DEFAULT_SPAWN_PROBABILITY = 0.6
+#: the seed of scene 0 of the default bank and of live scenes (scene k: this + k)
+DEFAULT_BASE_SEED = 20240623
 #: IDM distance wanted (m) and comfort accelerations (m/s^2), set as intersection-v0 does.
 IDM_SETTINGS = (7, 6, -3)
 #: Longitudinal position on the incoming lane where a (re-)entering CAV starts, metres.
@@ -300,8 +302,6 @@ class LiveScene(Scene):
 @register_scene("live")
 def _live(config, bank) -> LiveScene:
     """``scene="live"``: highway-env steps inside the environment, seeded like the bank."""
-    from conclave_env.scene.bank import BankSpec
-
     return LiveScene(
-        config.n_cavs, config.frame_hz, config.max_vehicles, base_seed=BankSpec().base_seed
+        config.n_cavs, config.frame_hz, config.max_vehicles, base_seed=DEFAULT_BASE_SEED
     )

@@ -42,3 +42,27 @@ def test_the_crossing_scene_as_the_page_uses_it(monkeypatch):
     import conclave_env
 
     parallel_api_test(conclave_env.parallel_env(scene="crossing", max_rounds=30), num_cycles=40)
+
+
+def test_the_crossing_scene_records_into_a_bank_and_replays_exactly(tmp_path, monkeypatch):
+    """register_map: a custom scene's traffic recorded by parallel workers (which import the
+    map's module) replays exactly what the live scene computes, with its geometry."""
+    monkeypatch.syspath_prepend(str(ROOT / "examples"))
+    import crossing_scene  # noqa: F401 - registers scene="crossing" and its map
+
+    import conclave_env
+    from conclave_env.scene.bank import BankSpec, record_bank
+
+    spec = BankSpec(scenes=2, duration_s=12.0, scene="crossing")
+    folder = record_bank(spec, tmp_path / "bank", show_progress=False, workers=2)
+    live = conclave_env.parallel_env(scene="crossing", max_rounds=8)
+    replay = conclave_env.parallel_env(bank=folder, max_rounds=8)
+    assert np.array_equal(replay.unwrapped.scene.geometry.center_xy, [50.0, 0.0])
+    for env in (live, replay):
+        env.reset(seed=0, options={"scene_index": 1})
+    for _ in range(8):
+        zeros = {a: np.zeros(10, np.float32) for a in live.agents}
+        a, *_ = live.step(zeros)
+        b, *_ = replay.step(zeros)
+        for agent in a:
+            assert np.array_equal(a[agent], b[agent])
