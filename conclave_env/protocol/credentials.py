@@ -22,7 +22,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from conclave_env.errors import ConfigError
 from conclave_env.protocol import lthash
 from conclave_env.protocol.crypto import KeyHolder, ed_pub, hkdf, prf, seal_to, sign
-from conclave_env.protocol.keycheck import ed25519_public_key_ok, x25519_public_key_ok
+from conclave_env.protocol.keycheck import ed25519_public_key_prime_order, x25519_public_key_ok
 from conclave_env.protocol.messages import (
     DistributionPayload,
     PublicCredential,
@@ -114,9 +114,10 @@ def enroll(
     """The interactive enrollment: each stakeholder adds its own shares; secrets stay put.
 
     Keys that are not valid points, or of small order, are refused (ConfigError): with a
-    small-order Ed25519 key a forged signature verifies for any message."""
-    if not ed25519_public_key_ok(sign_pub):
-        raise ConfigError("sign_pub", "not a valid Ed25519 public key of large order")
+    small-order Ed25519 key a forged signature verifies for any message. An Ed25519 key must
+    be of prime order (no torsion component: mixed-order keys are refused too)."""
+    if not ed25519_public_key_prime_order(sign_pub):
+        raise ConfigError("sign_pub", "not a valid Ed25519 public key of prime order")
     if not x25519_public_key_ok(kx_pub):
         raise ConfigError("kx_pub", "not a valid X25519 public key of large order")
     chal = compose([mnf.chal_share(uuid, sign_pub, kx_pub), gov.chal_share(uuid, sign_pub, kx_pub)])

@@ -388,3 +388,43 @@ def test_no_single_stakeholder_authorizes():
     assert not epoch_key_ok(
         EpochKey(e, uuid_r, pub, att, att), sc.proto.stakeholder_pubs, sc.proto.verifier
     )
+
+
+# an Ed25519 point of order 8 (a torsion point: [8]T = O, [4]T != O; checked below)
+ORDER_8 = bytes.fromhex("c7176a703d4dd84fba3c0b760d10670f2a2053fa2c39ccc64ec7fd7792ac037a")
+
+
+def _encode(pt) -> bytes:
+    from conclave_env.protocol.keycheck import _P
+
+    x, y, z, _ = pt
+    zi = pow(z, _P - 2, _P)
+    x, y = x * zi % _P, y * zi % _P
+    return (y | (x & 1) << 255).to_bytes(32, "little")
+
+
+def test_mixed_order_keys_are_refused_at_enrollment():
+    """A valid key plus a torsion point passes the cheap small-order check but is not in the
+    prime-order subgroup: enrollment refuses it; the valid key itself is accepted."""
+    from conclave_env.protocol import keycheck as kc
+    from conclave_env.protocol.credentials import enroll
+
+    tx, ty = kc._decode_point(ORDER_8)
+    torsion = (tx, ty, 1, tx * ty % kc._P)
+    t4 = kc._double(kc._double(torsion))
+    assert _encode(t4) != IDENTITY and _encode(kc._double(t4)) == IDENTITY  # order 8
+    sc = Scenario()
+    m = sc.proto.members["cav_0"]
+    good = m.credential.public.sign_pub
+    ax, ay = kc._decode_point(good)
+    mixed = _encode(kc._add((ax, ay, 1, ax * ay % kc._P), torsion))
+    assert mixed != good
+    assert kc.ed25519_public_key_ok(mixed)  # not of small order: the cheap check passes
+    assert not kc.ed25519_public_key_prime_order(mixed)
+    assert kc.ed25519_public_key_prime_order(good)
+    assert _encode(kc._times_l(ax, ay)) == IDENTITY
+    kx = m.credential.public.kx_pub
+    with pytest.raises(ConfigError) as exc:
+        enroll(bytes(16), mixed, kx, sc.proto.mnf, sc.proto.gov)
+    assert exc.value.field == "sign_pub"
+    assert enroll(bytes(16), good, kx, sc.proto.mnf, sc.proto.gov)
