@@ -2,7 +2,9 @@
 
 Scenarios: 3 (t = 0, explicit), 6, 12, 24 and 48 participants, ~10 tracks per report, with the
 default t = floor((n - 1) / 3) and with the one-step t = floor((n - 1) / 5), loss-free and at
-10 % loss. Also: the honest-views-agree rate at loss 0 / 1 / 5 / 10 / 20 % (no attacker, and
+10 % loss; growth exponents (log-log fits of the median round time against n) for the one-step
+rounds, the default-t rounds (6-48) and the phase-king ones among them (12-48, where n <= 5t).
+Also: the honest-views-agree rate at loss 0 / 1 / 5 / 10 / 20 % (no attacker, and
 with a Byzantine participant that votes "undecided" to force phase king every round), the
 round time when one participant sends hostile contents, and per-message authentication by
 Ed25519 signature against a keyed-BLAKE2b link MAC (the numbers behind docs/protocol.md).
@@ -194,10 +196,52 @@ def hostile_round(rounds: int = 20) -> dict:
     return out
 
 
+def env_share(rounds: int) -> dict:
+    """The protocol's share of the full CONClave env round (bank scenes, honest actions): the
+    time inside ``ConclaveProtocol.run_round`` against the whole ``env.step``, per round."""
+    import conclave_env
+
+    inside = [0.0]
+    run_round = ConclaveProtocol.run_round
+
+    def timed(self, *args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return run_round(self, *args, **kw)
+        finally:
+            inside[0] += time.perf_counter() - t0
+
+    env = conclave_env.parallel_env(scene="bank", defense="conclave", max_rounds=rounds + 20)
+    env.reset(seed=0)
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    for _ in range(10):
+        env.step(zeros)
+    ConclaveProtocol.run_round = timed
+    try:
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            env.step(zeros)
+        total = time.perf_counter() - t0
+    finally:
+        ConclaveProtocol.run_round = run_round
+    return {
+        "rounds": rounds,
+        "round_ms": round(total / rounds * 1e3, 3),
+        "protocol_ms": round(inside[0] / rounds * 1e3, 3),
+        "rounds_per_s": round(rounds / total, 1),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=200)
+    ap.add_argument(
+        "--env-only", action="store_true", help="only the protocol's share of the env round"
+    )
     args = ap.parse_args()
+    if args.env_only:
+        print(json.dumps({"env_round": env_share(args.rounds)}, indent=2))
+        return
     scen = [(2, 1), (4, 2), (8, 4), (16, 8), (32, 16)]
     rows = []
     for c, s in scen:
@@ -208,10 +252,20 @@ def main() -> None:
         if n >= 6:
             rows.append(bench(c, s, rounds, (n - 1) // 5))  # one-step path (n > 5t)
         rows.append(bench(c, s, rounds, t_default, loss=0.1))
+
+    def exponent(sel: list[dict]) -> float:
+        """Slope of log(median ms) against log(participants)."""
+        n = np.log([r["participants"] for r in sel])
+        return round(float(np.polyfit(n, np.log([r["median_ms"] for r in sel]), 1)[0]), 2)
+
     one_step = [r for r in rows if r["loss"] == 0 and r["one_step"]]
-    n = np.log([r["participants"] for r in one_step])
-    t = np.log([r["median_ms"] for r in one_step])
-    slope = float(np.polyfit(n, t, 1)[0])
+    # default t = floor((n - 1) / 3): one step at 6, phase king every round from 12 on
+    default = [
+        r
+        for r in rows
+        if r["loss"] == 0 and r["participants"] >= 6 and r["t"] == (r["participants"] - 1) // 3
+    ]
+    king = [r for r in default if not r["one_step"]]
     agree = [
         views_agree(loss, args.rounds, byz)
         for byz in (False, True)
@@ -221,10 +275,13 @@ def main() -> None:
         json.dumps(
             {
                 "scenarios": rows,
-                "growth_exponent_one_step": round(slope, 2),
+                "growth_exponent_one_step": exponent(one_step),
+                "growth_exponent_default_t": exponent(default),
+                "growth_exponent_phase_king": exponent(king),
                 "views_agree": agree,
                 "hostile_contents": hostile_round(),
                 "auth_choice": auth_choice(),
+                "env_round": env_share(args.rounds),
                 "target": {"n6_median_ms_max": 2.0, "hostile_round_ms_max": 50.0},
                 "note": "shared 2-core machine: figures vary with load",
             },
