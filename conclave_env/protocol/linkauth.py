@@ -228,18 +228,12 @@ class LinkAuth:
             size = len(common) + _TAG
             if size + max(map(len, enc)) + _HEAD > MAX_MESSAGE:
                 link_heads(template, receivers)  # raises the precise error
-            heads, tags, frames = [], [], []
-            for name, k in zip(enc, keys, strict=False):  # keys may hold one more (the RSU)
-                head = pack(MAGIC, VERSION, code, len(name) + size) + name + common
-                if k is None:
-                    tag = _NO_KEY
-                else:
-                    h = k.state.copy()
-                    h.update(head)
-                    tag = h.digest()
-                heads.append(head)
-                tags.append(tag)
-                frames.append(head + tag)
+            heads = [pack(MAGIC, VERSION, code, len(name) + size) + name + common for name in enc]
+            # keys may hold one more (the RSU): zip stops at the receivers
+            tags = [
+                _NO_KEY if k is None else k.tag(head) for head, k in zip(heads, keys, strict=False)
+            ]
+            frames = [head + tag for head, tag in zip(heads, tags, strict=True)]
             row, t0 = delays[ia], send_time[a]
             # the parse of the sender's first frame, as the witness reads it: ``frames[0]`` is
             # ``encode`` of the template to receivers[0] with its tag, and encode/decode

@@ -191,7 +191,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             self.agreement()
         rejected = self.ev.verdict()
         values, owner = self.values, self.owner
-        views = {q: tuple(values[v] for v in self.view[q].tolist()) for q in self.names}
+        views = {q: tuple([values[v] for v in self.view[q].tolist()]) for q in self.names}
         judged = [views[q] for q in self.names if q not in rejected]
         status = "agreed" if len(set(judged)) <= 1 else "disagreed"
         agreed: dict[str, SensingReport] = {}
