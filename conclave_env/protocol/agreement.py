@@ -9,8 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG
-from conclave_env.protocol.linkauth import Sent
-from conclave_env.protocol.linkframes import link_heads
+from conclave_env.protocol.linkauth import Sent, sealed_links
 from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
 
@@ -102,12 +101,10 @@ class AgreementPhase:
         receiver holding the sender's key computes the sender's tag, and the entries' value
         ids are ``ids`` itself (each value is interned once), so an accepting receiver's row
         is ``ids``. Notes come in the reference order."""
-        receivers, cols, _, keys, rkeys, same = table[ia]
-        receivers = receivers[:-1]  # the RSU (last) is no party to agreement
+        receivers, cols, enc, keys, rkeys, same = table[ia]
+        receivers, enc = receivers[:-1], enc[:-1]  # the RSU (last) is no party to agreement
         a, kind = template.sender, BaMessage
-        heads = link_heads(template, receivers)
-        tags = [NO_KEY_TAG if k is None else k.tag(h) for h, k in zip(heads, keys, strict=False)]
-        frames = [h + t for h, t in zip(heads, tags, strict=True)]
+        heads, tags, frames = sealed_links(template, receivers, enc, keys)
         self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
         content = None
         idx = self.idx

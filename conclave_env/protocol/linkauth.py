@@ -214,7 +214,6 @@ class LinkAuth:
         check = self.link_frame
         lookup = self.p.decoder.lookup
         rnd = self.round
-        pack = _PACK
         tx = self.tx
         table = self.link_table()
         for ia, a in enumerate(names):
@@ -224,16 +223,7 @@ class LinkAuth:
             if not receivers:
                 continue
             template = build(a)
-            code, common = link_common(template)
-            size = len(common) + _TAG
-            if size + max(map(len, enc)) + _HEAD > MAX_MESSAGE:
-                link_heads(template, receivers)  # raises the precise error
-            heads = [pack(MAGIC, VERSION, code, len(name) + size) + name + common for name in enc]
-            # keys may hold one more (the RSU): zip stops at the receivers
-            tags = [
-                _NO_KEY if k is None else k.tag(head) for head, k in zip(heads, keys, strict=False)
-            ]
-            frames = [head + tag for head, tag in zip(heads, tags, strict=True)]
+            heads, tags, frames = sealed_links(template, receivers, enc, keys)
             row, t0 = delays[ia], send_time[a]
             # the parse of the sender's first frame, as the witness reads it: ``frames[0]`` is
             # ``encode`` of the template to receivers[0] with its tag, and encode/decode
@@ -389,6 +379,23 @@ class LinkAuth:
                 sent.pairs.add((a, q))
                 out.append((j, q, pkt))
         return out
+
+
+def sealed_links(
+    template: Message, receivers: list[str], enc: list[bytes], keys: list
+) -> tuple[list[bytes], list[bytes], list[bytes]]:
+    """``template``'s frame to each receiver: (heads, tags, frames), heads without the tag
+    (what it authenticates), ``enc`` the receivers' encoded names, ``keys`` the sender's MACs
+    to them (None: the "no key yet" tag; it may hold more, the extras unused); the bytes of
+    ``link_frames``, encoded once."""
+    code, common = link_common(template)
+    size = len(common) + _TAG
+    if size + max(map(len, enc), default=0) + _HEAD > MAX_MESSAGE:
+        link_heads(template, receivers)  # raises the precise error
+    pack = _PACK
+    heads = [pack(MAGIC, VERSION, code, len(name) + size) + name + common for name in enc]
+    tags = [_NO_KEY if k is None else k.tag(head) for head, k in zip(heads, keys, strict=False)]
+    return heads, tags, [head + tag for head, tag in zip(heads, tags, strict=True)]
 
 
 class Sent:
