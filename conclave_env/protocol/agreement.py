@@ -106,6 +106,14 @@ class AgreementPhase:
         a, kind = template.sender, BaMessage
         heads, tags, frames = sealed_links(template, receivers, enc, keys)
         self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
+        m = len(receivers)
+        if m and all(same[:m]) and NO_KEY_TAG not in tags:
+            # every receiver holds the sender's key and got a real tag: nothing to note per
+            # receiver, so the witness's verdict comes first; those in time take ``ids``
+            if self.witness_content(kind, template, receivers[:1]):
+                rows = [c for c in cols[:m] if delays[c] <= timeout]  # channel index = idx
+                recv[rows, ia] = ids
+            return
         content = None
         idx = self.idx
         for j, q in enumerate(receivers):

@@ -27,6 +27,7 @@ from conclave_env.protocol.wire import (
     MAX_ENTRIES,
     MAX_TRACKS,
     NAME_IN,
+    NAME_OUT,
     ProtocolError,
     Reader,
     Writer,
@@ -230,8 +231,13 @@ def w_values(w: Writer, entries: tuple[tuple[str, Value], ...]) -> None:
     """(name, value) entries: u16 count, then per entry name | tag u8 | digest (if tag 1)."""
     _count(w, len(entries))
     parts = w.parts
+    known = NAME_OUT.get  # validated names (``Writer.name`` looks there first)
     for name, v in entries:
-        w.name(name)
+        enc = known(name)
+        if enc is None:
+            w.name(name)
+        else:
+            parts.append(enc)
         parts.append(_value_bytes(v))
 
 

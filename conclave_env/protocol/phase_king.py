@@ -26,11 +26,11 @@ Exchange = Callable[[int, int, np.ndarray], np.ndarray]
 def _counts(received: np.ndarray, k: int) -> np.ndarray:
     """counts[q, s, v]: how many processes told q the value v for sender s."""
     n, _, s = received.shape
-    q = np.broadcast_to(np.arange(n)[:, None, None], received.shape)
-    col = np.broadcast_to(np.arange(s)[None, None, :], received.shape)
-    ok = received >= 0
-    keys = (q[ok] * s + col[ok]) * k + received[ok]
-    return np.bincount(keys, minlength=n * s * k).reshape(n, s, k)
+    # one bincount over every message: value v of cell (q, s) at bin (q * s + s') * (k + 1)
+    # + v + 1, bin 0 of each cell collecting "no value" (every negative), then dropped
+    cell = (np.arange(n)[:, None, None] * s + np.arange(s)[None, None, :]) * (k + 1)
+    keys = cell + np.maximum(received, NO_VALUE) + 1
+    return np.bincount(keys.reshape(-1), minlength=n * s * (k + 1)).reshape(n, s, k + 1)[..., 1:]
 
 
 def king_of(phase: int, n: int) -> int:

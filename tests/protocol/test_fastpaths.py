@@ -163,3 +163,23 @@ def test_phase_king_shortcuts_for_unhooked_senders_match_reference_checks(faults
         lambda names: (*faults(names), _CopyPackets("copy", tuple(names), 0, 0)), rounds=3, **kw
     )
     assert fast == slow
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 7), st.integers(0, 5), st.integers(0, 3), st.integers(0, 1 << 30))
+def test_phase_king_counts_equal_a_direct_count(n, s, extra, seed):
+    """counts[q, s, v]: how many processes told q the value v for sender s; anything negative
+    (no value, or a Byzantine garbage id) counts nowhere."""
+    from conclave_env.protocol.phase_king import _counts
+
+    rng = np.random.default_rng(seed)
+    received = rng.integers(-3, 6, size=(n, n, s))
+    k = int(max(received.max(initial=0), 0)) + 1 + extra
+    got = _counts(received, k)
+    want = np.zeros((n, s, k), np.int64)
+    for q in range(n):
+        for p in range(n):
+            for j in range(s):
+                if received[q, p, j] >= 0:
+                    want[q, j, received[q, p, j]] += 1
+    assert got.shape == want.shape and np.array_equal(got, want)
