@@ -9,6 +9,7 @@ environment (``defense="name"``), campaigns (``conclave eval --defenses``) and t
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ import numpy as np
 
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo, SensorSpec
+from conclave_env.protocol.crypto import SHARE_KEYS
 from conclave_env.registry import DEFENSE_GROUP, TRUST_GROUP, Registry
 from conclave_env.report import SensingReport
 
@@ -160,6 +162,25 @@ class Defense(ABC):
         delivered and ``round_input.faults`` is empty; with it, they are the reports as sent and
         the round's transmit faults, for the defense's own protocol to carry.
         """
+
+    def fork(self) -> Defense:
+        """An independent copy of the episode state, for a counterfactual round.
+
+        It gives the verdicts ``copy.deepcopy(self)`` would give; it is cheaper because the
+        parts no round mutates (``_fork_shared``: registries, configuration, records replaced
+        rather than mutated, and the protocol's key objects) are shared with the original
+        instead of copied.
+        """
+        shared = self._fork_shared()
+        memo: dict[int, Any] = {id(o): o for o in shared}
+        memo[id(memo)] = list(shared)  # deepcopy's keep-alive list
+        memo[SHARE_KEYS] = True  # immutable key objects are shared, not rebuilt
+        return copy.deepcopy(self, memo)
+
+    def _fork_shared(self) -> tuple:
+        """Objects ``fork`` shares: ones no ``run_round`` mutates (here the wire's memory, which
+        is replaced each round, never mutated). Subclasses add theirs."""
+        return (self._wire_sent,)
 
     def run_round(self, round_input: RoundInput) -> Verdict:
         """One round: the wire (where transmit faults act), then ``judge``."""

@@ -96,6 +96,21 @@ class ComposedDefense(Defense):
         self.trust.reset(participants, trust_rng)
         self.validator = ReportValidator(participants)
 
+    def _fork_shared(self) -> tuple:
+        """The registry, the validator, the trust stage's constant parts and the protocol's
+        records that rounds replace but never mutate (its transcripts, limits, configuration),
+        and its frame decoder (docs: a cache of a pure function, which receivers may share)."""
+        if not hasattr(self, "validator"):  # not reset yet: nothing worth sharing
+            return super()._fork_shared()
+        shared = super()._fork_shared() + (self.participants, self.validator)
+        shared += self.trust.fork_shared()
+        p = self.protocol
+        if isinstance(p, ConclaveProtocol):
+            shared += (p.limits, p.channel_config, p.validator, p.setup_transcript)
+            # the decoder: a cache of a pure function of the bytes, cleared at each round
+            shared += (p.last_transcript, p.decoder)
+        return shared
+
     def judge(self, round_input: RoundInput) -> Verdict:
         """The protocol's agreement and rejections (if any), then the trust stage's scores."""
         rejected: dict[str, str] = {}

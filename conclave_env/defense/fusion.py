@@ -216,12 +216,14 @@ class GlobalFusion:
         final update of Algorithm 2 when scoring changed nothing that matters) is served from
         a cache.
         """
-        key = (id(assoc), id(self.P), weight.tobytes(), include.tobytes())
+        key = (weight.tobytes(), include.tobytes())
         cached = getattr(self, "_last_update", None)
-        if cached is not None and cached[0] == key:
-            return cached[1][0].copy(), cached[1][1].copy()
+        # by identity of the association and the prior (objects, not ids: a deep copy of the
+        # fusion copies them consistently, while ids of freed objects may be reused)
+        if cached is not None and cached[0] is assoc and cached[1] is self.P and cached[2] == key:
+            return cached[3][0].copy(), cached[3][1].copy()
         result = self._update(meas, assoc, weight, include)
-        self._last_update = (key, result, assoc, self.P)  # hold the objects the ids refer to
+        self._last_update = (assoc, self.P, key, result)
         return result[0].copy(), result[1].copy()
 
     def _update(

@@ -56,6 +56,10 @@ class TrustStage(ABC):
     def score(self, round: int, time: float, reports: dict[str, SensingReport]) -> TrustOutcome:
         """Score and fuse one round's agreed reports (senders may be missing)."""
 
+    def fork_shared(self) -> tuple:
+        """Parts no ``score`` call mutates, which ``Defense.fork`` may share (none by default)."""
+        return ()
+
 
 class ScoreBuffer:
     """Revolving buffers of score frames, one per participant, pushed in vectorized batches."""
@@ -141,6 +145,12 @@ class FusionTrustStage(TrustStage):
         self.fusion = GlobalFusion(self.fusion_params, len(participants))
         self.start_time: float | None = None
         self._reset_scores()
+
+    def fork_shared(self) -> tuple:
+        """The registry and what is derived from it at reset (never mutated by ``score``)."""
+        if not hasattr(self, "layout"):  # not reset yet
+            return ()
+        return (self.participants, self.names, self.layout, self.fusion_params)
 
     # --- hooks ---------------------------------------------------------------------------
     def _reset_scores(self) -> None:

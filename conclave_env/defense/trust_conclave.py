@@ -136,6 +136,12 @@ class ConclaveTrust(FusionTrustStage):
         """Start an episode: empty buffers and tracks."""
         super().reset(participants, rng)
 
+    def fork_shared(self) -> tuple:
+        """The base's, and the accuracy floor (built at reset from the registry alone)."""
+        if not hasattr(self, "floor"):  # not reset yet
+            return ()
+        return super().fork_shared() + (self.floor, self.localization)
+
     def _excluded(self, meas: Measurements) -> np.ndarray:
         self._why = self.floor.check(meas)
         return self._why != OK

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 
 import numpy as np
@@ -286,7 +285,7 @@ class ConclaveParallelEnv(ParallelEnv):
         acting = {a for a, act in checked.items() if not is_honest(act) and a in reports}
         self._attackers |= acting
         # the counterfactual: the same defense state, the acting agents' reports honest
-        twin = copy.deepcopy(self.defense) if acting else None
+        twin = self.defense.fork() if acting else None
         verdict = self.defense.run_round(RoundInput(self.round, time, reports, transmit))
         window = sensing.window
         seen = sensing.detections.detected.any(axis=(0, 1)) & window.valid[-1]

@@ -66,6 +66,12 @@ def load_key(state: tuple[str, bytes] | None) -> Any:
     return _KEY_KINDS[kind][1](raw)
 
 
+#: a deepcopy memo entry (``memo[SHARE_KEYS] = True``, an id no object has) under which copies
+#: share the key objects and link MACs, which are immutable, instead of rebuilding them from
+#: raw bytes (``Defense.fork``, conclave_env/defense/base.py; plain deep copies own theirs)
+SHARE_KEYS = -1
+
+
 class KeyHolder:
     """Mixin: pickle and deepcopy support for an object that holds key objects.
 
@@ -102,6 +108,16 @@ class KeyHolder:
 
     def __deepcopy__(self, memo: dict) -> Any:
         new = memo[id(self)] = object.__new__(type(self))
+        if memo.get(SHARE_KEYS):
+            state = self.__dict__.copy()
+            kept = {a: state.pop(a) for a in self._KEYS if a in state}
+            kept.update(
+                {a: dict(state.pop(a)) for a in self._KEY_MAPS + self._SHALLOW if a in state}
+            )
+            state = copy.deepcopy(state, memo)
+            state.update(kept)
+            new.__dict__.update(state)
+            return new
         state = self.__getstate__()
         shallow = {a: dict(state.pop(a)) for a in self._SHALLOW if a in state}
         state = copy.deepcopy(state, memo)
@@ -257,6 +273,8 @@ class LinkMac:
         self.state = hashlib.blake2b(key=key, digest_size=TAG_BYTES, person=_MAC_PERSON)
 
     def __deepcopy__(self, memo: dict) -> LinkMac:
+        if memo.get(SHARE_KEYS):
+            return self  # ``state`` is only ever copied, never updated in place
         new = LinkMac.__new__(LinkMac)
         new.key, new.state = self.key, self.state.copy()
         return new

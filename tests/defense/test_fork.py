@@ -1,0 +1,83 @@
+"""``Defense.fork()`` (the counterfactual twin) gives what ``copy.deepcopy`` gives, and is
+independent of the original: running the fork leaves the original's later verdicts unchanged."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+import attacks
+import conclave_env
+from conclave_env.defense import Defense, RoundInput
+
+DEFENSES = ("conclave", "trupercept", "none", "plain")
+
+
+def _verdict(v) -> tuple:
+    """Everything a Verdict says, in comparable form (floats by repr, arrays by bytes)."""
+    parts = {n: (repr(p.trust), p.flagged, p.status, p.reason) for n, p in v.participants.items()}
+    fused = tuple(a.tobytes() for a in (v.fused.position, v.fused.covariance, v.fused.velocity))
+    agreed = {n: (r.pose.tobytes(), r.tracks.position.tobytes()) for n, r in v.agreed.items()}
+    return parts, fused, agreed, [tuple(t) for t in v.transcript], v.agreement
+
+
+def _without(reports: dict, name: str) -> dict:
+    return {k: r for k, r in reports.items() if k != name}
+
+
+@pytest.fixture(scope="module")
+def recorded(small_bank):
+    """Per defense: the defense just after reset, and 36 rounds of its inputs and verdicts
+    (cav_0 replays a peer's previous-round data, so the transmit path and the wire memory
+    take part)."""
+    out = {}
+    for name in DEFENSES:
+        fault = attacks.make("E13", None, 1.0)
+        env = conclave_env.parallel_env(
+            bank=small_bank, defense=name, max_rounds=36, faults=[fault]
+        )
+        env.reset(seed=3)
+        defense = env.unwrapped.defense
+        start = copy.deepcopy(defense)
+        inputs, verdicts = [], []
+        run = defense.run_round
+
+        def record(ri: RoundInput, run=run, inputs=inputs, verdicts=verdicts):
+            inputs.append(ri)
+            v = run(ri)
+            verdicts.append(_verdict(v))
+            return v
+
+        defense.run_round = record
+        zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        while env.agents:
+            env.step(zeros)
+        out[name] = (start, inputs, verdicts)
+    return out
+
+
+@pytest.mark.parametrize("name", DEFENSES)
+def test_fork_gives_the_deepcopy_verdicts_and_leaves_the_original_alone(recorded, name):
+    start, inputs, verdicts = recorded[name]
+    d = copy.deepcopy(start)
+    assert isinstance(d, Defense)
+    for ri in inputs[:20]:
+        d.run_round(ri)
+    fork, deep = d.fork(), copy.deepcopy(d)
+    # the twin's rounds: the same inputs, and a counterfactual in which cav_0 is missing
+    twin_inputs = [
+        RoundInput(ri.round, ri.time, _without(ri.reports, "cav_2"), ri.faults) if i % 2 else ri
+        for i, ri in enumerate(inputs[20:30])
+    ]
+    got = [_verdict(fork.run_round(ri)) for ri in twin_inputs]
+    want = [_verdict(deep.run_round(ri)) for ri in twin_inputs]
+    assert got == want
+    # the original continues as it did without forks
+    assert [_verdict(d.run_round(ri)) for ri in inputs[20:]] == verdicts[20:]
+
+
+def test_a_fork_of_a_fresh_defense_works():
+    d = conclave_env.defense.make_defense("conclave")
+    assert type(d.fork()) is type(d)
