@@ -168,11 +168,10 @@ class AccuracyFloor:
         ``ABOVE_CEILING`` (the paper's rule) or ``BELOW_FLOOR`` (the addition)."""
         n_p = meas.present.shape[0]
         why = np.full(n_p, OK)
-        loc_floor = self.localization_floor(meas)
+        loc_floor = self.round_localization_floor(meas)
+        pose_low, pose_high = _generalized_eigs(meas.pose_cov, loc_floor)
         # ceiling: the pose, and the median track of the report
-        high = meas.present & (
-            max_generalized_eig(meas.pose_cov, loc_floor) > self.ceiling_tolerance
-        )
+        high = meas.present & (pose_high > self.ceiling_tolerance)
         checked = ~meas.is_pose
         if checked.any():
             sub = np.flatnonzero(checked)
@@ -181,20 +180,30 @@ class AccuracyFloor:
             sub, ceil = sub[ok], ceil[ok]
             ratio = max_generalized_eig(meas.R[sub], ceil)
             rep = meas.reporter[sub]
-            for p in np.unique(rep):
-                mine = ratio[rep == p]
-                if mine.size >= self.ceiling_min_tracks:
-                    high[p] |= mine.min() > self.ceiling_tolerance
+            # per reporter with enough checked tracks: its smallest ratio (min is exact)
+            least = np.full(n_p, np.inf)
+            np.minimum.at(least, rep, ratio)
+            enough = np.bincount(rep, minlength=n_p) >= self.ceiling_min_tracks
+            high |= enough & (least > self.ceiling_tolerance)
         why[high] = ABOVE_CEILING
         if self.use_floor:
-            why[self._below_floor(meas, loc_floor) & (why == OK)] = BELOW_FLOOR
+            why[self._below_floor(meas, loc_floor, pose_low) & (why == OK)] = BELOW_FLOOR
         why[~self.registry_ok & meas.present] = REGISTRY
         why[~meas.present] = OK
         return why
 
-    def _below_floor(self, meas: Measurements, loc_floor: np.ndarray) -> np.ndarray:
+    def round_localization_floor(self, meas: Measurements) -> np.ndarray:
+        """``localization_floor(meas)``, computed once per round's measurements."""
+        cache = getattr(self, "_loc_cache", None)
+        if cache is None or cache[0] is not meas:
+            cache = self._loc_cache = (meas, self.localization_floor(meas))
+        return cache[1]
+
+    def _below_floor(
+        self, meas: Measurements, loc_floor: np.ndarray, pose_low: np.ndarray
+    ) -> np.ndarray:
         n_p = meas.present.shape[0]
-        bad = meas.present & (min_generalized_eig(meas.pose_cov, loc_floor) < self.tolerance)
+        bad = meas.present & (pose_low < self.tolerance)
         # the requirement holds within the registered range (tracks beyond it are not checked)
         tracks = ~meas.is_pose
         if tracks.any():

@@ -137,7 +137,8 @@ class ConclaveTrust(FusionTrustStage):
         super().reset(participants, rng)
 
     def fork_shared(self) -> tuple:
-        """The base's, and the accuracy floor (built at reset from the registry alone)."""
+        """The base's, and the accuracy floor (built at reset from the registry alone; its one
+        cache is keyed by the identity of a round's measurements, so sharing it is safe)."""
         if not hasattr(self, "floor"):  # not reset yet
             return ()
         return super().fork_shared() + (self.floor, self.localization)
@@ -217,7 +218,7 @@ class ConclaveTrust(FusionTrustStage):
         if self.under_reporter_scored:
             # the reporter's accuracy is what its registered sensors give at best, whatever it
             # claims: an under-reporter must not exempt itself from the "3x" test
-            floor = self.floor.track_floor(meas, self.floor.localization_floor(meas), m)
+            floor = self.floor.track_floor(meas, self.floor.round_localization_floor(meas), m)
             larger = hypot_sigma(floor) > hypot_sigma(own_cov)
             own_cov = np.where(larger[:, None, None], floor, own_cov)
         own_acc, fused_acc = hypot_sigma(own_cov), hypot_sigma(st.P[t, 0:2, 0:2])
