@@ -148,12 +148,17 @@ class GlobalFusion:
         edge_label = pair_components(a, b)
         label = np.empty(cand.size, dtype=np.int64)
         label[a[a == b]] = edge_label[a == b]
-        # one member per (cluster, reporter): the first in order
+        # one member per (cluster, reporter): the first in order (what np.unique's
+        # return_index gives: a stable sort, then each run's first)
         key = label * (self.n_participants + 1) + rep
-        _, first = np.unique(key, return_index=True)
-        members = np.sort(first)
+        perm = np.argsort(key, kind="stable")
+        sk = key[perm]
+        run = np.empty(sk.size, dtype=bool)
+        run[:1] = True
+        run[1:] = sk[1:] != sk[:-1]
+        members = np.sort(perm[run])
         lab = label[members]
-        uniq, lab = np.unique(lab, return_inverse=True)
+        uniq, lab = _unique_inverse(lab, int(label.max()) + 1)
         n_new = uniq.size
         cnt = np.bincount(lab, minlength=n_new).astype(float)
 
@@ -171,7 +176,7 @@ class GlobalFusion:
         size = np.where(
             n_real[:, None] > 0,
             size_sum / np.maximum(n_real, 1)[:, None],
-            meas.size[mi][np.unique(lab, return_index=True)[1]],
+            meas.size[mi][_first_index(lab, n_new)],
         )
         ang = np.zeros((n_new, 2))
         np.add.at(ang, lab, np.column_stack([np.cos(meas.heading[mi]), np.sin(meas.heading[mi])]))
@@ -369,6 +374,14 @@ def _unique_inverse(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarra
     present = np.zeros(n_keys, dtype=bool)
     present[key] = True
     return np.flatnonzero(present), (np.cumsum(present) - 1)[key]
+
+
+def _first_index(lab: np.ndarray, n: int) -> np.ndarray:
+    """Index of the first occurrence of each of the values ``0..n-1`` (all present) in ``lab``:
+    ``np.unique(lab, return_index=True)[1]``."""
+    first = np.full(n, lab.size)
+    np.minimum.at(first, lab, np.arange(lab.size))
+    return first
 
 
 def _sym_inv(a: np.ndarray) -> np.ndarray:

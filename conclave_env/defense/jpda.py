@@ -82,13 +82,14 @@ def pair_components(row: np.ndarray, col: np.ndarray) -> np.ndarray:
     """
     n = row.shape[0]
     label = np.arange(n)
+    n_row, n_col = int(row.max()) + 1, int(col.max()) + 1
     while True:
-        by_row = np.full(int(row.max()) + 1, n)
+        by_row = np.full(n_row, n)
         np.minimum.at(by_row, row, label)
-        by_col = np.full(int(col.max()) + 1, n)
+        by_col = np.full(n_col, n)
         np.minimum.at(by_col, col, label)
         new = np.minimum(by_row[row], by_col[col])
-        if np.array_equal(new, label):
+        if not (new != label).any():
             break
         label = new
     # a component's label is its smallest edge index, which carries its own label: number the

@@ -187,21 +187,36 @@ class AccuracyFloor:
             high |= enough & (least > self.ceiling_tolerance)
         why[high] = ABOVE_CEILING
         if self.use_floor:
-            why[self._below_floor(meas, loc_floor, pose_low) & (why == OK)] = BELOW_FLOOR
+            why[self._below_floor(meas, pose_low) & (why == OK)] = BELOW_FLOOR
         why[~self.registry_ok & meas.present] = REGISTRY
         why[~meas.present] = OK
         return why
 
-    def round_localization_floor(self, meas: Measurements) -> np.ndarray:
-        """``localization_floor(meas)``, computed once per round's measurements."""
-        cache = getattr(self, "_loc_cache", None)
+    def _round(self, meas: Measurements) -> dict:
+        """This round's derived arrays, computed once per measurements object (keyed by its
+        identity, which the cache keeps alive)."""
+        cache = getattr(self, "_round_cache", None)
         if cache is None or cache[0] is not meas:
-            cache = self._loc_cache = (meas, self.localization_floor(meas))
+            cache = self._round_cache = (meas, {})
         return cache[1]
 
-    def _below_floor(
-        self, meas: Measurements, loc_floor: np.ndarray, pose_low: np.ndarray
-    ) -> np.ndarray:
+    def round_localization_floor(self, meas: Measurements) -> np.ndarray:
+        """``localization_floor(meas)``, computed once per round's measurements."""
+        r = self._round(meas)
+        if "loc" not in r:
+            r["loc"] = self.localization_floor(meas)
+        return r["loc"]
+
+    def round_track_floor(self, meas: Measurements) -> np.ndarray:
+        """``track_floor(meas, localization_floor(meas))`` of every row, once per round. Any
+        rows of it equal ``track_floor(..., rows)``: the arithmetic is per row (elementwise,
+        and a sum over each row's own sensors in sensor order)."""
+        r = self._round(meas)
+        if "floor" not in r:
+            r["floor"] = self.track_floor(meas, self.round_localization_floor(meas))
+        return r["floor"]
+
+    def _below_floor(self, meas: Measurements, pose_low: np.ndarray) -> np.ndarray:
         n_p = meas.present.shape[0]
         bad = meas.present & (pose_low < self.tolerance)
         # the requirement holds within the registered range (tracks beyond it are not checked)
@@ -211,7 +226,7 @@ class AccuracyFloor:
             tracks &= dist <= self.max_range[meas.reporter]
         if tracks.any():
             sub = np.flatnonzero(tracks)
-            floor = self.track_floor(meas, loc_floor, sub, dist[sub])
+            floor = self.round_track_floor(meas)[sub]
             low = min_generalized_eig(meas.R[sub], floor) < self.tolerance
             bad |= np.bincount(meas.reporter[sub][low], minlength=n_p) > 0
         return bad

@@ -23,6 +23,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def median(v: np.ndarray) -> float:
+    """``np.median`` of a 1-D array without NaN, bitwise (the middle of the sorted values, or
+    the mean of the two middle ones, summed then halved as ``np.mean`` does), without its
+    overhead on the handful of values a fleet has."""
+    s = np.sort(v)
+    n = s.size
+    if n % 2:
+        return s[n // 2]
+    return (s[n // 2 - 1] + s[n // 2]) / 2.0
+
+
 class OnlineFlag:
     """Per-participant change detection with latching, plus a Byzantine-tolerant fleet check."""
 
@@ -46,30 +57,32 @@ class OnlineFlag:
         self.reference = np.full(n, np.nan)
 
     def _deviation(self, scores: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            d = scores / reference if self.higher_is_worse else reference / scores
+        """Relative move of ``scores`` against ``reference`` (0 where undefined); the caller
+        holds ``np.errstate(divide="ignore", invalid="ignore")``."""
+        d = scores / reference if self.higher_is_worse else reference / scores
         return np.where(np.isfinite(d), d, 0.0)
 
     def update(self, scores: np.ndarray) -> np.ndarray:
         """This round's flags from this round's scores (NaN: no score yet)."""
         scores = np.asarray(scores, float)
         ok = np.isfinite(scores)
-        if ok.sum() >= self.min_scored:
-            scores = scores / np.median(scores[ok])
+        nan = np.full(self.n, np.nan)
+        if np.count_nonzero(ok) >= self.min_scored:
+            scores = scores / median(scores[ok])
         else:
-            scores = np.full(self.n, np.nan)  # too few scores for a fleet reference
+            scores = nan  # too few scores for a fleet reference
         slot = self.count % self.lookback
-        past = self.history[slot] if self.count >= self.lookback else np.full(self.n, np.nan)
-        ones = np.ones(self.n)
-        high = self._deviation(scores, ones) >= self.level  # beyond the fleet median by `level`
-        new = ~self.latched & high & (self._deviation(scores, past) >= self.ratio)
-        self.reference[new] = past[new]
-        self.latched |= new
-        back = self.latched & (self._deviation(scores, self.reference) < self.release)
-        self.latched &= ~back
-        self.history[slot] = scores
-        self.count += 1
-        with np.errstate(invalid="ignore"):
+        past = self.history[slot] if self.count >= self.lookback else nan
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # beyond the fleet median by `level`: the deviation from 1
+            high = self._deviation(scores, np.ones(self.n)) >= self.level
+            new = ~self.latched & high & (self._deviation(scores, past) >= self.ratio)
+            self.reference[new] = past[new]
+            self.latched |= new
+            back = self.latched & (self._deviation(scores, self.reference) < self.release)
+            self.latched &= ~back
+            self.history[slot] = scores
+            self.count += 1
             if self.higher_is_worse:
                 fleet = scores >= self.fleet_ratio
             else:

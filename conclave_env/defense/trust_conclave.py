@@ -25,7 +25,7 @@ from conclave_env.defense.base import ParticipantInfo
 from conclave_env.defense.fusion import FusionParams
 from conclave_env.defense.measurements import Measurements
 from conclave_env.defense.minimums import OK, REASONS, AccuracyFloor
-from conclave_env.defense.online_flag import OnlineFlag
+from conclave_env.defense.online_flag import OnlineFlag, median
 from conclave_env.defense.trust_base import FusionTrustStage, RoundState, ScoreBuffer
 from conclave_env.sensing.covariance import inv2
 
@@ -162,7 +162,7 @@ class ConclaveTrust(FusionTrustStage):
         ok = np.isfinite(s)
         if ok.sum() < 3:
             return np.full(s.shape, np.nan)
-        return s / np.median(s[ok])
+        return s / median(s[ok])
 
     def _weights(self) -> tuple[np.ndarray, np.ndarray]:
         b = self.buffer
@@ -218,7 +218,7 @@ class ConclaveTrust(FusionTrustStage):
         if self.under_reporter_scored:
             # the reporter's accuracy is what its registered sensors give at best, whatever it
             # claims: an under-reporter must not exempt itself from the "3x" test
-            floor = self.floor.track_floor(meas, self.floor.round_localization_floor(meas), m)
+            floor = self.floor.round_track_floor(meas)[m]
             larger = hypot_sigma(floor) > hypot_sigma(own_cov)
             own_cov = np.where(larger[:, None, None], floor, own_cov)
         own_acc, fused_acc = hypot_sigma(own_cov), hypot_sigma(st.P[t, 0:2, 0:2])

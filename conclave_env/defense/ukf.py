@@ -10,6 +10,7 @@ compares it with filterpy (docs/trust.md).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,8 +40,17 @@ def ekf_predict(
     x: np.ndarray, P: np.ndarray, dt: float, accel_std: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """EKF predict of a batch: x (N, 4), P (N, 4, 4) -> (F x, F P F^T + Q)."""
+    F, FT, Q = _motion(float(dt), float(accel_std))
+    return x @ FT, F @ P @ FT + Q
+
+
+@functools.lru_cache(maxsize=64)
+def _motion(dt: float, accel_std: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(F, F^T, Q) for one step (rounds repeat the same dt: built once, read-only)."""
     F = transition(dt)
-    return x @ F.T, F @ P @ F.T + process_noise(dt, accel_std)
+    Q = process_noise(dt, accel_std)
+    F.flags.writeable = Q.flags.writeable = False
+    return F, F.T, Q  # F.T a view, as the product always took it
 
 
 @dataclass(frozen=True)

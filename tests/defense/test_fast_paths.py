@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from defense_synth import SyntheticScene
 
-from conclave_env.defense.fusion import _unique_inverse
+from conclave_env.defense.fusion import _first_index, _unique_inverse
 from conclave_env.defense.jpda import _enumerate_small, pair_components
+from conclave_env.defense.measurements import build_measurements
+from conclave_env.defense.minimums import AccuracyFloor
+from conclave_env.defense.online_flag import median
 from conclave_env.defense.ukf import MerweWeights, ukf_prior, ukf_update, ukf_update_shared
 from conclave_env.sensing.visibility import box_corners, visible_fraction, wrap
 
@@ -110,3 +114,35 @@ def test_two_column_enumeration_equals_recursion() -> None:
             total += w
             marg[chosen] += w
         np.testing.assert_allclose(got, marg / total, rtol=1e-12)
+
+
+def test_median_is_numpy_median_bitwise() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(2000):
+        v = rng.lognormal(size=int(rng.integers(1, 30))) * 10.0 ** rng.uniform(-6, 6)
+        got, want = median(v), np.median(v)
+        assert type(got) is np.float64 and got.tobytes() == want.tobytes()
+
+
+def test_first_index_is_uniques_return_index() -> None:
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        n = int(rng.integers(1, 12))
+        lab = np.concatenate([np.arange(n), rng.integers(0, n, int(rng.integers(0, 30)))])
+        rng.shuffle(lab)
+        assert np.array_equal(_first_index(lab, n), np.unique(lab, return_index=True)[1])
+
+
+def test_round_track_floor_rows_equal_the_per_row_floor() -> None:
+    """The once-per-round floor of every row, indexed, equals the floor asked of those rows."""
+    scene = SyntheticScene(np.random.default_rng(4), n_vehicles=14, n_cavs=4, n_cis=2)
+    floor = AccuracyFloor(scene.participants)
+    rng = np.random.default_rng(5)
+    for k in range(6):
+        meas = build_measurements(scene.reports(k), scene.participants)
+        full = floor.round_track_floor(meas)
+        loc = floor.localization_floor(meas)
+        for n in (1, 2, len(meas)):
+            rows = np.sort(rng.choice(len(meas), size=n, replace=False))
+            assert np.array_equal(full[rows], floor.track_floor(meas, loc, rows))
+        scene.step()
