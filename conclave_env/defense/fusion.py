@@ -92,7 +92,7 @@ class GlobalFusion:
         """Gate and JPDA-associate the ``active`` measurements; R is scaled by ``weight``."""
         pr = self.params
         n_t, n_m = len(self), len(meas)
-        m_idx = np.flatnonzero(active)
+        m_idx = active.nonzero()[0]
         if n_t == 0 or m_idx.size == 0:
             return Association(
                 np.zeros(0, int),
@@ -138,7 +138,7 @@ class GlobalFusion:
         members join the association with marginal 1 (one member per reporter).
         """
         pr = self.params
-        cand = np.flatnonzero(active & ~assoc.gated)
+        cand = (active & ~assoc.gated).nonzero()[0]
         if cand.size == 0:
             return assoc
         z, R, rep = meas.z[cand], meas.R[cand], meas.reporter[cand]
@@ -151,7 +151,7 @@ class GlobalFusion:
         # one member per (cluster, reporter): the first in order (what np.unique's
         # return_index gives: a stable sort, then each run's first)
         key = label * (self.n_participants + 1) + rep
-        perm = np.argsort(key, kind="stable")
+        perm = key.argsort(kind="stable")
         sk = key[perm]
         run = np.empty(sk.size, dtype=bool)
         run[:1] = True
@@ -239,13 +239,13 @@ class GlobalFusion:
         t, m, b = assoc.track[keep], assoc.meas[keep], assoc.beta[keep]
         if t.size == 0:
             return self.x.copy(), self.P.copy()
-        xp, Pp = self._hypotheses(meas, assoc, weight, np.flatnonzero(keep))
+        xp, Pp = self._hypotheses(meas, assoc, weight, keep.nonzero()[0])
         # PDA merge per (track, reporter) group
         g_key = t * self.n_participants + meas.reporter[m]
         g_uniq, g = _unique_inverse(g_key, n_t * self.n_participants)
         n_g = g_uniq.size
         g_track = g_uniq // self.n_participants
-        b0 = np.clip(1.0 - np.bincount(g, weights=b, minlength=n_g), 0.0, 1.0)
+        b0 = (1.0 - np.bincount(g, weights=b, minlength=n_g)).clip(0.0, 1.0)
         xg = b0[:, None] * self.x[g_track]
         np.add.at(xg, g, b[:, None] * xp)
         d0 = self.x[g_track] - xg
@@ -326,7 +326,7 @@ class GlobalFusion:
         pr = self.params
         n_t = len(self)
         self.x, self.P = x, P
-        m = np.flatnonzero((assoc.match >= 0) & include)
+        m = ((assoc.match >= 0) & include).nonzero()[0]
         t = assoc.match[m]
         hit = np.bincount(t, minlength=n_t) > 0
         # boxes: mean of matched real boxes, heading by circular mean
@@ -373,7 +373,7 @@ def _unique_inverse(key: np.ndarray, n_keys: int) -> tuple[np.ndarray, np.ndarra
     """``np.unique(key, return_inverse=True)`` for keys in ``[0, n_keys)``, without sorting."""
     present = np.zeros(n_keys, dtype=bool)
     present[key] = True
-    return np.flatnonzero(present), (np.cumsum(present) - 1)[key]
+    return present.nonzero()[0], (present.cumsum() - 1)[key]
 
 
 def _first_index(lab: np.ndarray, n: int) -> np.ndarray:
@@ -384,9 +384,32 @@ def _first_index(lab: np.ndarray, n: int) -> np.ndarray:
     return first
 
 
+try:  # np.linalg.inv's own kernel, called as np.linalg.inv calls it, without its checks
+    from numpy.linalg import _umath_linalg
+
+    _INV = _umath_linalg.inv
+except (ImportError, AttributeError):  # pragma: no cover - another numpy layout
+    _INV = None
+
+
+def _singular(err: str, flag: int) -> None:
+    raise np.linalg.LinAlgError("Singular matrix")
+
+
+def _inv(a: np.ndarray) -> np.ndarray:
+    """``np.linalg.inv`` of a float64 stack of square matrices (the same kernel, the same
+    errors: LinAlgError on a singular matrix)."""
+    if _INV is None or a.dtype != np.float64 or a.ndim < 2:  # pragma: no cover
+        return np.linalg.inv(a)
+    with np.errstate(
+        call=_singular, invalid="call", over="ignore", divide="ignore", under="ignore"
+    ):
+        return _INV(a, signature="d->d")
+
+
 def _sym_inv(a: np.ndarray) -> np.ndarray:
-    inv = np.linalg.inv(a)
-    return 0.5 * (inv + np.swapaxes(inv, -1, -2))
+    inv = _inv(a)
+    return 0.5 * (inv + inv.swapaxes(-1, -2))
 
 
 def _psd(a: np.ndarray, check: np.ndarray) -> np.ndarray:
@@ -396,8 +419,8 @@ def _psd(a: np.ndarray, check: np.ndarray) -> np.ndarray:
     covariance below the prior (the spread term is at most 9.21 beta0 of the update's
     reduction), so its gain is PSD; only the ``check``ed groups need the clamp.
     """
-    a = 0.5 * (a + np.swapaxes(a, -1, -2))
-    idx = np.flatnonzero(check)
+    a = 0.5 * (a + a.swapaxes(-1, -2))
+    idx = check.nonzero()[0]
     if idx.size:
         w, v = np.linalg.eigh(a[idx])
         a[idx] = np.einsum("gij,gj,gkj->gik", v, np.maximum(w, 0.0), v)

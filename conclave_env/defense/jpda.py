@@ -44,11 +44,11 @@ def association_marginals(
     star = (rows_in[comp] == 1) | (cols_in[comp] == 1)
     total = np.bincount(comp, weights=ratio, minlength=n_comp)
     beta[star] = ratio[star] / (1.0 + total[comp[star]])
-    rest = np.flatnonzero(~star)
+    rest = (~star).nonzero()[0]
     if rest.size == 0:
         return beta
-    order = rest[np.argsort(comp[rest], kind="stable")]
-    bounds = np.flatnonzero(np.diff(comp[order])) + 1
+    order = rest[comp[rest].argsort(kind="stable")]
+    bounds = np.diff(comp[order]).nonzero()[0] + 1
     starts = [0, *bounds.tolist(), order.size]
     rows_l, cols_l, ratio_l = row[order].tolist(), col[order].tolist(), ratio[order].tolist()
     out = np.empty(order.size)
@@ -95,7 +95,7 @@ def pair_components(row: np.ndarray, col: np.ndarray) -> np.ndarray:
     # a component's label is its smallest edge index, which carries its own label: number the
     # components in that order (what np.unique(label, return_inverse=True) gives)
     root = label == np.arange(n)
-    return (np.cumsum(root) - 1)[label]
+    return (root.cumsum() - 1)[label]
 
 
 def _distinct_per_component(key: np.ndarray, comp: np.ndarray, n_comp: int) -> np.ndarray:
@@ -172,7 +172,7 @@ def _enumerate(
     weight = np.ones(1)
     used = np.zeros(1, dtype=np.int64)
     for j in range(n_c):
-        opts = np.flatnonzero(c == j)  # pair indices of column j
+        opts = (c == j).nonzero()[0]  # pair indices of column j
         opt_rows = r[opts]
         # option -1 (clutter) keeps every event
         keep_a = [np.column_stack([assign, np.full(len(assign), -1)])]

@@ -16,6 +16,7 @@ from conclave_env.report import SensingReport, TrackSet
 
 #: Box of a vehicle known only from its pose (length, width), metres.
 DEFAULT_SIZE = (4.5, 1.8)
+_DEFAULT_SIZE = np.array(DEFAULT_SIZE)
 
 
 @dataclass
@@ -66,7 +67,7 @@ def build_measurements(
         sets.append(rep.tracks)
         counts.append(len(rep.tracks))
     t = TrackSet.concat(sets)
-    idx = np.flatnonzero(present)
+    idx = present.nonzero()[0]
     reporter = np.repeat(idx, counts)
     local = np.arange(len(t)) - np.repeat(np.cumsum(counts) - counts, counts).astype(int)
     # CAV poses: the reporter's own position is a vehicle the others see
@@ -78,7 +79,7 @@ def build_measurements(
         R=np.concatenate([t.covariance, pose_cov[cav]]),
         reporter=np.concatenate([reporter, cav]).astype(int),
         is_pose=np.concatenate([np.zeros(len(t), dtype=bool), np.ones(n_c, dtype=bool)]),
-        size=np.concatenate([t.size, np.tile(DEFAULT_SIZE, (n_c, 1))]),
+        size=np.concatenate([t.size, np.broadcast_to(_DEFAULT_SIZE, (n_c, 2))]),
         heading=np.concatenate([t.heading, h]),
         velocity=np.concatenate(
             [t.velocity, speed[cav, None] * np.column_stack([np.cos(h), np.sin(h)])]

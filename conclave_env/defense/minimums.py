@@ -174,7 +174,7 @@ class AccuracyFloor:
         high = meas.present & (pose_high > self.ceiling_tolerance)
         checked = ~meas.is_pose
         if checked.any():
-            sub = np.flatnonzero(checked)
+            sub = checked.nonzero()[0]
             ceil = self.track_ceiling(meas, sub, loc_floor)
             ok = np.isfinite(ceil[:, 0, 0])
             sub, ceil = sub[ok], ceil[ok]
@@ -225,7 +225,7 @@ class AccuracyFloor:
             dist = self.track_distance(meas)
             tracks &= dist <= self.max_range[meas.reporter]
         if tracks.any():
-            sub = np.flatnonzero(tracks)
+            sub = tracks.nonzero()[0]
             floor = self.round_track_floor(meas)[sub]
             low = min_generalized_eig(meas.R[sub], floor) < self.tolerance
             bad |= np.bincount(meas.reporter[sub][low], minlength=n_p) > 0

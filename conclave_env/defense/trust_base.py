@@ -77,9 +77,9 @@ class ScoreBuffer:
         added = np.bincount(who, minlength=n)
         if who.size == 0:
             return added
-        order = np.argsort(who, kind="stable")
+        order = who.argsort(kind="stable")
         w = who[order]
-        start = np.concatenate([[0], np.cumsum(added)[:-1]])
+        start = np.concatenate([[0], added.cumsum()[:-1]])
         rank = np.arange(w.size) - start[w]
         self.data[w, (self.head[w] + rank) % self.capacity] = values[order]
         self.version += 1
@@ -95,9 +95,9 @@ class ScoreBuffer:
         return cache[1].copy()
 
     def _mean(self, min_frames: int) -> np.ndarray:
-        full = self.count >= self.capacity
+        # a full buffer (count == capacity) has every slot valid
         valid = np.arange(self.capacity)[None, :] < self.count[:, None]
-        s = np.where(full[:, None] | valid, self.data, 0.0).sum(1)
+        s = np.where(valid, self.data, 0.0).sum(1)
         with np.errstate(invalid="ignore", divide="ignore"):
             m = s / self.count
         return np.where(self.count > min_frames, m, np.nan)
@@ -173,7 +173,7 @@ class FusionTrustStage(TrustStage):
         """``_weights`` with the factor rounded to ``WEIGHT_STEP`` (a score moving by less
         leaves the fusion as it was, so the final update can reuse the preliminary one)."""
         w, drop = self._weights()
-        return np.maximum(np.round(w / WEIGHT_STEP) * WEIGHT_STEP, WEIGHT_STEP), drop
+        return np.maximum(np.rint(w / WEIGHT_STEP) * WEIGHT_STEP, WEIGHT_STEP), drop  # = np.round
 
     def _score_round(self, st: RoundState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Score the round; returns (curated (M,), exists (T,), ghost (T,), frames (P,))."""
@@ -202,7 +202,7 @@ class FusionTrustStage(TrustStage):
         x1, P1 = fu.update(meas, assoc, w0, active & ~drop0[meas.reporter])
         n_p, n_t = len(self.participants), len(fu)
         yes = np.zeros((n_p, n_t), dtype=bool)
-        mm = np.flatnonzero((assoc.match >= 0) & active)
+        mm = ((assoc.match >= 0) & active).nonzero()[0]
         yes[meas.reporter[mm], assoc.match[mm]] = True
         own = np.full(n_p, -1)
         pm = mm[meas.is_pose[mm]]
@@ -229,18 +229,24 @@ class FusionTrustStage(TrustStage):
         flags = self._flags(scores) & meas.present & (time - self.start_time >= self.warmup_s)
         reasons = self._reasons(flags, excluded)
         contrib = np.zeros((n_t, n_p), dtype=bool)
-        mi = np.flatnonzero((assoc.match >= 0) & include)
+        mi = ((assoc.match >= 0) & include).nonzero()[0]
         contrib[assoc.match[mi], meas.reporter[mi]] = True
         outcome = TrustOutcome(
             trust=dict(zip(self.names, scores.tolist(), strict=True)),
-            flagged={n: bool(f or e) for n, f, e in zip(self.names, flags, excluded, strict=True)},
+            flagged={
+                n: f or e
+                for n, f, e in zip(self.names, flags.tolist(), excluded.tolist(), strict=True)
+            },
             reasons=reasons,
             fused=fu.fused(output),
             track_ids=fu.ids[output].copy(),
             contributors=contrib[output],
             participants=self.names,
             weights=dict(zip(self.names, w1.tolist(), strict=True)),
-            excluded={n: bool(d or e) for n, d, e in zip(self.names, drop1, excluded, strict=True)},
+            excluded={
+                n: d or e
+                for n, d, e in zip(self.names, drop1.tolist(), excluded.tolist(), strict=True)
+            },
             frames=dict(zip(self.names, np.asarray(frames).tolist(), strict=True)),
         )
         fu.prune()
@@ -248,7 +254,9 @@ class FusionTrustStage(TrustStage):
 
     def _reasons(self, flags: np.ndarray, excluded: np.ndarray) -> dict[str, str | None]:
         out: dict[str, str | None] = {}
-        for p, (n, f, e) in enumerate(zip(self.names, flags, excluded, strict=True)):
+        for p, (n, f, e) in enumerate(
+            zip(self.names, flags.tolist(), excluded.tolist(), strict=True)
+        ):
             out[n] = self._exclusion_reason(p) if e else ("trust" if f else None)
         return out
 

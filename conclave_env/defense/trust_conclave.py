@@ -190,7 +190,7 @@ class ConclaveTrust(FusionTrustStage):
         n_p, n_t = st.yes.shape
         exists, ghost = self.vote(st)
         matched = (assoc.match >= 0) & st.active
-        m_all = np.flatnonzero(matched)
+        m_all = matched.nonzero()[0]
         t_all = assoc.match[m_all]
         ghost_rep = m_all[ghost[t_all]]
         curated = st.active.copy()

@@ -129,10 +129,27 @@ class TruPerceptTrust(FusionTrustStage):
         return self.buffer.mean(self.min_frames)
 
     def _weights(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.rule == "original":
+            s = self._scores()
+            ok = np.isfinite(s)
+            return np.where(ok, 1.0 / np.maximum(s, 1e-3), 1.0), ok & (s <= 0.0)
+        # the same buffer version gives the same scores, and against the references the
+        # last call left (it set those of the scores it saw first) the same weights
+        b = self.buffer
+        cache = getattr(self, "_weight_cache", None)
+        if (
+            cache is None
+            or cache[0] is not b
+            or cache[1] != b.version
+            or cache[2] != self.reference.tobytes()
+        ):
+            w, drop = self._buffer_weights()
+            cache = self._weight_cache = (b, b.version, self.reference.tobytes(), w, drop)
+        return cache[3].copy(), cache[4].copy()
+
+    def _buffer_weights(self) -> tuple[np.ndarray, np.ndarray]:
         s = self._scores()
         ok = np.isfinite(s)
-        if self.rule == "original":
-            return np.where(ok, 1.0 / np.maximum(s, 1e-3), 1.0), ok & (s <= 0.0)
         first = ok & np.isnan(self.reference)
         self.reference[first] = s[first]
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -145,7 +162,7 @@ class TruPerceptTrust(FusionTrustStage):
     def _matches(self, st: RoundState, iou: float | None) -> tuple[np.ndarray, np.ndarray]:
         """(measurement rows, their tracks) that match, with an optional box-IoU test."""
         meas, assoc, fu = st.meas, st.assoc, self.fusion
-        m = np.flatnonzero((assoc.match >= 0) & st.active)
+        m = ((assoc.match >= 0) & st.active).nonzero()[0]
         t = assoc.match[m]
         if iou is not None:
             ok = aligned_iou(st.x[t, 0:2], fu.size[t], fu.heading[t], meas.z[m], meas.size[m])
@@ -197,7 +214,7 @@ class TruPerceptTrust(FusionTrustStage):
         pose = np.where(present[:, None], meas.pose, 0.0)
         covers, _, _ = self.layout.coverage(pose, st.x[:, 0:2])
         c = np.where(self.layout.per_participant(covers) & present[:, None], st.vis, 0.0)
-        own_p = np.flatnonzero(st.own >= 0)
+        own_p = (st.own >= 0).nonzero()[0]
         c[own_p, st.own[own_p]] = 1.0
         e = np.where(det, conf, -1.0)
         e[own_p, st.own[own_p]] = 1.0

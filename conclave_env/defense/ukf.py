@@ -78,7 +78,7 @@ class MerweWeights:
     def sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
         """Sigma points of a batch: x (N, n), P (N, n, n) -> (N, 2n + 1, n)."""
         L = np.linalg.cholesky((self.n + self.lam) * P)  # lower: rows of U = columns of L
-        cols = np.swapaxes(L, -1, -2)  # (N, n, n): row k = k-th column of L
+        cols = L.swapaxes(-1, -2)  # (N, n, n): row k = k-th column of L
         return np.concatenate([x[:, None, :], x[:, None, :] + cols, x[:, None, :] - cols], axis=1)
 
 
