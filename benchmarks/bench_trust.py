@@ -7,12 +7,15 @@ the synthetic scene of ``tests/defense/defense_synth.py``, so only the trust sta
 Also times the UKF update of one round's hypotheses, vectorized vs filterpy (docs/trust.md).
 
 Wall-clock and thread CPU time are both reported: on a shared machine the CPU time is the
-stage's own cost. Run: ``PYTHONPATH=. python benchmarks/bench_trust.py [--rounds N] [--quick]``.
+stage's own cost. Run: ``PYTHONPATH=. python benchmarks/bench_trust.py [--rounds N] [--quick]``;
+``--bank`` times instead every stage on rounds recorded from the default bank's scenes (6
+participants, the environment's own sensing and protocol), the issue-12 target case.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import sys
@@ -79,6 +82,56 @@ def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: in
     return out
 
 
+def bench_bank(rounds: int, warmup: int = 60, repeat: int = 3) -> dict:
+    """Each stage's score() on the agreed reports of bank-scene rounds (6 participants).
+
+    The reports come from the environment's own pipeline (``scene="bank"``, honest actions,
+    CONClave's protocol): they are recorded once, then every stage replays them from a fresh
+    reset ``repeat`` times; rounds after ``warmup`` are timed (TruPercept scores nothing
+    during its first 25 s). Thread CPU time per round: mean and median over the timed rounds,
+    the best of the repeats.
+    """
+    import conclave_env
+
+    env = conclave_env.parallel_env(scene="bank", defense="conclave", max_rounds=warmup + rounds)
+    env.reset(seed=0)
+    trust = env.unwrapped.defense.trust
+    configured = copy.deepcopy(trust)  # the scenario's own CONClave settings, before round 0
+    recorded = []
+    score = trust.score
+
+    def record(r, t, reports):
+        recorded.append((r, t, dict(reports)))
+        return score(r, t, reports)
+
+    trust.score = record
+    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    while env.agents:
+        env.step(zeros)
+    participants = trust.participants
+    stages = dict(STAGES, conclave=lambda: copy.deepcopy(configured))
+    out = {"rounds": rounds, "warmup": warmup, "participants": len(participants)}
+    for name, make in stages.items():
+        best = None
+        for _ in range(repeat):
+            stage = make()
+            stage.reset(participants, np.random.default_rng(1))
+            cpu = []
+            for i, (k, t, reps) in enumerate(recorded):
+                c0 = time.thread_time()
+                stage.score(k, t, reps)
+                if i >= warmup:
+                    cpu.append(time.thread_time() - c0)
+            ms = np.array(cpu) * 1e3
+            if best is None or ms.mean() < best.mean():
+                best = ms
+        out[name] = {
+            "mean_cpu_ms": round(float(best.mean()), 3),
+            "median_cpu_ms": round(float(np.median(best)), 3),
+        }
+    return out
+
+
 def bench_ukf(n: int = 80, repeat: int = 50) -> dict:
     """One round's UKF updates (n hypotheses): batched numpy vs a filterpy loop."""
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
@@ -114,7 +167,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=200)
     ap.add_argument("--quick", action="store_true", help="fewer rounds, for smoke tests")
+    ap.add_argument(
+        "--bank",
+        action="store_true",
+        help="only the bank-scene case: every stage on recorded rounds of the default bank",
+    )
     args = ap.parse_args()
+    if args.bank:
+        bank = bench_bank(20 if args.quick else args.rounds)
+        print(json.dumps({"load_average_1min": round(os.getloadavg()[0], 2), "bank": bank}))
+        return
     rounds = 20 if args.quick else args.rounds
     warmup = 10 if args.quick else 50
     cases = [(4, 2, 18), (8, 4, 24), (16, 8, 50)]

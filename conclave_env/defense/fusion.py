@@ -355,6 +355,8 @@ class GlobalFusion:
         """Delete dead tracks (after the round's outcome has been read)."""
         limit = np.where(self.confirmed, self.params.max_misses, 1)
         alive = self.misses < limit
+        if alive.all():
+            return
         for name in (
             "x",
             "P",

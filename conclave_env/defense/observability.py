@@ -9,6 +9,7 @@ threshold (0.5). A participant never "should see" its own vehicle.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,8 +60,12 @@ class SensorLayout:
         """OR of a (S, N) boolean array over each participant's sensors -> (P, N)."""
         if self.owner.size == self.n_participants:  # one sensor each
             return per_sensor.copy()
-        starts = np.searchsorted(self.owner, np.arange(self.n_participants))
-        return np.logical_or.reduceat(per_sensor, starts, axis=0)
+        return np.logical_or.reduceat(per_sensor, self._starts, axis=0)
+
+    @functools.cached_property
+    def _starts(self) -> np.ndarray:
+        """Each participant's first sensor row (``owner`` is sorted)."""
+        return np.searchsorted(self.owner, np.arange(self.n_participants))
 
 
 def should_see(

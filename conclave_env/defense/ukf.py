@@ -68,6 +68,11 @@ class MerweWeights:
 
     def weights(self) -> tuple[np.ndarray, np.ndarray]:
         """(Wm, Wc), each (2n + 1,)."""
+        wm, wc = self._weights
+        return wm.copy(), wc.copy()
+
+    @functools.cached_property
+    def _weights(self) -> tuple[np.ndarray, np.ndarray]:
         lam, n = self.lam, self.n
         wm = np.full(2 * n + 1, 0.5 / (n + lam))
         wc = wm.copy()
@@ -113,7 +118,7 @@ def ukf_prior(x: np.ndarray, P: np.ndarray, points: MerweWeights = MerweWeights(
     With h(x) = x[:2] none of this depends on the measurement, so one prior serves all its
     (track, measurement) hypotheses (``ukf_update_shared``).
     """
-    wm, wc = points.weights()
+    wm, wc = points._weights  # read only here
     sig = points.sigma_points(x, P)  # (N, 9, 4)
     sig_h = sig[..., 0:2]  # h applied to every sigma point
     zp = sig_h.swapaxes(1, 2) @ wm  # (N, 2)
