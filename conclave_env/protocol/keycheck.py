@@ -37,29 +37,6 @@ def _decode_point(pub: bytes) -> tuple[int, int] | None:
     return x, y
 
 
-def _mul(k: int, x: int, y: int) -> tuple[int, int, int, int]:
-    """[k](x, y) in extended coordinates (X, Y, Z, T), double-and-add (a = -1)."""
-    rx, ry, rz, rt = 0, 1, 1, 0
-    qx, qy, qz, qt = x, y, 1, x * y % _P
-    d2 = 2 * _D % _P
-    while k:
-        if k & 1:
-            a = (ry - rx) * (qy - qx) % _P
-            b = (ry + rx) * (qy + qx) % _P
-            c = rt * d2 * qt % _P
-            dd = 2 * rz * qz % _P
-            e, f, g, h = b - a, dd - c, dd + c, b + a
-            rx, ry, rz, rt = e * f % _P, g * h % _P, f * g % _P, e * h % _P
-        a = (qy - qx) * (qy - qx) % _P
-        b = (qy + qx) * (qy + qx) % _P
-        c = qt * d2 * qt % _P
-        dd = 2 * qz * qz % _P
-        e, f, g, h = b - a, dd - c, dd + c, b + a
-        qx, qy, qz, qt = e * f % _P, g * h % _P, f * g % _P, e * h % _P
-        k >>= 1
-    return rx, ry, rz, rt
-
-
 Ext = tuple[int, int, int, int]
 
 
@@ -128,7 +105,8 @@ def ed25519_public_key_ok(pub: bytes) -> bool:
     pt = _decode_point(pub)
     if pt is None:
         return False
-    x8, y8, z8, _ = _mul(8, *pt)
+    x, y = pt
+    x8, y8, z8, _ = _double(_double(_double((x, y, 1, x * y % _P))))
     return not (x8 % _P == 0 and (y8 - z8) % _P == 0)  # small order: [8]P is the identity
 
 

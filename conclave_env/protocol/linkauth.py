@@ -237,26 +237,12 @@ class LinkAuth:
                 if not self.witness_content(kind, first, receivers):
                     continue  # not acceptable content: no receiver takes it
                 for j, q in enumerate(receivers):
-                    tag = tags[j]
-                    if tag == _NO_KEY:
-                        # the sender had not authenticated us yet (not blamed), unless it had
-                        self.witness_unkeyed(kind, first, q)
-                        continue
                     arr = t0 + row[cols[j]]
-                    if arr > deadline:
-                        continue
-                    if not same[j]:  # the receiver does not hold the sender's key: compute
-                        own = rkeys[j]
-                        if own is None:
-                            continue
-                        h = own.state.copy()
-                        h.update(heads[j])
-                        if not compare_digest(h.digest(), tag):
-                            self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
-                            if q == rsu:
-                                self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
-                            continue
-                    got[q].append((arr, ia, entries))
+                    late = arr > deadline
+                    if self._copy_accepted(
+                        kind, a, q, first, tags[j], heads[j], same[j], rkeys[j], late
+                    ):
+                        got[q].append((arr, ia, entries))
                 continue
             on_air = list(self._put_on_air(a, receivers, frames, sent))
             if entries is not None:  # the witness reads the sender's common contents once
@@ -280,27 +266,37 @@ class LinkAuth:
                     if fresh and self.witness_content(kind, seen, [q]) and msg is not None:
                         got[q].append((arr, ia, msg.entries))
                     continue
-                tag = tags[j]
-                if tag == _NO_KEY:
-                    # the sender had not authenticated us yet (not blamed), unless it had
-                    self.witness_unkeyed(kind, first, q)
-                    continue
-                if arr > deadline:
-                    continue
-                if not same[j]:  # the receiver does not hold the sender's key: compute
-                    own = rkeys[j]
-                    if own is None:
-                        continue
-                    h = own.state.copy()
-                    h.update(heads[j])
-                    if not compare_digest(h.digest(), tag):
-                        self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
-                        if q == rsu:
-                            self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
-                        continue
-                got[q].append((arr, ia, entries))
+                late = arr > deadline
+                if self._copy_accepted(
+                    kind, a, q, first, tags[j], heads[j], same[j], rkeys[j], late
+                ):
+                    got[q].append((arr, ia, entries))
         self.witness_missing(sent, names, names + ((rsu,) if to_rsu else ()), kind.__name__)
         return got
+
+    def _copy_accepted(
+        self: RoundRunner, kind: type, a: str, q: str, first, tag, head, same: bool, own, late: bool
+    ) -> bool:
+        """Whether receiver q takes its copy of a's frame built by ``link_phase``'s shortcut:
+        the checks of ``link_frame`` after the parse (no key yet, deadline, tag), in its order.
+        The tag is the sender's own when both hold the same key, else computed with q's key."""
+        if tag == _NO_KEY:
+            # the sender had not authenticated us yet (not blamed), unless it had
+            self.witness_unkeyed(kind, first, q)
+            return False
+        if late:
+            return False
+        if not same:  # the receiver does not hold the sender's key: compute
+            if own is None:
+                return False
+            h = own.state.copy()
+            h.update(head)
+            if not compare_digest(h.digest(), tag):
+                self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                if q == self.rsu.name:  # as link_frame: the RSU's own observation too
+                    self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
+                return False
+        return True
 
     def link_table(self: RoundRunner) -> list[tuple[list, ...]]:
         """Per participant a (in ``names`` order), over its receivers (the other participants,
