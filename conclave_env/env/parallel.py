@@ -109,11 +109,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self.scene_kind = scene
         self.max_rounds = max_rounds
         self.render_mode = render_mode
-        self.bank_spec = BankSpec(
-            n_cavs=self.config.n_cavs,
-            frame_hz=self.config.frame_hz,
-            max_vehicles=self.config.max_vehicles,
-        )
+        self.bank_spec = BankSpec.for_config(self.config)
         self._bank_arg = bank
         self._scene: Scene | None = self._make_scene()
         self._renderer = None

@@ -39,10 +39,7 @@ def _shared_bank(kwargs: dict[str, Any]) -> SceneBank | None:
         return bank
     names = {f.name for f in fields(ScenarioConfig)}
     config = ScenarioConfig.create(**{k: v for k, v in kwargs.items() if k in names})
-    spec = BankSpec(
-        n_cavs=config.n_cavs, frame_hz=config.frame_hz, max_vehicles=config.max_vehicles
-    )
-    return SceneBank.default(spec)
+    return SceneBank.default(BankSpec.for_config(config))
 
 
 def _game(attacker: str, kwargs: dict[str, Any]):

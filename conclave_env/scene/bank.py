@@ -91,6 +91,13 @@ class BankSpec:
     #: the highway-env version that recorded (or would record) the bank
     highway_env: str = HIGHWAY_ENV_VERSION
 
+    @staticmethod
+    def for_config(config) -> BankSpec:
+        """The default bank's spec for a ScenarioConfig: its CAVs, frame rate and vehicles."""
+        return BankSpec(
+            n_cavs=config.n_cavs, frame_hz=config.frame_hz, max_vehicles=config.max_vehicles
+        )
+
     def key(self) -> str:
         """A folder name that identifies this spec and everything else that shapes the traffic.
 
