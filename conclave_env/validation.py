@@ -105,16 +105,19 @@ class ReportValidator:
     def problems(self, reports: dict[str, SensingReport]) -> dict[str, str]:
         """``{name: problem}`` for the reports that fail; one vectorized pass over all of them
         when every report is well-formed (the common case), else report by report."""
-        try:
-            if self._all_fine(reports):
-                return {}
-        except (TypeError, ValueError, AttributeError, IndexError):
-            pass
-        out = {}
-        for name, rep in reports.items():
-            why = self.problem(rep)
-            if why is not None:
-                out[name] = why
+        # hostile magnitudes overflow the checks' sums and products to inf or NaN: that is
+        # the answer (the report is refused), not a warning (an error under ``-W error``)
+        with np.errstate(all="ignore"):
+            try:
+                if self._all_fine(reports):
+                    return {}
+            except (TypeError, ValueError, AttributeError, IndexError):
+                pass
+            out = {}
+            for name, rep in reports.items():
+                why = self.problem(rep)
+                if why is not None:
+                    out[name] = why
         return out
 
     def _all_fine(self, reports: dict[str, SensingReport]) -> bool:
@@ -200,7 +203,8 @@ class ReportValidator:
     def problem(self, report: SensingReport) -> str | None:
         """None if ``report`` is acceptable, else ``"field: why"``. Never raises."""
         try:
-            return self._problem(report)
+            with np.errstate(all="ignore"):  # overflow to inf/NaN is refused, not warned of
+                return self._problem(report)
         except (TypeError, ValueError, AttributeError, IndexError) as exc:
             return f"report: unreadable ({type(exc).__name__})"
 

@@ -183,3 +183,38 @@ def test_batch_check_takes_round_off_asymmetry_as_the_per_report_check_does():
     reps["cis_0"] = reps["cis_0"].with_tracks(replace(t, covariance=cov))
     assert not v._all_fine(reps)
     assert v.problems(reps) == {"cis_0": "tracks.covariance: not symmetric"}
+
+
+@dataclass
+class OverflowFault(Fault):
+    """Finite positions whose sum overflows, or infinities of both signs in the covariances."""
+
+    stage = Stage.REPORT
+    kind: str = "overflow"
+
+    def tamper_report(self, report, rng, context):
+        t = report.tracks
+        if self.kind == "overflow":
+            return report.with_tracks(replace(t, position=np.full_like(t.position, 1e308)))
+        cov = t.covariance.copy()
+        cov[:, 0, 0], cov[:, 1, 1] = np.inf, -np.inf
+        return report.with_tracks(replace(t, covariance=cov))
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+@pytest.mark.parametrize("kind", ["overflow", "inf-minus-inf"])
+def test_hostile_contents_warn_of_nothing(small_bank, defense, kind):
+    """Overflow in the checks is the verdict, not a RuntimeWarning: under ``-W error`` (a
+    user's pytest setting) a warning would be an exception out of env.step."""
+    import warnings
+
+    f = OverflowFault("X", ("cav_1",), 1.0, 0.0, kind=kind)
+    env = conclave_env.parallel_env(
+        info_level="full", bank=small_bank, max_rounds=3, defense=defense, faults=[f]
+    )
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        for _ in range(2):
+            _, _, _, _, infos = env.step({})
+            assert infos["cav_1"]["status"] == "rejected"
