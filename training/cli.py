@@ -56,7 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=["shared", "separate"],
         default="shared",
         help="colluding attackers: one shared policy (default) or one policy each, trained "
-        "in turns (out/<attacker>/)",
+        "in turns (out/<attacker>/; one environment per attacker in this process: --envs, "
+        "--vec and --eval-every do not apply)",
     )
     p.add_argument(
         "--turns",

@@ -32,25 +32,26 @@ DEFAULT_TURNS = 4
 
 
 class CurrentPolicy:
-    """Plays attacker ``name``'s latest saved model (sampled); honest until there is one."""
+    """Plays an attacker's latest saved model (sampled); honest until it has one.
+
+    ``refresh()`` (after each turn saved the model) loads it; between turns the model is fixed,
+    so nothing is checked per step."""
 
     def __init__(self, folder: Path, algorithm: str, seed: int) -> None:
         self.path = Path(folder) / MODEL_FILE
         self.algorithm = algorithm
         self.seed = seed
         self._model = None
-        self._loaded = None
+
+    def refresh(self) -> None:
+        import stable_baselines3 as sb3
+
+        self._model = getattr(sb3, self.algorithm).load(self.path, device="cpu")
+        self._model.set_random_seed(self.seed)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
-        if not self.path.is_file():
+        if self._model is None:
             return honest_policy(observation)
-        stamp = self.path.stat().st_mtime_ns
-        if self._loaded != stamp:  # a new turn saved a new model: play it
-            import stable_baselines3 as sb3
-
-            self._model = getattr(sb3, self.algorithm).load(self.path, device="cpu")
-            self._model.set_random_seed(self.seed)
-            self._loaded = stamp
         action, _ = self._model.predict(observation, deterministic=False)
         return np.asarray(action, dtype=np.float32)
 
@@ -129,6 +130,7 @@ def train_separately(
                 others=others,
                 **env_kwargs,
             )
+            partners[name].refresh()  # the others play this turn's model from now on
             record["turns"].append({"turn": turn, "attacker": name, "model": str(path)})
             out.mkdir(parents=True, exist_ok=True)
             write_json_atomic(record, out / TRAINING_JSON)
