@@ -38,24 +38,13 @@ DEFENSES = ("conclave", "trupercept")
 def _case(n: int, vehicles: int, defenses: tuple[str, ...], rounds: int, warmup: int) -> dict:
     """One case in this (child) process: median ms per round of each defense, peak RSS."""
     sys.path.insert(0, str(ROOT))
-    sys.path.insert(0, str(ROOT / "tests" / "defense"))
-    from defense_synth import SyntheticScene
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_trust import synthetic_rounds
 
     from conclave_env.defense import RoundInput, make_defense
 
     n_cavs, n_cis = PARTICIPANTS[n]
-    scene = SyntheticScene(
-        np.random.default_rng(0),
-        n_vehicles=vehicles,
-        n_cavs=n_cavs,
-        n_cis=n_cis,
-        extent=max(45.0, 3.5 * vehicles / 3),
-    )
-    data = []
-    for k in range(warmup + rounds):
-        data.append((k, scene.time, scene.reports(k)))
-        scene.step()
-    tracks = np.mean([len(r.tracks) for _, _, reps in data for r in reps.values()])
+    scene, data, tracks = synthetic_rounds(n_cavs, n_cis, vehicles, warmup + rounds)
     out: dict = {"participants": n, "vehicles": vehicles, "mean_tracks_per_report": float(tracks)}
     for name in defenses:
         defense = make_defense(name, scene.config)

@@ -43,8 +43,9 @@ STAGES = {
 }
 
 
-def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: int) -> dict:
-    """Median / p90 milliseconds per round of every stage on one synthetic case."""
+def synthetic_rounds(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int):
+    """The synthetic scene (seed 0) and its first ``rounds`` rounds as (round, time, reports),
+    generated beforehand so that only the stage is timed; also the mean tracks per report."""
     scene = SyntheticScene(
         np.random.default_rng(0),
         n_vehicles=n_vehicles,
@@ -53,10 +54,16 @@ def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: in
         extent=max(45.0, 3.5 * n_vehicles / 3),
     )
     data = []
-    for k in range(warmup + rounds):
+    for k in range(rounds):
         data.append((k, scene.time, scene.reports(k)))
         scene.step()
     in_view = np.mean([len(r.tracks) for _, _, reps in data for r in reps.values()])
+    return scene, data, float(in_view)
+
+
+def bench_case(n_cavs: int, n_cis: int, n_vehicles: int, rounds: int, warmup: int) -> dict:
+    """Median / p90 milliseconds per round of every stage on one synthetic case."""
+    scene, data, in_view = synthetic_rounds(n_cavs, n_cis, n_vehicles, warmup + rounds)
     out = {
         "participants": n_cavs + n_cis,
         "vehicles": n_vehicles,
