@@ -151,16 +151,17 @@ Defense._composer = ComposedDefense
 
 
 @register_defense("conclave")
-def conclave(config=None) -> Defense:
-    """CONClave: authentication + Bosco + CONClave trust, matched to the scenario's models."""
-    trust = ConclaveTrust()
+def conclave(config=None, name: str = "conclave", **options) -> Defense:
+    """CONClave: authentication + Bosco + CONClave trust, matched to the scenario's models;
+    ``options`` go to ConclaveTrust (the variants in variants.py)."""
     if config is not None:
-        trust = ConclaveTrust(
-            localization={"cav": config.cav_localization, "cis": config.cis_localization},
-            round_s=config.round_s,
-            min_visibility=config.min_visibility,
-        )
-    return ComposedDefense("conclave", "bosco", trust, name="conclave")
+        options = {
+            "localization": {"cav": config.cav_localization, "cis": config.cis_localization},
+            "round_s": config.round_s,
+            "min_visibility": config.min_visibility,
+            **options,
+        }
+    return ComposedDefense("conclave", "bosco", ConclaveTrust(**options), name=name)
 
 
 @register_defense("trupercept")

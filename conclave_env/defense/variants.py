@@ -19,8 +19,7 @@ The defense package imports this module, so they are registered wherever defense
 from __future__ import annotations
 
 from conclave_env.defense.base import Defense, register_defense
-from conclave_env.defense.compose import ComposedDefense
-from conclave_env.defense.trust_conclave import ConclaveTrust
+from conclave_env.defense.compose import ComposedDefense, conclave
 from conclave_env.defense.trust_trupercept import TruPerceptTrust
 
 
@@ -38,12 +37,4 @@ _trupercept("trupercept-original", rule="original")
 @register_defense("conclave-nofloor")
 def conclave_nofloor(config=None) -> Defense:
     """CONClave with ``floor=False``; otherwise as ``conclave`` (the scenario's models)."""
-    scenario = {}
-    if config is not None:
-        scenario = {
-            "localization": {"cav": config.cav_localization, "cis": config.cis_localization},
-            "round_s": config.round_s,
-            "min_visibility": config.min_visibility,
-        }
-    trust = ConclaveTrust(floor=False, **scenario)
-    return ComposedDefense("conclave", "bosco", trust, name="conclave-nofloor")
+    return conclave(config, name="conclave-nofloor", floor=False)

@@ -37,7 +37,7 @@ def _shared_bank(kwargs: dict[str, Any]) -> SceneBank | None:
         return SceneBank(Path(bank))
     if bank is not None or kwargs.get("scene", "bank") != "bank":
         return bank
-    names = {f.name for f in fields(ScenarioConfig)}
+    names = {f.name for f in fields(ScenarioConfig)} - {"extra"}
     config = ScenarioConfig.create(**{k: v for k, v in kwargs.items() if k in names})
     return SceneBank.default(BankSpec.for_config(config))
 
