@@ -23,22 +23,34 @@ from eval.runner import iter_group, run_group
 from eval.spec import CampaignSpec, TestSpec
 from eval.store import Appender, open_folder
 
-#: tests per unit of work: they share one warm-up; smaller units report progress sooner and
-#: lose less to a kill, larger ones simulate fewer warm-ups
-CHUNK = 30
+#: work units per worker when a campaign has few (defense, run) groups: a group is then split so
+#: that every worker has work until the end
+UNITS_PER_WORKER = 2
 
 
-def groups_of(tests: list[TestSpec], chunk: int = CHUNK) -> list[list[TestSpec]]:
-    """Tests grouped by (defense, run), split into chunks of at most ``chunk`` tests."""
+def groups_of(
+    tests: list[TestSpec], chunk: int | None = None, workers: int = 1
+) -> list[list[TestSpec]]:
+    """Tests grouped by (defense, run), the costliest first, each group one shared warm-up.
+
+    A group stays whole unless the campaign has fewer groups than ``UNITS_PER_WORKER x
+    workers``; then each is split into equal chunks, enough for every worker. ``chunk`` caps the
+    tests per unit instead (``chunk=1``: one warm-up per test). Splitting only repeats
+    warm-ups: the results are the same.
+    """
     by_run: dict[tuple[str, int], list[TestSpec]] = {}
     for t in tests:
         by_run.setdefault((t.defense, t.run), []).append(t)
+    if chunk is None:
+        parts = -(-UNITS_PER_WORKER * workers // max(1, len(by_run)))
     out = []
     for group in by_run.values():
-        n = -(-len(group) // chunk)
+        n = -(-len(group) // chunk) if chunk is not None else min(parts, len(group))
         size = -(-len(group) // n)
         out += [group[i : i + size] for i in range(0, len(group), size)]
-    return out
+    # longest first (most tests, then the longest warm-up), so that no worker starts a long
+    # unit when the others are about to finish
+    return sorted(out, key=lambda g: (-len(g), -g[0].start))
 
 
 _QUEUE = None  # a worker's channel to the campaign (set by _init_worker)
@@ -140,7 +152,7 @@ def run_campaign(
         )
     done = open_folder(out, spec, resume)
     todo = [t for t in spec.tests() if t.test_id not in done]
-    groups = groups_of(todo)
+    groups = groups_of(todo, workers=workers)
     appender = Appender(out)
     try:
         with tqdm(total=len(todo), desc="campaign", unit="test", disable=not progress) as bar:

@@ -7,9 +7,10 @@ of a reported track's covariance is one frame of its least accurate registered s
 range reaches the track, at the farthest the object can have been during the round, plus the
 localization model at the reported speed; the ceiling of a pose covariance is the localization
 model. A track the local filter coasted through a missed frame may honestly exceed its ceiling
-(the prediction adds velocity uncertainty), so the test is on the report: the median, over its
-checked tracks, of the largest generalized eigenvalue of (reported, ceiling) above
-``ceiling_tolerance`` (or the pose's above it) violates the minimums.
+(the prediction adds velocity uncertainty), so the test is on the report as a whole: a report
+with at least ``ceiling_min_tracks`` checked tracks whose every track has its largest
+generalized eigenvalue of (reported, ceiling) above ``ceiling_tolerance`` (or whose pose's is
+above it) violates the minimums; an inflater inflates every track.
 
 A *floor* is a documented addition (the paper names no rule against claiming too much
 accuracy): no report may claim to be more accurate than its registered models allow. The floor of a
@@ -170,7 +171,7 @@ class AccuracyFloor:
         why = np.full(n_p, OK)
         loc_floor = self.round_localization_floor(meas)
         pose_low, pose_high = _generalized_eigs(meas.pose_cov, loc_floor)
-        # ceiling: the pose, and the median track of the report
+        # ceiling: the pose, and every checked track of the report (its smallest ratio)
         high = meas.present & (pose_high > self.ceiling_tolerance)
         checked = ~meas.is_pose
         if checked.any():

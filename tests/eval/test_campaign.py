@@ -114,10 +114,29 @@ def test_results_do_not_depend_on_chunk_size(reference, small_bank, tmp_path, mo
     import eval.campaign as campaign
 
     original = campaign.groups_of
-    monkeypatch.setattr(campaign, "groups_of", lambda tests: original(tests, 1))
+    monkeypatch.setattr(campaign, "groups_of", lambda tests, workers=1: original(tests, 1))
     assert len(campaign.groups_of(tiny_spec().tests())) == len(tiny_spec().tests())
     run_campaign(tiny_spec(), tmp_path, workers=1, bank=small_bank, progress=False)
     assert comparable(tmp_path) == comparable(reference)
+
+
+def test_groups_share_one_warm_up_per_run_unless_workers_would_idle():
+    """Paper-sized campaigns keep each (defense, run) whole; small ones split for the workers."""
+    from eval.campaign import groups_of
+
+    spec = CampaignSpec.create(protocol="paper", defenses=["conclave", "trupercept"])
+    tests = spec.tests()
+    whole = groups_of(tests, workers=2)
+    assert len(whole) == 2 * spec.runs  # one warm-up per (defense, run)
+    assert sorted(t.test_id for g in whole for t in g) == sorted(t.test_id for t in tests)
+    assert all(len({(t.defense, t.run) for t in g}) == 1 for g in whole)
+    few = [t for t in tests if t.run == 0 and t.defense == "conclave"]
+    split = groups_of(few, workers=2)
+    assert len(split) == 4  # 2 units per worker
+    assert sorted(t.test_id for g in split for t in g) == sorted(t.test_id for t in few)
+    sizes = [len(g) for g in split]
+    assert max(sizes) - min(sizes) <= 1 and sizes == sorted(sizes, reverse=True)
+    assert len(groups_of(few, chunk=1)) == len(few)
 
 
 def test_deepcopy_fallback_gives_the_same_results(reference, small_bank, tmp_path, monkeypatch):
