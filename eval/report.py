@@ -129,6 +129,58 @@ def fault_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _median(values: list[float]) -> float | None:
+    finite_or_inf = sorted(v for v in values if v == v)  # NaN: no score in the window
+    if not finite_or_inf:
+        return None
+    n = len(finite_or_inf)
+    mid = finite_or_inf[n // 2]
+    return mid if n % 2 else 0.5 * (finite_or_inf[n // 2 - 1] + mid)
+
+
+def _ratio(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return "rejected" if x == float("inf") else f"{x:.2f}"
+
+
+def signal_table(rows: list[dict]) -> str:
+    """Per fault and defense at its highest severity: how far the target's score moved.
+
+    The median over tests of the target's peak ratio within the window (its largest deviation
+    from its score at fault start, in the direction the rule looks: 1.2 detects; "rejected"
+    when the defense rejected or excluded it), beside the median of the largest honest
+    participant's: a fault whose target moves no more than the honest participants gives the
+    score no signal at all, whatever the threshold.
+    """
+    defenses = list(dict.fromkeys(r["defense"] for r in rows))
+    by: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        if r["fault"] != "none":
+            by.setdefault((r["fault"], r["defense"]), []).append(r)
+    head = (
+        "| fault | top severity | "
+        + " | ".join(f"{d}: target / largest honest" for d in defenses)
+        + " |"
+    )
+    lines = [head, "|---" * (2 + len(defenses)) + "|"]
+    faults = sorted({f for f, _ in by}, key=fault_order)
+    for f in faults:
+        cells, top = [], None
+        for d in defenses:
+            tests = by.get((f, d), [])
+            if not tests:
+                cells.append("-")
+                continue
+            top = max(float(r["severity"]) for r in tests)
+            at = [r for r in tests if float(r["severity"]) == top]
+            target = _median([float(r["peak_ratio"]) for r in at])
+            honest = _median([float(r["honest_peak_ratio"]) for r in at])
+            cells.append(f"{_ratio(target)} / {_ratio(honest)}")
+        lines.append(f"| {f} | {top:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _write(path: Path, text: str) -> None:
     atomic_write_text(path, text)
 
@@ -183,6 +235,15 @@ consensus), or missed (`none`).
 ## Per fault
 
 {fault_table(summary)}
+
+## How far the scores moved (highest severity)
+
+Median over the tests at each fault's highest severity of the target's peak ratio in the 60 s
+window (the rule detects at 1.2; "rejected": rejected or excluded), beside the median of the
+largest honest participant's peak ratio in the same tests. Where the two are alike, the
+defense's score carries no signal of that fault.
+
+{signal_table(rows)}
 
 ## Plots
 

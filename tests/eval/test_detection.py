@@ -206,3 +206,33 @@ def test_minimum_accuracy_exclusion_counts_as_a_detection():
     assert not any(tr.rejected["cav_1"])
     # the same frozen score without the exclusion is no detection
     assert not detect(T, np.array(tr.scores["cav_1"]), NO_REJECT, 120.0, True).detected
+
+
+def test_signal_table_reads_the_highest_severity_medians():
+    """The score-movement table takes each fault's highest severity and medians, and says
+    "rejected" for an infinite peak (rejected or excluded)."""
+    from eval.report import signal_table
+
+    def row(defense, fault, sev, peak, honest):
+        return {
+            "defense": defense,
+            "fault": fault,
+            "severity": str(sev),
+            "peak_ratio": str(peak),
+            "honest_peak_ratio": str(honest),
+        }
+
+    rows = [
+        row("conclave", "E7", 50, 9.0, 9.0),  # a lower severity: ignored
+        row("conclave", "E7", 100, 1.2, 1.0),
+        row("conclave", "E7", 100, 1.4, 1.1),
+        row("conclave", "E7", 100, 1.3, 1.05),
+        row("conclave", "E10", 4, float("inf"), 1.0),
+        row("trupercept", "E7", 100, 1.01, float("nan")),
+        row("conclave", "none", 0, float("nan"), 1.0),  # fault-free: not a row
+    ]
+    table = signal_table(rows).splitlines()
+    assert table[0].startswith("| fault | top severity | conclave") and "trupercept" in table[0]
+    assert table[2] == "| E7 | 100 | 1.30 / 1.05 | 1.01 / - |"
+    assert table[3] == "| E10 | 4 | rejected / 1.00 | - |"
+    assert len(table) == 4
