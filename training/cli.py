@@ -114,6 +114,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="timesteps between deterministic evaluations that keep best_model.zip "
         "(default: the checkpoint period, a tenth of the run; 0: never)",
     )
+    p.add_argument(
+        "--curriculum",
+        default=None,
+        metavar="FIELD:START->END[@FRACTION]",
+        help="move a reward weight linearly during training, e.g. caught:0.1->1.0@0.8 "
+        "(penalty = caught; comma-separate several; FRACTION of the run, default 0.75); "
+        "evaluations keep the standard weights",
+    )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -147,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
             eval_every=args.eval_every,
             tensorboard=not args.no_tensorboard,
             torch_threads=args.torch_threads,
+            curriculum=args.curriculum,
         )
         result = evaluate_attacker(
             model,
@@ -198,6 +207,7 @@ def _run_separate(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             tensorboard=not args.no_tensorboard,
             torch_threads=args.torch_threads,
+            curriculum=args.curriculum,
         )
         result = evaluate_separately(
             models,

@@ -23,10 +23,13 @@ import numpy as np
 from agents.learned import ALGORITHMS
 from conclave_env.config import ScenarioConfig
 from conclave_env.defense import DEFENSES, Defense
+from conclave_env.env.attacker import ColludingParallelEnv
+from conclave_env.env.outcome import RewardWeights
 from conclave_env.errors import ConfigError
 
 ENV_ID = "conclave_env:Attacker-v0"
 DEFAULT_MAX_ROUNDS = 100
+_WEIGHT_FIELDS = ("position", "ghost", "dropped", "caught")
 # keyword arguments of the env that are not ScenarioConfig fields
 _ENV_KEYS = frozenset(
     {"faults", "scene", "others", "render_mode", "reward_weights", "agent_index", "info_level"}
@@ -116,9 +119,25 @@ class EpisodeTally:
         }
 
 
+def set_game_reward_weights(game: Any, weights: Any = None) -> dict[str, float]:
+    """Set the reward weights of ``game`` (a ConclaveParallelEnv) from the next step on, or
+    with ``weights=None`` only read them; returns them as a mapping. ``weights``: a
+    RewardWeights or a mapping of some of its fields (the others keep their defaults)."""
+    if weights is not None:
+        game.reward_weights = RewardWeights.create(weights)
+    return {f: float(getattr(game.reward_weights, f)) for f in _WEIGHT_FIELDS}
+
+
 class AttackStats(gymnasium.Wrapper):
     """Adds ``info["attack"]`` at the end of each episode: how often the attacker was caught,
-    its mean damage per round and the fused picture's mean error over the episode."""
+    its mean damage per round and the fused picture's mean error over the episode.
+    ``set_reward_weights`` (reached by SB3's ``VecEnv.env_method``, in workers too) changes
+    the reward weights during training (training/curriculum.py)."""
+
+    def set_reward_weights(self, weights: Any = None) -> dict[str, float]:
+        """The attacker game's reward weights from the next step on (None: unchanged);
+        returns them."""
+        return set_game_reward_weights(self.env.unwrapped.game, weights)
 
     def reset(self, **kwargs):
         self._tally = EpisodeTally()
@@ -166,17 +185,24 @@ def make_colluding_game(
     max_rounds: int = DEFAULT_MAX_ROUNDS,
     env_kwargs: Mapping[str, Any] | None = None,
 ):
-    """One ColludingParallelEnv (the PettingZoo game of the attackers only)."""
-    from conclave_env.env.attacker import ColludingParallelEnv
-
+    """One ColludingParallelEnv (the PettingZoo game of the attackers only), with
+    ``set_reward_weights`` for a curriculum."""
     if not isinstance(defense, str):
         defense = copy.deepcopy(defense)
     kwargs = {"info_level": "full", **(env_kwargs or {})}  # the tallies read the rich infos
     if bank is not None:
         kwargs["bank"] = bank
-    return ColludingParallelEnv(
+    return TrainingColludingGame(
         attackers=list(attackers), defense=defense, max_rounds=max_rounds, **kwargs
     )
+
+
+class TrainingColludingGame(ColludingParallelEnv):
+    """ColludingParallelEnv whose reward weights can change during training."""
+
+    def set_reward_weights(self, weights: Any = None) -> dict[str, float]:
+        """The game's reward weights from the next step on (None: unchanged); returns them."""
+        return set_game_reward_weights(self.game, weights)
 
 
 def _vec_env_base():

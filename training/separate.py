@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from conclave_env.errors import ConfigError
+from training.curriculum import parse_curriculum
 from training.envs import DEFAULT_MAX_ROUNDS, check_algorithm, int_at_least, parse_attackers
 from training.evaluation import honest_policy, play_colluding, saved_algorithm
 from training.files import MODEL_FILE, TRAINING_JSON, write_json_atomic
@@ -70,12 +71,14 @@ def train_separately(
     algo_kwargs: Mapping[str, Any] | None = None,
     tensorboard: bool = True,
     torch_threads: int = 1,
+    curriculum: str | None = None,
     **env_kwargs: Any,
 ) -> dict[str, Path]:
     """Train one model per attacker in turns; returns {attacker: out/<attacker>/model.zip}.
 
     ``timesteps`` is the total over all attackers and turns. Other arguments as for
-    ``train_attacker`` (one environment per attacker, in this process). Bad input raises
+    ``train_attacker`` (one environment per attacker, in this process; a ``curriculum`` runs
+    over each attacker's own steps, all turns together). Bad input raises
     ConfigError naming the field before anything is written.
     """
     names = parse_attackers(attackers, "attackers")
@@ -88,6 +91,7 @@ def train_separately(
         raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
     if "others" in env_kwargs:
         raise ConfigError("others", "the other attackers play their own models here")
+    curriculum = parse_curriculum(curriculum, env_kwargs.get("reward_weights"))
     out = Path(out)
     chunk = timesteps // (turns * len(names))
     partners = {
@@ -105,6 +109,7 @@ def train_separately(
             "seed": int(seed),
             "max_rounds": max_rounds,
             "env_kwargs": dict(env_kwargs),
+            "curriculum": None if curriculum is None else curriculum.spec(),
         },
         "turns": [],
         "status": "running",
@@ -128,6 +133,8 @@ def train_separately(
                 torch_threads=torch_threads,
                 resume=turn > 0,
                 others=others,
+                curriculum=curriculum,
+                curriculum_timesteps=chunk * turns,
                 **env_kwargs,
             )
             partners[name].refresh()  # the others play this turn's model from now on

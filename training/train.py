@@ -25,6 +25,7 @@ import numpy as np
 
 from conclave_env.errors import ConfigError
 from training.callbacks import recorder
+from training.curriculum import Curriculum, curriculum_callback, parse_curriculum
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     ENV_ID,
@@ -186,6 +187,8 @@ def train_attacker(
     tensorboard: bool = True,
     torch_threads: int = 1,
     resume: bool = False,
+    curriculum: str | Curriculum | None = None,
+    curriculum_timesteps: int | None = None,
     **env_kwargs: Any,
 ) -> Path:
     """Train a learned attacker against ``defense``; returns the path of ``out/model.zip``.
@@ -206,7 +209,10 @@ def train_attacker(
     ``tensorboard`` writes SB3's TensorBoard logs when the package is installed;
     ``torch_threads`` (default 1) caps torch's threads in this process; ``resume`` continues
     the model already in ``out`` (its timestep count, curve and checkpoints go on; the
-    algorithm's own settings are the saved model's); ``env_kwargs`` go to
+    algorithm's own settings are the saved model's); ``curriculum`` (training/curriculum.py:
+    ``"caught:0.1->1.0@0.8"`` or a Curriculum) moves the training envs' reward weights over
+    ``curriculum_timesteps`` (default: the run's timesteps, a resumed run's earlier ones
+    included), while every evaluation keeps the standard weights; ``env_kwargs`` go to
     the env (``faults``, ``others``, ``reward_weights``, ``agent_index``, ``scene``, or
     ScenarioConfig fields such as ``preset``).
     Bad input raises ConfigError naming the field, before anything is built or written.
@@ -234,6 +240,9 @@ def train_attacker(
     if bank is not None and not Path(bank).is_dir():
         raise ConfigError("bank", f"no scene bank folder at {bank}")
     check_target(defense, attackers, env_kwargs)
+    curriculum = parse_curriculum(curriculum, env_kwargs.get("reward_weights"))
+    if curriculum_timesteps is not None:
+        curriculum_timesteps = int_at_least("curriculum_timesteps", curriculum_timesteps, 1)
     slots = n_envs * len(attackers)
     algo_kwargs = default_algo_kwargs(algorithm, timesteps, slots, algo_kwargs)
     sb3 = _import_sb3()
@@ -285,6 +294,7 @@ def train_attacker(
                 "tensorboard": tb is not None,
                 "algo_kwargs": algo_kwargs,
                 "env_kwargs": dict(env_kwargs),
+                "curriculum": None if curriculum is None else curriculum.spec(),
                 "versions": _versions(sb3),
             },
             "status": "running",
@@ -293,7 +303,7 @@ def train_attacker(
             "checkpoints": [],
         }
         if previous is not None:  # the curve goes on from the saved run
-            for key in ("episodes", "evaluations", "checkpoints"):
+            for key in ("episodes", "evaluations", "checkpoints", "curriculum_steps"):
                 record[key] = list(previous.get(key, []))
             record["config"]["timesteps"] += previous["config"]["timesteps"]
         evaluate = None
@@ -315,9 +325,16 @@ def train_attacker(
                 return stats["learned"]["mean_reward"]
 
         callback = recorder(out, record, checkpoint_every, progress, evaluate, eval_every)
+        callbacks = callback
+        if curriculum is not None:
+            from stable_baselines3.common.callbacks import CallbackList
+
+            total = curriculum_timesteps or record["config"]["timesteps"]
+            record["config"]["curriculum_timesteps"] = total
+            callbacks = CallbackList([curriculum_callback(curriculum, total, record), callback])
         model.learn(
             total_timesteps=timesteps,
-            callback=callback,
+            callback=callbacks,
             progress_bar=False,
             tb_log_name="run",
             reset_num_timesteps=previous is None,
