@@ -25,6 +25,6 @@ def test_same_seed_same_episode_with_trust(small_bank, defense):
     a, b = episode(11), episode(11)
     assert same(a, b)
     last_infos = a[-1][1]
-    scores = [last_infos[p]["trust"] for p in last_infos]
-    assert all(s is not None for s in scores)  # the comparison covered trust scores
+    # numeric infos (the default) carry 0.0 for a missing score: its flag says it was scored
+    assert all(last_infos[p]["trust_valid"] for p in last_infos)  # the comparison covered scores
     assert not same(a, episode(12))

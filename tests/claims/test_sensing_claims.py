@@ -66,7 +66,10 @@ def test_honest_sds_is_near_one_in_the_environment(small_bank):
     while env.agents:
         zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
         _, _, _, _, infos = env.step(zeros)
-        scores.append([infos[a]["trust"] for a in env.possible_agents])
+        # numeric infos carry 0.0 for a missing score: NaN it, so isfinite below can fail
+        scores.append(
+            [infos[a]["trust"] if infos[a]["trust_valid"] else np.nan for a in env.possible_agents]
+        )
     env.close()
     late = np.array(scores[80:], float)  # every participant is scored by then
     assert np.isfinite(late).all()
