@@ -20,7 +20,12 @@ def test_buffer_revolves_and_means() -> None:
     added = b.push(np.array([0, 0, 0, 0, 1]), np.array([3.0, 4.0, 5.0, 6.0, 7.0]))
     assert added.tolist() == [4, 1]
     np.testing.assert_allclose(b.mean(3), [4.5, np.nan])  # last four of 1..6
-    assert b.count.tolist() == [4, 2]
+    # mean() is cached per buffer version: the same question after a push gets a new answer
+    np.testing.assert_allclose(b.mean(0), [4.5, 6.0])
+    b.push(np.array([1]), np.array([2.0]))
+    np.testing.assert_allclose(b.mean(0), [4.5, 14.0 / 3])
+    assert b.mean(1)[1] == b.mean(0)[1] and np.isnan(b.mean(3)[1])  # more than min_frames
+    assert b.count.tolist() == [4, 3]
 
 
 def test_online_flag_change_detector_latches_and_releases() -> None:
