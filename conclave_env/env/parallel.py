@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,14 @@ from conclave_env.stages import Fault, ReportContext, Stage
 RENDER_MODES = ("human", "rgb_array")
 INFO_LEVELS = ("full", "numeric")
 DEFAULT_ROUNDS = 600  # the paper's longest test, 600 s
+
+
+def _pristine(faults: tuple[Fault, ...]) -> tuple[Fault, ...]:
+    """Unused copies of ``faults`` (a fault that cannot be copied is shared as it is)."""
+    try:
+        return copy.deepcopy(faults)
+    except TypeError:
+        return faults
 
 
 def _number(value: float) -> float | None:
@@ -106,6 +115,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self.defense = make_defense(defense, self.config)
         self.possible_agents = list(self.config.agent_names)
         self.faults = tuple(self._check_faults(faults))
+        self._fault_schedule = _pristine(self.faults)
         self.scene_kind = scene
         self.max_rounds = max_rounds
         self.render_mode = render_mode
@@ -219,6 +229,9 @@ class ConclaveParallelEnv(ParallelEnv):
         self.scene_index = index
         self.round = 0
         self.agents = list(self.possible_agents)
+        # faults may keep per-episode state (E14 draws its direction at its first round): every
+        # episode starts from unused copies, so the same seed gives the same episode every time
+        self.faults = _pristine(self._fault_schedule)
         self.defense.reset(self.config.participants(), self.np_random.spawn(1)[0])
         self._sensing = SensingPipeline(self.config, scene.geometry.center)
         self._record = None
@@ -410,8 +423,13 @@ class ConclaveParallelEnv(ParallelEnv):
         return dict(self._observations)
 
     def set_faults(self, faults: list[Fault] | tuple[Fault, ...]) -> None:
-        """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up)."""
+        """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up).
+
+        The given faults act for the rest of this episode; later episodes start from unused
+        copies of them, as from the constructor's.
+        """
         self.faults = tuple(self._check_faults(faults))
+        self._fault_schedule = _pristine(self.faults)
 
     @property
     def last_round(self) -> RoundRecord | None:

@@ -59,3 +59,25 @@ def test_env_bank_equals_env_live(small_bank):
     a = run(bank_env, 3, 15, {"scene_index": 0})
     b = run(live_env, 3, 15, {"scene_index": 0})
     assert same(a, b)
+
+
+def test_same_seed_same_episode_again_in_the_same_env_with_a_stateful_fault(small_bank):
+    """A fault may keep per-episode state (E14 draws its direction at its first round): a second
+    episode on the same seed in the same environment repeats the first, the pose shift too."""
+    import attacks
+
+    env = conclave_env.parallel_env(
+        bank=small_bank,
+        max_rounds=6,
+        info_level="full",
+        faults=[attacks.make("E14", "cav_1", 5.0, 2.0)],
+    )
+    shifts = []
+    traces = []
+    for _ in range(2):
+        traces.append(run(env, 0, 6))
+        rec = env.unwrapped.last_round
+        shifts.append(rec.sent["cav_1"].pose[:2] - rec.sensing.reports["cav_1"].pose[:2])
+    assert np.hypot(*shifts[0]) > 4.9  # the fault acted
+    np.testing.assert_array_equal(shifts[0], shifts[1])
+    assert same(traces[0], traces[1])
