@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import copy
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -94,7 +94,8 @@ class Verdict:
 
     participants: dict[str, ParticipantVerdict]
     fused: FusedTracks
-    transcript: list[tuple[int, str, str, bytes]] = field(default_factory=list)
+    #: the wire log, (round, sender, receiver, bytes) entries (the protocol's WireLog)
+    transcript: Sequence[tuple[int, str, str, bytes]] = field(default_factory=list)
     agreed: dict[str, SensingReport] = field(default_factory=dict)
     #: the protocol's word on the round: "agreed", or "disagreed" when participants not
     #: rejected ended with different views (then only the slots they all hold are agreed)

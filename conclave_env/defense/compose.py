@@ -144,7 +144,8 @@ class ComposedDefense(Defense):
                 verdicts[p.name] = ParticipantVerdict(trust, flagged, "distrusted", why)
             else:
                 verdicts[p.name] = ParticipantVerdict(trust, False)
-        return Verdict(verdicts, result.fused, list(transcript), agreed, agreement)
+        # the protocol's frozen WireLog as it is (a list copy would hold every frame whole)
+        return Verdict(verdicts, result.fused, transcript, agreed, agreement)
 
 
 Defense._composer = ComposedDefense

@@ -6,6 +6,7 @@ the environment's private attributes, so the environment may change how it keeps
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,6 @@ class RoundRecord:
         return self.verdict.fused
 
     @property
-    def transcript(self) -> list[tuple[int, str, str, bytes]]:
+    def transcript(self) -> Sequence[tuple[int, str, str, bytes]]:
         """The round's wire log: (round, sender, receiver, bytes) tuples."""
         return self.verdict.transcript

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from hmac import compare_digest
-from itertools import repeat
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG
-from conclave_env.protocol.linkauth import Sent, sealed_links
+from conclave_env.protocol.linkauth import Sent, sealed_heads
 from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
 
@@ -104,8 +103,8 @@ class AgreementPhase:
         receivers, cols, enc, keys, rkeys, same = table[ia]
         receivers, enc = receivers[:-1], enc[:-1]  # the RSU (last) is no party to agreement
         a, kind = template.sender, BaMessage
-        heads, tags, frames = sealed_links(template, receivers, enc, keys)
-        self.tx.extend(zip(repeat(self.round), repeat(a), receivers, frames))
+        code, common, heads, tags = sealed_heads(template, receivers, enc, keys)
+        self.tx.add_links(self.round, a, receivers, enc, code, common, tags)
         m = len(receivers)
         if m and all(same[:m]) and NO_KEY_TAG not in tags:
             # every receiver holds the sender's key and got a real tag: nothing to note per

@@ -20,6 +20,7 @@ from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
 from conclave_env.protocol.hooks import TransmitHooks
 from conclave_env.protocol.messages import CachedDecoder, RoundToken
 from conclave_env.protocol.rsu import Member, RoadsideUnit
+from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage
 from conclave_env.validation import ReportLimits, ReportValidator
@@ -31,12 +32,13 @@ _FOREVER = 1 << 62
 
 @dataclass
 class ProtocolOutcome:
-    """One round's result: the agreed reports, who is rejected and why, and the wire log."""
+    """One round's result: the agreed reports, who is rejected and why, and the wire log
+    (a frozen ``WireLog``: reads as the list of (round, sender, receiver, bytes) entries)."""
 
     agreed: dict[str, SensingReport]
     rejected: dict[str, str]
     evidence: dict[str, list[str]]
-    transcript: Transcript
+    transcript: WireLog
     one_step: bool
     n: int
     t: int
@@ -138,7 +140,8 @@ class ConclaveProtocol:
             self.members[name] = Member(name, sk, xk, cred)
         self.peer_tokens: dict[str, dict[str, RoundToken]] = {n: {} for n in self.members}
         self.link_table_cache = None
-        self.last_transcript: tuple[tuple[int, str, str, bytes], ...] = ()
+        #: the last round's wire log (a frozen WireLog; hooks replay from it)
+        self.last_transcript: WireLog = WireLog().freeze()
         self.setup_transcript: Transcript = []
         self._issued = -1
         self._ensure_epochs(self.EPOCH_BASE + 1, 0, self.setup_transcript)
@@ -152,14 +155,14 @@ class ConclaveProtocol:
         """The round-signature epoch at simulated ``time``."""
         return self.EPOCH_BASE + math.floor(time / self.lifetime)
 
-    def _ensure_epochs(self, upto: int, round: int, tx: Transcript) -> None:
+    def _ensure_epochs(self, upto: int, round: int, tx: Transcript | WireLog) -> None:
         while self._issued < upto:
             self._issued += 1
             for sender, data in issue_epoch(self.mnf, self.gov, self._issued, self.rsu, self.rng):
                 tx.append((round, sender, self.rsu.name, data))
 
     def _renew(
-        self, name: str, epoch: int, time: float, round: int, hooks: tuple, tx: Transcript
+        self, name: str, epoch: int, time: float, round: int, hooks: tuple, tx: Transcript | WireLog
     ) -> bool:
         m = self.members[name]
         cred = m.credential
@@ -192,7 +195,7 @@ class ConclaveProtocol:
                     f"report of {name!r} has sender {rep.sender!r}, "
                     f"round {rep.round} (expected {name!r}, {round})",
                 )
-        tx: Transcript = []
+        tx = WireLog()
         epoch = self.epoch(time)
         self._ensure_epochs(epoch + 1, round, tx)
         hooks = {
@@ -245,5 +248,5 @@ class ConclaveProtocol:
             for name, reason in outcome.rejected.items():
                 if reason != "revoked":
                     self.revoked[name] = max(self.revoked.get(name, -1), until)
-        self.last_transcript = tuple(tx)
+        self.last_transcript = tx.freeze()  # the outcome's log, never changed again
         return outcome

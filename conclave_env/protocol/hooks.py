@@ -9,7 +9,7 @@ token archive, and the previous round's wire log.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from conclave_env.protocol.credentials import Credential, Minter
@@ -22,7 +22,8 @@ class PacketHistory:
 
     round: int
     time: float
-    previous: tuple[tuple[int, str, str, bytes], ...]  # last round's transcript
+    # last round's transcript: a sequence of (round, sender, receiver, bytes) (a WireLog)
+    previous: Sequence[tuple[int, str, str, bytes]]
     peers: tuple[str, ...]  # the round's participants, sorted
     reseal: Callable[[Message], bytes]  # re-sign a SensingMessage with the sender's own key
     # re-encode an echo, vote or BA frame to ``msg.receiver`` under the sender's own link key

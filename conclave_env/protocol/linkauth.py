@@ -223,7 +223,6 @@ class LinkAuth:
             if not receivers:
                 continue
             template = build(a)
-            heads, tags, frames = sealed_links(template, receivers, enc, keys)
             row, t0 = delays[ia], send_time[a]
             # the parse of the sender's first frame, as the witness reads it: ``frames[0]`` is
             # ``encode`` of the template to receivers[0] with its tag, and encode/decode
@@ -232,7 +231,8 @@ class LinkAuth:
             first = template
             entries = template.entries
             if not self.hooks.get(a):  # every frame goes on the air exactly as built
-                tx.extend(zip(repeat(rnd), repeat(a), receivers, frames))
+                code, common, heads, tags = sealed_heads(template, receivers, enc, keys)
+                tx.add_links(rnd, a, receivers, enc, code, common, tags)
                 sent.complete.add(a)
                 if not self.witness_content(kind, first, receivers):
                     continue  # not acceptable content: no receiver takes it
@@ -244,6 +244,7 @@ class LinkAuth:
                     ):
                         got[q].append((arr, ia, entries))
                 continue
+            heads, tags, frames = sealed_links(template, receivers, enc, keys)
             on_air = list(self._put_on_air(a, receivers, frames, sent))
             if entries is not None:  # the witness reads the sender's common contents once
                 same_bytes = [q for j, q, pkt in on_air if pkt is frames[j]]
@@ -377,13 +378,14 @@ class LinkAuth:
         return out
 
 
-def sealed_links(
+def sealed_heads(
     template: Message, receivers: list[str], enc: list[bytes], keys: list
-) -> tuple[list[bytes], list[bytes], list[bytes]]:
-    """``template``'s frame to each receiver: (heads, tags, frames), heads without the tag
-    (what it authenticates), ``enc`` the receivers' encoded names, ``keys`` the sender's MACs
-    to them (None: the "no key yet" tag; it may hold more, the extras unused); the bytes of
-    ``link_frames``, encoded once."""
+) -> tuple[int, bytes, list[bytes], list[bytes]]:
+    """``template``'s frame to each receiver without building it: (type code, common part,
+    heads, tags), heads without the tag (what it authenticates), the frame to receiver j
+    ``heads[j] + tags[j]``; ``enc`` the receivers' encoded names, ``keys`` the sender's MACs
+    to them (None: the "no key yet" tag; it may hold more, the extras unused). The bytes of
+    ``link_frames``, encoded once (``WireLog.add_links`` keeps them as code, common, tags)."""
     code, common = link_common(template)
     size = len(common) + _TAG
     if size + max(map(len, enc), default=0) + _HEAD > MAX_MESSAGE:
@@ -391,6 +393,14 @@ def sealed_links(
     pack = _PACK
     heads = [pack(MAGIC, VERSION, code, len(name) + size) + name + common for name in enc]
     tags = [_NO_KEY if k is None else k.tag(head) for head, k in zip(heads, keys, strict=False)]
+    return code, common, heads, tags
+
+
+def sealed_links(
+    template: Message, receivers: list[str], enc: list[bytes], keys: list
+) -> tuple[list[bytes], list[bytes], list[bytes]]:
+    """``sealed_heads`` with the frames built: (heads, tags, frames)."""
+    _, _, heads, tags = sealed_heads(template, receivers, enc, keys)
     return heads, tags, [head + tag for head, tag in zip(heads, tags, strict=True)]
 
 

@@ -29,7 +29,8 @@ from conclave_env.protocol.wire import ProtocolError
 from conclave_env.report import SensingReport
 
 if TYPE_CHECKING:
-    from conclave_env.protocol.engine import ConclaveProtocol, ProtocolOutcome, Transcript
+    from conclave_env.protocol.engine import ConclaveProtocol, ProtocolOutcome
+    from conclave_env.protocol.wirelog import WireLog
 
 
 class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
@@ -45,7 +46,7 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         reports: dict[str, SensingReport],
         hooks: dict,
         cfg: BoscoConfig,
-        tx: Transcript,
+        tx: WireLog,
     ) -> None:
         self.p = proto
         self.round, self.time, self.epoch = round, time, epoch
