@@ -66,5 +66,9 @@ def test_report(tmp_path):
     assert "sensor_extrinsics" in done.stdout and f"report: {folder}" in done.stdout
     for name in ("report.md", "summary.json", "ttd_per_fault.png"):
         assert (folder / name).stat().st_size > 0
+    # rebuilt from results.csv alone: the committed figures (README's table) come back
+    committed = json.loads((ROOT / "docs" / "results" / "paper" / "summary.json").read_text())
+    rebuilt = json.loads((folder / "summary.json").read_text())
+    assert rebuilt["defenses"] == committed["defenses"]
     missing = conclave("report", str(tmp_path / "nothing-here"))
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
