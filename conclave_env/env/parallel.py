@@ -214,16 +214,17 @@ class ConclaveParallelEnv(ParallelEnv):
         Other option keys are ignored, as PettingZoo's API test expects of any environment.
         """
         options = options or {}
-        if seed is not None or getattr(self, "np_random", None) is None:
-            self.np_random = np.random.default_rng(seed)
-        # else: reset() without a seed continues the stream of the last seeded reset (Gymnasium)
         scene = self.scene
-        if "scene_index" in options:
+        index = None
+        if "scene_index" in options:  # checked first: a refused reset changes nothing
             try:
                 index = scene.check_index(options["scene_index"])
             except ConfigError as exc:
                 raise ConfigError("options.scene_index", exc.message) from None
-        else:
+        if seed is not None or getattr(self, "np_random", None) is None:
+            self.np_random = np.random.default_rng(seed)
+        # else: reset() without a seed continues the stream of the last seeded reset (Gymnasium)
+        if index is None:
             index = int(self.np_random.integers(scene.scenes))
         scene.reset(index)
         self.scene_index = index

@@ -48,3 +48,28 @@ def test_step_after_the_end_is_refused(small_bank):
         env.step(zeros)
     env.reset(seed=0)  # a reset starts a new episode
     assert env.agents == env.possible_agents
+
+
+def test_refused_reset_changes_nothing(small_bank):
+    """A reset refused for its scene_index leaves the running episode as it was, its random
+    stream included: the episode goes on as if the reset had not been asked for."""
+    zeros = {a: np.zeros(10, np.float32) for a in conclave_env.parallel_env().possible_agents}
+
+    def episode(refuse_at=None):
+        env = conclave_env.parallel_env(bank=small_bank, max_rounds=6, info_level="full")
+        env.reset(seed=0)
+        out = []
+        while env.agents:
+            if env.round == refuse_at:
+                with pytest.raises(ConfigError):
+                    env.reset(seed=5, options={"scene_index": 99})
+            obs, _, _, _, infos = env.step(zeros)
+            out.append((obs, infos["cav_1"]["picture"], infos["cav_1"]["trust"]))
+        return out
+
+    want, got = episode(), episode(refuse_at=3)
+    assert len(want) == len(got) == 6
+    for (o1, p1, t1), (o2, p2, t2) in zip(want, got, strict=True):
+        assert p1 == p2 and t1 == t2
+        for a in o1:
+            np.testing.assert_array_equal(o1[a], o2[a])
