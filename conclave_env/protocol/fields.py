@@ -238,16 +238,27 @@ def w_values(w: Writer, entries: tuple[tuple[str, Value], ...]) -> None:
             w.name(name)
         else:
             parts.append(enc)
-        parts.append(_value_bytes(v))
+        if type(v) is bytes and len(v) == 32:  # ``_value_bytes``' common case
+            parts.append(_PRESENT + v)
+        else:
+            parts.append(_value_bytes(v))
 
 
 def w_flagged_values(w: Writer, entries: tuple[tuple[str, Value, bool], ...]) -> None:
     """(name, value, decided) entries: like ``w_values`` with a boolean byte per entry."""
     _count(w, len(entries))
     parts = w.parts
+    known = NAME_OUT.get
     for name, v, decided in entries:
-        w.name(name)
-        parts.append(_value_bytes(v))
+        enc = known(name)
+        if enc is None:
+            w.name(name)
+        else:
+            parts.append(enc)
+        if type(v) is bytes and len(v) == 32:  # ``_value_bytes``' common case
+            parts.append(_PRESENT + v)
+        else:
+            parts.append(_value_bytes(v))
         parts.append(b"\x01" if decided else b"\x00")
 
 

@@ -238,9 +238,11 @@ class LinkAuth:
                     continue  # not acceptable content: no receiver takes it
                 for j, q in enumerate(receivers):
                     arr = t0 + row[cols[j]]
-                    late = arr > deadline
-                    if self._copy_accepted(
-                        kind, a, q, first, tags[j], heads[j], same[j], rkeys[j], late
+                    tag = tags[j]
+                    if same[j] and arr <= deadline and tag != _NO_KEY:
+                        got[q].append((arr, ia, entries))  # ``_copy_accepted``'s common case
+                    elif self._copy_accepted(
+                        kind, a, q, first, tag, heads[j], same[j], rkeys[j], arr > deadline
                     ):
                         got[q].append((arr, ia, entries))
                 continue
@@ -392,7 +394,14 @@ def sealed_heads(
         link_heads(template, receivers)  # raises the precise error
     pack = _PACK
     heads = [pack(MAGIC, VERSION, code, len(name) + size) + name + common for name in enc]
-    tags = [_NO_KEY if k is None else k.tag(head) for head, k in zip(heads, keys, strict=False)]
+    tags = []
+    for head, k in zip(heads, keys, strict=False):  # ``k.tag(head)``, inlined
+        if k is None:
+            tags.append(_NO_KEY)
+        else:
+            h = k.state.copy()
+            h.update(head)
+            tags.append(h.digest())
     return code, common, heads, tags
 
 

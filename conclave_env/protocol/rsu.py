@@ -97,6 +97,8 @@ class RoadsideUnit(KeyHolder):
         self._pending_uuid: dict[int, bytes] = {}
         self._attestations: dict[int, dict[str, bytes]] = {}
         self.enroll_keys: dict[str, bytes] = {}
+        #: identity and enrollment keys -> (Chal_c, Resp_c) (``_expected``)
+        self._expected_memo: dict[tuple, tuple[bytes, bytes]] = {}
         self.registry: dict[bytes, str] = {}  # uuid -> name: one identity per enrollment
         self.names: dict[str, bytes] = {}  # name -> uuid
         self.kx_pubs: dict[str, bytes] = {}
@@ -172,23 +174,33 @@ class RoadsideUnit(KeyHolder):
         if len(self.enroll_keys) != 2:
             return False
         c = req.credential
-        chal = compose(
-            [
-                enrollment_share(s, self.enroll_keys[s], b"chal", c.uuid, c.sign_pub, c.kx_pub)
-                for s in (MNF, GOV)
-            ]
-        )
-        if not hmac.compare_digest(chal.to_bytes(), c.chal):
+        chal, resp_c = self._expected(c.uuid, c.sign_pub, c.kx_pub)
+        if not hmac.compare_digest(chal, c.chal):
             return False
-        resp = compose(
-            [
-                enrollment_share(s, self.enroll_keys[s], b"resp", c.uuid, c.sign_pub, c.kx_pub)
-                for s in (MNF, GOV)
-            ]
-        )
-        resp_c = hashlib.sha256(b"conclave/v1/resp" + resp.to_bytes()).digest()
         expect = hmac.digest(resp_c, proof_digest(req), "sha256")
         return hmac.compare_digest(expect, req.proof)
+
+    def _expected(self, uuid: bytes, sign_pub: bytes, kx_pub: bytes) -> tuple[bytes, bytes]:
+        """(Chal_c, Resp_c) of an identity under the current enrollment keys: a pure function
+        of them (four LtHash expansions), kept per identity; a renewal still compares both."""
+        key = (self.enroll_keys[MNF], self.enroll_keys[GOV], uuid, sign_pub, kx_pub)
+        memo = self._expected_memo
+        hit = memo.get(key)
+        if hit is None:
+            shares = {
+                kind: compose(
+                    [
+                        enrollment_share(s, self.enroll_keys[s], kind, uuid, sign_pub, kx_pub)
+                        for s in (MNF, GOV)
+                    ]
+                ).to_bytes()
+                for kind in (b"chal", b"resp")
+            }
+            resp_c = hashlib.sha256(b"conclave/v1/resp" + shares[b"resp"]).digest()
+            if len(memo) >= 4096:
+                memo.clear()
+            hit = memo[key] = (shares[b"chal"], resp_c)
+        return hit
 
     def handle_renewal(
         self, data: bytes, time: float, epoch: int, rng: np.random.Generator
