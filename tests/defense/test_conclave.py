@@ -232,3 +232,35 @@ def test_under_reporter_is_still_scored() -> None:
     # scored on a good share of its reports (fewer than the honest: its small claim still
     # sharpens the fused track it is compared with)
     assert counts[True][1] >= 0.3 * counts[True][[0, 2, 3, 4, 5]].mean()
+
+
+def test_participant_below_minimum_range_or_fov_is_out_for_the_episode() -> None:
+    """enforceMinimums on the registry (docs/trust.md): registered sensors reaching less than
+    10 m or 60 degrees leave the participant out of scoring and fusion from the first round."""
+    from dataclasses import replace
+
+    from conclave_env.defense.base import ParticipantInfo
+
+    infos, poses = ring_participants(6)
+    lidar = infos[0].sensors[0]
+    short = replace(lidar, range_m=8.0)
+    narrow = replace(lidar, fov_deg=40.0)
+    infos = tuple(
+        ParticipantInfo(p.name, p.kind, (short,) if i == 2 else (narrow,) if i == 4 else p.sensors)
+        for i, p in enumerate(infos)
+    )
+    for relaxed in (False, True):
+        rng = np.random.default_rng(7)
+        kw = {"min_range_m": 5.0, "min_fov_deg": 30.0} if relaxed else {}
+        stage = ConclaveTrust(accuracy_ratio=0.0, **kw)
+        stage.reset(infos, rng)
+        for k in range(3):
+            out = stage.score(k, float(k), static_reports(rng, infos, poses, GRID, k))
+            for n in ("cis_2", "cis_4"):
+                assert out.excluded[n] != relaxed, (relaxed, k, n)
+                assert out.reasons[n] == (None if relaxed else "minimum-range-fov")
+            others = [n for n in out.reasons if n not in ("cis_2", "cis_4")]
+            assert all(out.reasons[n] is None for n in others)
+        if not relaxed:
+            assert not out.contributors[:, [2, 4]].any()
+            assert stage.buffer.count[[2, 4]].tolist() == [0, 0]  # not scored
