@@ -264,3 +264,17 @@ def test_participant_below_minimum_range_or_fov_is_out_for_the_episode() -> None
         if not relaxed:
             assert not out.contributors[:, [2, 4]].any()
             assert stage.buffer.count[[2, 4]].tolist() == [0, 0]  # not scored
+
+
+def test_fusion_weight_is_one_within_the_honest_spread_and_out_at_sds_max() -> None:
+    """docs/trust.md, "Trust weights": weight 1 while the score / fleet median is below 1.1,
+    that ratio above it, and left out of fusion from 1.2 (``sds_max``)."""
+    infos, _ = ring_participants(7)
+    stage = ConclaveTrust()
+    stage.reset(infos, np.random.default_rng(0))
+    means = np.array([1.0, 1.0, 1.0, 1.0, 1.05, 1.15, 1.3])  # fleet median 1
+    frames = 101  # scores exist past min_frames = 100
+    stage.buffer.push(np.repeat(np.arange(7), frames), np.repeat(means, frames))
+    weights, left_out = stage._weights()
+    np.testing.assert_allclose(weights, [1.0, 1.0, 1.0, 1.0, 1.0, 1.15, 1.3])
+    assert left_out.tolist() == [False] * 6 + [True]
