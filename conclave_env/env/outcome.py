@@ -132,9 +132,10 @@ def counterfactual_damage(
 ) -> Damage:
     """The damage of the actual fused picture over the honest one, on the same vehicles.
 
-    Position error counts vehicles tracked in both pictures (each capped at RMSE_CAP_M);
-    a vehicle tracked in only one counts as dropped (+1) or recovered (-1). Identical
-    pictures give exactly zero.
+    Position error counts vehicles tracked in both pictures (tracked: matched within
+    MATCH_GATE_M, so each adds at most that; the RMSE_CAP_M cap does not bind under it); a
+    vehicle tracked in only one counts as dropped (+1) or recovered (-1). Identical pictures
+    give exactly zero.
     """
     if actual is honest:
         return NO_DAMAGE
