@@ -260,3 +260,59 @@ def test_information_combined_update_equals_sequential_updates():
         comb.update(zc, rc, seen)
         assert np.allclose(seq.x, comb.x, atol=1e-9)
         assert np.allclose(seq.P, comb.P, atol=1e-9)
+
+
+def test_track_is_reported_only_if_detected_in_the_last_live_frames():
+    """docs/environment.md, "Local fusion": a track is reported if it was detected in the last
+    ``live_frames`` (2) frames of the round; one that left the sensors' range before is not."""
+    pipe = one_cav_pipeline()
+    frames = 5
+    pos = np.array([[0.0, 0.0], [20.0, 0.0], [25.0, 5.0], [15.0, -6.0]])
+    table = FrameTable(
+        np.arange(1, frames + 1) / 5.0,
+        np.tile(np.arange(4), (frames, 1)),
+        np.tile(pos, (frames, 1, 1)),
+        np.zeros((frames, 4)),
+        np.zeros((frames, 4)),
+        np.full((frames, 4), 5.0),
+        np.full((frames, 4), 2.0),
+        np.zeros((frames, 1), int),
+    )
+    table.position[3:, 1] = [500.0, 0.0]  # vehicle 1 out of range for the last 2 frames
+    table.position[4:, 3] = [500.0, 0.0]  # vehicle 3 for the last frame only
+    out = pipe.run(0, TruthWindow.from_table(table), np.random.default_rng(3))
+    det = out.detections.detected.any(axis=1)  # (frames, vehicles): any of its sensors
+    assert det[:3, 1].all() and not det[3:, 1].any()
+    assert det[3, 3] and not det[4, 3] and det[:, 2].all()
+    reported = out.reports["cav_0"].tracks.position
+    assert len(reported) == 2  # vehicles 2 and 3
+    near = np.linalg.norm(reported[:, None] - pos[None, [2, 3]], axis=-1).min(axis=0)
+    assert (near < 3.0).all()
+
+
+def test_partially_visible_vehicle_is_detected_only_above_min_visibility():
+    """docs/environment.md, "Sensing model": detected when its visible fraction is at least
+    ``min_visibility``; the same half-hidden vehicle is seen or not as the threshold moves."""
+    window = window_of([(0, 0), (10, 1), (30, 0)])  # vehicle 1 hides part of vehicle 2
+    seen, fraction = [], []
+    for threshold in (0.1, 0.9):
+        out = one_cav_pipeline(min_visibility=threshold).run(0, window, np.random.default_rng(1))
+        fraction.append(out.detections.visibility[0, 2])
+        seen.append(bool(out.detections.detected[:, :, 2].any()))
+    assert 0.1 < fraction[0] == fraction[1] < 0.9  # partly hidden, whatever the threshold
+    assert seen == [True, False]
+
+
+def test_visible_vehicles_are_detected_with_detection_probability():
+    """Each (frame, sensor) detection of a visible vehicle succeeds with probability
+    ``detection_probability``."""
+    cfg = ScenarioConfig.create(n_cavs=1, n_cis=0, detection_probability=0.6, sensing="ideal")
+    pipe = SensingPipeline(cfg)
+    window = window_of([(0, 0), (12, 3), (-9, 6), (20, -4)])  # all in the LIDAR's open view
+    rng = np.random.default_rng(4)
+    hits = []
+    for r in range(40):
+        det = pipe.run(r, window, rng).detections.detected  # (frames, sensors, vehicles)
+        hits.append(det[:, 1, 1:])  # the LIDAR (360 deg), the three other vehicles
+    rate = np.mean(hits)  # 40 rounds x 5 frames x 3 vehicles = 600 draws
+    assert abs(rate - 0.6) < 0.07  # 3.5 sigma
