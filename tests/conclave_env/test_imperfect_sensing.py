@@ -71,3 +71,71 @@ def test_imperfect_is_seeded() -> None:
     r1 = pipeline("imperfect").run(0, window, np.random.default_rng(6)).reports["cav_0"]
     r2 = pipeline("imperfect").run(0, window, np.random.default_rng(6)).reports["cav_0"]
     np.testing.assert_array_equal(r1.tracks.position, r2.tracks.position)
+
+
+#: vehicles ahead on distinct bearings (none hides another), in both sensors' FOV and range
+AHEAD = [(0.0, 0.0)] + [
+    (d * np.cos(np.radians(a)), d * np.sin(np.radians(a)))
+    for d, a in [(15, -50), (20, -25), (25, 0), (30, 25), (35, 50), (42, 12)]
+]
+
+
+def detection_errors(seed: int, rounds: int = 100):
+    """(rounds, frames, sensors, vehicles, 2) true errors of the LIDAR and camera detections of
+    static vehicles ahead, and the episode's imperfections."""
+    pipe = pipeline("imperfect")
+    rng = np.random.default_rng(seed)
+    window = window_of(AHEAD)
+    errs, dets = [], []
+    for r in range(rounds):
+        d = pipe.run(r, window, rng).detections
+        errs.append(d.true_error)
+        dets.append(d.detected)
+    return np.array(errs), np.array(dets), pipe
+
+
+def test_static_mounting_error_biases_each_sensor_by_its_drawn_yaw() -> None:
+    """The per-episode mounting yaw is drawn (not zero) and applied: a sensor turned by yaw but
+    believed straight sees a static vehicle at range d displaced by about -d x sin(yaw) across
+    its bearing, the same in every round."""
+    errs, dets, pipe = detection_errors(seed=3)
+    yaw = pipe.imperfections.yaw
+    assert np.abs(yaw).max() > np.radians(0.1)
+    target = np.array(AHEAD[-1], float)  # the farthest vehicle, about 42 m ahead
+    d = np.hypot(*target)
+    normal = np.array([-target[1], target[0]]) / d  # across the bearing, counter-clockwise
+    for s in range(2):
+        seen = dets[:, :, s, -1]
+        cross = errs[:, :, s, -1][seen] @ normal
+        assert seen.sum() > 200
+        assert abs(cross.mean() + d * np.sin(yaw[s])) < 0.1, (s, cross.mean(), d * yaw[s])
+
+
+def test_heavy_tails_beyond_the_gaussian() -> None:
+    """About OUTLIER_P of the detections are drawn at OUTLIER_SCALE x their deviation: with the
+    static bias removed and the episode's noise scale divided out, the squared Mahalanobis
+    error exceeds the Gaussian's 0.999 quantile (13.8) far more often than 0.1 %."""
+    errs, dets, pipe = detection_errors(seed=5)
+    tails, n = 0, 0
+    # the registered covariances (static scene: the same every round)
+    cov = pipeline("imperfect").run(0, window_of(AHEAD), np.random.default_rng(0))
+    cov = cov.detections.covariance
+    for s in range(2):
+        for v in range(1, len(AHEAD)):
+            seen = dets[:, :, s, v]
+            e = errs[:, :, s, v][seen]
+            e = e - e.mean(axis=0)  # the static mounting bias out
+            k = pipe.imperfections.noise_scale[s]
+            c = np.broadcast_to(cov[0, s, v] * k**2, (len(e), 2, 2))
+            m2 = mahalanobis2(e, c)
+            tails += int((m2 > 13.8).sum())
+            n += len(e)
+    assert n > 5000
+    assert tails / n > 0.007, tails / n  # 3 % at 3x: about 1.4 %; a Gaussian: 0.1 %
+
+
+def test_timestamp_jitter_moves_detections_along_the_velocity() -> None:
+    velocity = np.tile([[[20.0, 0.0]]], (5000, 1, 1))  # (F, N=1, 2): 20 m/s along x
+    off = imp.jitter_offset(np.random.default_rng(2), velocity, 1)  # (F, S=1, N=1, 2)
+    assert np.all(off[..., 1] == 0.0)
+    assert abs(off[..., 0].std() - 20.0 * imp.JITTER_S) < 0.02 * 20.0 * imp.JITTER_S * 5
