@@ -103,6 +103,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--bank", type=Path, default=None, help="scene bank folder (default: cached)"
     )
     parser.add_argument(
+        "--preset",
+        choices=("full", "paper"),
+        default="full",
+        help="sensor and localization constants: full scale (default) or the paper rig's",
+    )
+    parser.add_argument(
+        "--sensing",
+        choices=("imperfect", "ideal"),
+        default="imperfect",
+        help="honest sensors: imperfect (default) or exactly their registered model",
+    )
+    parser.add_argument(
         "--attacker",
         default=None,
         metavar="scripted|MODEL.zip",
@@ -124,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         severities=severities(args.severities),
         attacker=args.attacker,
+        scenario={"preset": args.preset, "sensing": args.sensing},
     )
     summary = run_campaign(
         spec,

@@ -204,10 +204,12 @@ def build_report(folder: Path) -> dict:
     n_fault = sum(r["fault"] != "none" for r in rows)
     n_free = len(rows) - n_fault
     names = ", ".join(summary["defenses"])
+    scenario = config.get("scenario") or {}
+    setting = "".join(f", {k} {v}" for k, v in sorted(scenario.items()))
     report = f"""# conclave-env evaluation campaign
 
 Protocol: **{config.get("protocol", "?")}**, {len(rows)} tests ({n_fault} with a fault,
-{n_free} fault-free), defenses: {names}, seed {config.get("seed", "?")}.
+{n_free} fault-free), defenses: {names}, seed {config.get("seed", "?")}{setting}.
 Detection (the paper's rule): the target's trust score crosses 1.2x its value at fault start
 (CONClave's rises; TruPercept's falls to 0.8x) within 60 s, or the defense rejects it. With
 several targets, every target must be detected. False alarm: the same rule on an honest

@@ -106,7 +106,7 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
 
 def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, max_rounds: int):
     env = conclave_env.parallel_env(
-        defense=defense, bank=bank, max_rounds=max_rounds, info_level="full"
+        defense=defense, bank=bank, max_rounds=max_rounds, info_level="full", **spec.scenario
     )
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}

@@ -23,6 +23,9 @@ from eval.detection import PAPER_RATIO, PAPER_WINDOW_S
 
 NO_FAULT = "none"
 LEARNED = "learned"  # the pseudo-fault of a learned attacker (``attacker=<model path>``)
+#: the scenario keywords a campaign may set: they change the sensing and the registry, not the
+#: traffic, so every campaign replays the same default scene bank
+SCENARIO_KEYS = {"preset": ("full", "paper"), "sensing": ("imperfect", "ideal")}
 PROTOCOLS = {
     "paper": {"runs": 10, "start_range": (120, 540), "steps": None},
     "quick": {"runs": 2, "start_range": (120, 150), "steps": 3},
@@ -58,6 +61,9 @@ class CampaignSpec:
     ratio: float = PAPER_RATIO
     attacker: str | None = None  # a scripted attacker from agents/ replacing the fault
     extra: dict = field(default_factory=dict)
+    #: ScenarioConfig keywords of every test's environment (``SCENARIO_KEYS``): the paper rig's
+    #: constants (``preset="paper"``) or the exact registered sensors (``sensing="ideal"``)
+    scenario: dict = field(default_factory=dict)
 
     @staticmethod
     def create(
@@ -69,11 +75,13 @@ class CampaignSpec:
         severities: dict[str, list[float]] | None = None,
         start_range: tuple[int, int] | None = None,
         attacker: str | None = None,
+        scenario: dict[str, str] | None = None,
     ) -> CampaignSpec:
         """A validated spec; ConfigError names the first problem.
 
         ``start_range`` overrides the protocol's fault start window (seconds), e.g. for smoke
         tests on a short bank; scores need a warm-up of about 100 frames to exist.
+        ``scenario``: ScenarioConfig keywords among ``SCENARIO_KEYS`` (defaults left out).
         """
         if protocol not in PROTOCOLS:
             raise ConfigError("protocol", f"must be one of {sorted(PROTOCOLS)}, got {protocol!r}")
@@ -129,6 +137,16 @@ class CampaignSpec:
             raise ConfigError(
                 "start_range", f"must be (lo, hi) with 1 <= lo <= hi, got {start_range}"
             )
+        scenario = dict(scenario or {})
+        for key, value in scenario.items():
+            if key not in SCENARIO_KEYS:
+                raise ConfigError(
+                    "scenario", f"unknown key {key!r} (known: {', '.join(SCENARIO_KEYS)})"
+                )
+            if value not in SCENARIO_KEYS[key]:
+                raise ConfigError(key, f"must be one of {SCENARIO_KEYS[key]}, got {value!r}")
+        # the defaults are left out, so a spec reads (and fingerprints) as before
+        scenario = {k: v for k, v in scenario.items() if v != SCENARIO_KEYS[k][0]}
         return CampaignSpec(
             protocol,
             tuple(faults),
@@ -138,11 +156,14 @@ class CampaignSpec:
             int(seed),
             (int(start_range[0]), int(start_range[1])),
             attacker=attacker,
+            scenario=scenario,
         )
 
     def to_json(self) -> dict:
         d = asdict(self)
         d["severities"] = {k: list(v) for k, v in self.severities.items()}
+        if not d["scenario"]:  # the default scenario: the JSON (and fingerprint) of before
+            del d["scenario"]
         return d
 
     def fingerprint(self) -> str:

@@ -277,3 +277,34 @@ def test_backend_arguments_checked(small_bank, tmp_path):
         run_campaign(tiny_spec(), tmp_path, backend="slurm", bank=small_bank, progress=False)
     with pytest.raises(ConfigError, match="address"):
         run_campaign(tiny_spec(), tmp_path, address="ray://x:1", bank=small_bank, progress=False)
+
+
+def test_scenario_reaches_every_test_and_bad_keys_are_refused(small_bank):
+    """``scenario`` builds each test's env with the preset and sensing asked for; a default
+    scenario leaves the spec's JSON (so its fingerprint) as it was; bad keys name the field."""
+    from eval.runner import _warm_up
+
+    spec = tiny_spec(start_range=(3, 3))
+    paper = CampaignSpec.create(
+        faults=["E2"],
+        defenses=["conclave"],
+        runs=1,
+        start_range=(3, 3),
+        scenario={"preset": "paper", "sensing": "ideal"},
+    )
+    env, trace, _ = _warm_up(paper, "conclave", 0, 3.0, small_bank, 5)
+    assert (env.config.preset, env.config.sensing) == ("paper", "ideal")
+    assert env.defense.trust.participants[0].sensors[0].range_m == 100.0  # the paper camera
+    env.close()
+    env, _, _ = _warm_up(spec, "conclave", 0, 3.0, small_bank, 5)
+    assert (env.config.preset, env.config.sensing) == ("full", "imperfect")
+    env.close()
+    same = tiny_spec(scenario={"preset": "full", "sensing": "imperfect"})
+    assert same.to_json() == tiny_spec().to_json() and "scenario" not in same.to_json()
+    assert paper.to_json()["scenario"] == {"preset": "paper", "sensing": "ideal"}
+    with pytest.raises(ConfigError) as err:
+        tiny_spec(scenario={"preset": "tenth"})
+    assert err.value.field == "preset"
+    with pytest.raises(ConfigError) as err:
+        tiny_spec(scenario={"n_cavs": 8})
+    assert err.value.field == "scenario"
