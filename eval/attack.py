@@ -83,6 +83,7 @@ class Player:
     model: str | None = None
     algorithm: str = "PPO"
     deterministic: bool = True
+    models: tuple[str, ...] = ()  # one model per target (a ``--policies separate`` run)
 
     @property
     def acts(self) -> bool:
@@ -124,6 +125,23 @@ def _model_targets(model: Path, default: tuple[str, ...]) -> tuple[tuple[str, ..
         return default, "PPO"
 
 
+def _separate_partners(model: Path) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A model of a ``--policies separate`` run (``run/<attacker>/model.zip`` under a
+    training.json whose policy is "separate") plays with its partners' models: every
+    attacker of the run and its model, in the run's order; else two empty tuples."""
+    try:
+        cfg = json.loads((model.parent.parent / "training.json").read_text())["config"]
+        if cfg.get("policy") != "separate" or model.parent.name not in cfg["attackers"]:
+            return (), ()
+        names = tuple(cfg["attackers"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return (), ()
+    paths = tuple(str(model.parent.parent / a / model.name) for a in names)
+    if not all(Path(m).is_file() for m in paths):
+        raise ConfigError("models", f"{model}: a partner's model of the separate run is missing")
+    return names, paths
+
+
 def players(
     target: str = "cav_1",
     faults: Sequence[str] | None = None,
@@ -158,17 +176,22 @@ def players(
         if algorithm not in ALGORITHMS:
             raise ConfigError("models", f"{path}: unknown algorithm {algorithm!r}")
         name = f"learned-{i}-{path.parent.name or path.stem}"
-        out.append(Player(name, "learned", targets, model=str(path), algorithm=algorithm))
-        out.append(
-            Player(
-                f"{name}-sampled",
-                "learned",
-                targets,
-                model=str(path),
-                algorithm=algorithm,
-                deterministic=False,
+        partners, models_each = _separate_partners(path)
+        if partners:  # the run's attackers together, each with its own model
+            targets = partners
+            name = f"learned-{i}-{path.parent.parent.name}-separate"
+        for suffix, deterministic in (("", True), ("-sampled", False)):
+            out.append(
+                Player(
+                    name + suffix,
+                    "learned",
+                    targets,
+                    model=str(path),
+                    algorithm=algorithm,
+                    deterministic=deterministic,
+                    models=models_each,
+                )
             )
-        )
     return out
 
 
@@ -183,6 +206,11 @@ def _policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.
         return {
             t: make_scripted(player.fault, player.severity, seed=seed + i)
             for i, t in enumerate(player.targets)
+        }
+    if player.kind == "learned" and player.models:
+        return {
+            t: LearnedPolicy(m, player.algorithm, deterministic=player.deterministic, seed=seed + i)
+            for i, (t, m) in enumerate(zip(player.targets, player.models, strict=True))
         }
     if player.kind == "learned":
         policy = LearnedPolicy(

@@ -111,3 +111,34 @@ def test_cli_attack_subcommand(small_bank, tmp_path, capsys):
     assert (out / "report.md").is_file()
     assert conclave_cli.main(["attack", "--seeds", "x", "--out", str(tmp_path / "bad")]) == 2
     assert "seeds" in capsys.readouterr().err
+
+
+def test_a_separate_runs_model_plays_with_its_partners_models(model, tmp_path):
+    import shutil
+
+    from eval.attack import _policies
+
+    run = tmp_path / "pair"
+    for a in ("cav_1", "cis_0"):
+        (run / a).mkdir(parents=True)
+        shutil.copy(model, run / a / "model.zip")
+    config = {"policy": "separate", "attackers": ["cav_1", "cis_0"], "algorithm": "PPO"}
+    (run / "training.json").write_text(json.dumps({"config": config}))
+    roster = players("cav_1", ["E6"], models=[run / "cis_0" / "model.zip"], scripted=False)
+    learned = [p for p in roster if p.kind == "learned"]
+    assert [p.name for p in learned] == [
+        "learned-0-pair-separate",
+        "learned-0-pair-separate-sampled",
+    ]
+    for p in learned:
+        assert p.targets == ("cav_1", "cis_0")
+        assert p.models == (str(run / "cav_1" / "model.zip"), str(run / "cis_0" / "model.zip"))
+    policies = _policies(learned[0], seed=0)
+    assert set(policies) == {"cav_1", "cis_0"} and policies["cav_1"] is not policies["cis_0"]
+    # a plain model (no separate run above it) plays its own attackers only
+    plain = [p for p in players("cav_1", ["E6"], models=[model]) if p.kind == "learned"]
+    assert plain[0].targets == ("cav_1",) and plain[0].models == ()
+    (run / "cav_1" / "model.zip").unlink()
+    with pytest.raises(ConfigError) as info:
+        players("cav_1", ["E6"], models=[run / "cis_0" / "model.zip"])
+    assert info.value.field == "models"
