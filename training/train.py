@@ -81,12 +81,17 @@ __all__ = [
 ]
 
 
+#: SAC's entropy coefficient: automatic, from 0.01 (SB3's "auto" starts at 1)
+SAC_ENT_COEF = "auto_0.01"
+
+
 def default_algo_kwargs(
     algorithm: str, timesteps: int, n_envs: int, given: Mapping[str, Any] | None
 ) -> dict[str, Any]:
     """The algorithm's keyword arguments: ``given`` over this environment's defaults.
 
-    PPO and A2C start with ``log_std_init`` INITIAL_LOG_STD, SAC with gSDE (see below).
+    PPO and A2C start with ``log_std_init`` INITIAL_LOG_STD, SAC with gSDE and an automatic
+    entropy coefficient from 0.01 (``SAC_ENT_COEF``; see below).
     PPO collects rollouts of ``n_steps`` per environment and never stops inside one, so its
     default (2048) would overshoot a short run many times over: here ``n_steps`` is 512 rounds,
     and at most ``timesteps / n_envs``; the minibatch the largest factor of a rollout up to 64.
@@ -103,6 +108,10 @@ def default_algo_kwargs(
         # state-dependent exploration starts narrow (SB3's log_std_init -3 with gSDE), so the
         # fresh policy stays inside the dead zone; SAC's plain Gaussian starts at std 1
         kwargs.setdefault("use_sde", True)
+        # SB3's automatic entropy coefficient starts at 1, which drives the spread wide within
+        # a few hundred rounds whatever the start; starting it at 0.01 (still tuned
+        # automatically) learned more against both none and conclave (docs/training.md)
+        kwargs.setdefault("ent_coef", SAC_ENT_COEF)
     if algorithm == "PPO":
         per_env = max(2, math.ceil(timesteps / n_envs))
         kwargs.setdefault("n_steps", min(512, per_env))

@@ -227,3 +227,21 @@ def test_ppo_learns_to_beat_honest_against_no_defense(small_bank, tmp_path):
     )
     assert r["honest"]["mean_reward"] == 0.0
     assert r["stochastic"]["mean_reward"] > 1.0 and r["stochastic"]["mean_damage"] > 0
+
+
+def test_sac_defaults_start_narrow_with_a_small_entropy_coefficient(bank):
+    """SAC's defaults: gSDE and the automatic entropy coefficient from 0.01 reach the model
+    (SB3's "auto" starts at 1); a user's value wins."""
+    from stable_baselines3 import SAC
+
+    from training.envs import make_attacker_env
+    from training.train import SAC_ENT_COEF, default_algo_kwargs
+
+    kwargs = default_algo_kwargs("SAC", 1000, 1, None)
+    assert kwargs["use_sde"] is True and kwargs["ent_coef"] == SAC_ENT_COEF == "auto_0.01"
+    assert default_algo_kwargs("SAC", 1000, 1, {"ent_coef": 0.2})["ent_coef"] == 0.2
+    assert "ent_coef" not in default_algo_kwargs("PPO", 1000, 1, None)
+    env = make_attacker_env("none", "cav_1", str(bank), 20, {})
+    model = SAC("MlpPolicy", env, seed=0, **kwargs)
+    assert float(torch.exp(model.log_ent_coef).item()) == pytest.approx(0.01)
+    env.close()
