@@ -81,17 +81,19 @@ def ed25519_public_key_prime_order(pub: bytes) -> bool:
     small-order component either (a mixed-order key, a valid key plus a torsion point, is
     refused). About 1 ms in pure Python; cached by key bytes, so each distinct key is
     checked once (the enrollment check)."""
+    if type(pub) is not bytes:  # before the cache: a bytearray or list is unhashable
+        return False
     hit = _PRIME_ORDER.get(pub)
     if hit is None:
         hit = False
-        if type(pub) is bytes and ed25519_public_key_ok(pub):
+        if ed25519_public_key_ok(pub):
             pt = _decode_point(pub)
             if pt is not None:
                 x, y, z, _ = _times_l(*pt)
                 hit = x % _P == 0 and (y - z) % _P == 0
-            if len(_PRIME_ORDER) >= 4096:
-                _PRIME_ORDER.clear()
-            _PRIME_ORDER[pub] = hit
+        if len(_PRIME_ORDER) >= 4096:
+            _PRIME_ORDER.clear()
+        _PRIME_ORDER[pub] = hit
     return hit
 
 

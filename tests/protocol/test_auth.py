@@ -428,3 +428,16 @@ def test_mixed_order_keys_are_refused_at_enrollment():
         enroll(bytes(16), mixed, kx, sc.proto.mnf, sc.proto.gov)
     assert exc.value.field == "sign_pub"
     assert enroll(bytes(16), good, kx, sc.proto.mnf, sc.proto.gov)
+
+
+@pytest.mark.parametrize("kind", [bytearray, list])
+def test_enrollment_refuses_a_key_that_is_not_bytes_with_a_typed_error(kind):
+    """The prime-order check's cache is keyed by the key bytes: a bytearray or list key is
+    unhashable and must be refused as ``ConfigError("sign_pub")``, not a TypeError."""
+    from conclave_env.protocol.credentials import enroll
+
+    sc = Scenario()
+    pub = sc.proto.members["cav_0"].credential.public
+    with pytest.raises(ConfigError) as exc:
+        enroll(bytes(16), kind(pub.sign_pub), pub.kx_pub, sc.proto.mnf, sc.proto.gov)
+    assert exc.value.field == "sign_pub"
