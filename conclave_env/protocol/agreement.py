@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from hmac import compare_digest
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -116,18 +115,10 @@ class AgreementPhase:
         content = None
         idx = self.idx
         for j, q in enumerate(receivers):
-            tag = tags[j]
-            unkeyed = tag == NO_KEY_TAG
-            accepted = False
-            if delays[cols[j]] <= timeout and not unkeyed:  # ``link_frame``'s receiver check
-                if same[j]:
-                    accepted = True
-                elif rkeys[j] is not None:
-                    accepted = compare_digest(rkeys[j].tag(heads[j]), tag)
-                    if not accepted:
-                        self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
-            if unkeyed:
-                self.witness_unkeyed(kind, template, q)
+            late = delays[cols[j]] > timeout
+            accepted = self._copy_accepted(
+                kind, a, q, template, tags[j], heads[j], same[j], rkeys[j], late
+            )
             if content is None:  # later copies: the same verdict, and nothing noted again
                 content = self.witness_content(kind, template, [q])
             if content and accepted:

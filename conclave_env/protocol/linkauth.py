@@ -292,9 +292,7 @@ class LinkAuth:
         if not same:  # the receiver does not hold the sender's key: compute
             if own is None:
                 return False
-            h = own.state.copy()
-            h.update(head)
-            if not compare_digest(h.digest(), tag):
+            if not own.ok(head, tag):
                 self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
                 if q == self.rsu.name:  # as link_frame: the RSU's own observation too
                     self.note(a, "invalid-credential", q, f"bad {kind.__name__} tag")
