@@ -212,3 +212,35 @@ def test_env_infos_show_a_failed_agreement(small_bank):
         _, _, _, _, infos = env.step({})
         seen |= {i["agreement"] for i in infos.values()}
     assert seen == {"agreed", "disagreed"}
+
+
+@dataclass
+class Misaddressed(Fault, TransmitHooks):
+    """Sends every receiver the very frame object it built for its first receiver (validly
+    tagged, but for someone else): a packet object the shortcuts have seen, on other links."""
+
+    stage = Stage.TRANSMIT
+    first: dict = field(default_factory=dict)
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        if packet[3] not in (2, 3, 5):
+            return packet
+        key = (history.round, packet[3], len(packet) - len(receiver))
+        return self.first.setdefault(key, packet)
+
+
+@pytest.mark.parametrize("undecided_too", [False, True])
+def test_a_frame_built_for_one_receiver_is_taken_by_no_other(undecided_too):
+    """Insider attack on the per-packet-object shortcuts (verdict reuse, same-key tag): the
+    frame tagged for the first receiver, sent to the others. They refuse it (it names another
+    receiver); no forged value is placed, honest views agree, nobody honest is rejected."""
+    faults = (Misaddressed("X", ("cav_2",), 0.0, 0.0),)
+    if undecided_too:  # phase king every round: BA frames misaddressed too
+        faults += (LinkForger("U", ("cav_0",), 0.0, 0.0, rewrite=undecided),)
+    sc = Scenario(k=2)
+    for r in range(3):
+        out = sc.step(r, faults)
+        owners_ok(out)
+        assert set(out.rejected) <= {"cav_2", "cav_0"}, (r, out.rejected)
+        assert out.status == "agreed", (r, out.status)
+        assert out.rejected.get("cav_2") in ("replay", "revoked"), (r, out.rejected)
