@@ -229,27 +229,21 @@ def _count(w: Writer, n: int) -> None:
 
 def w_values(w: Writer, entries: tuple[tuple[str, Value], ...]) -> None:
     """(name, value) entries: u16 count, then per entry name | tag u8 | digest (if tag 1)."""
-    _count(w, len(entries))
-    parts = w.parts
-    known = NAME_OUT.get  # validated names (``Writer.name`` looks there first)
-    for name, v in entries:
-        enc = known(name)
-        if enc is None:
-            w.name(name)
-        else:
-            parts.append(enc)
-        if type(v) is bytes and len(v) == 32:  # ``_value_bytes``' common case
-            parts.append(_PRESENT + v)
-        else:
-            parts.append(_value_bytes(v))
+    _w_entries(w, entries, False)
 
 
 def w_flagged_values(w: Writer, entries: tuple[tuple[str, Value, bool], ...]) -> None:
     """(name, value, decided) entries: like ``w_values`` with a boolean byte per entry."""
+    _w_entries(w, entries, True)
+
+
+def _w_entries(w: Writer, entries: tuple, flagged: bool) -> None:
+    """The writer of ``w_values`` and ``w_flagged_values`` (one loop, inlined for speed)."""
     _count(w, len(entries))
     parts = w.parts
-    known = NAME_OUT.get
-    for name, v, decided in entries:
+    known = NAME_OUT.get  # validated names (``Writer.name`` looks there first)
+    for entry in entries:
+        name, v = entry[0], entry[1]
         enc = known(name)
         if enc is None:
             w.name(name)
@@ -259,7 +253,8 @@ def w_flagged_values(w: Writer, entries: tuple[tuple[str, Value, bool], ...]) ->
             parts.append(_PRESENT + v)
         else:
             parts.append(_value_bytes(v))
-        parts.append(b"\x01" if decided else b"\x00")
+        if flagged:
+            parts.append(b"\x01" if entry[2] else b"\x00")
 
 
 def _r_entries(r: Reader, flagged: bool) -> tuple:
