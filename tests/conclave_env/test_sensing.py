@@ -16,6 +16,11 @@ from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
 
 def window_of(positions, headings=None, cav_cols=(0,), frames=5):
     """A static truth window: vehicles at ``positions``, CAV slot i on column cav_cols[i]."""
+    return TruthWindow.from_table(table_of(positions, headings, cav_cols, frames))
+
+
+def table_of(positions, headings=None, cav_cols=(0,), frames=5) -> FrameTable:
+    """The frame table of ``window_of``, for tests that move vehicles between frames."""
     n = len(positions)
     pos = np.asarray(positions, float)
     headings = np.zeros(n) if headings is None else np.asarray(headings, float)
@@ -29,7 +34,7 @@ def window_of(positions, headings=None, cav_cols=(0,), frames=5):
         np.full((frames, n), 2.0),
         np.tile(np.array(cav_cols), (frames, 1)),
     )
-    return TruthWindow.from_table(table)
+    return table
 
 
 def one_cav_pipeline(**kw) -> SensingPipeline:
@@ -217,18 +222,7 @@ def test_plain_fusion_components_match_scipy():
 
 def test_reentering_cav_senses_only_after_the_jump():
     pipe = one_cav_pipeline()
-    frames = 5
-    pos = np.array([[0.0, 0.0], [20.0, 0.0], [-80.0, 3.0]])
-    table = FrameTable(
-        np.arange(1, frames + 1) / 5.0,
-        np.tile(np.arange(3), (frames, 1)),
-        np.tile(pos, (frames, 1, 1)),
-        np.zeros((frames, 3)),
-        np.zeros((frames, 3)),
-        np.full((frames, 3), 5.0),
-        np.full((frames, 3), 2.0),
-        np.array([[0], [0], [0], [0], [0]]),
-    )
+    table = table_of([[0.0, 0.0], [20.0, 0.0], [-80.0, 3.0]])
     # the CAV (column 0) jumps from the origin to (-100, 0) between frames 2 and 3
     table.position[3:, 0] = [-100.0, 0.0]
     out = pipe.run(0, TruthWindow.from_table(table), np.random.default_rng(8))
@@ -266,18 +260,8 @@ def test_track_is_reported_only_if_detected_in_the_last_live_frames():
     """docs/environment.md, "Local fusion": a track is reported if it was detected in the last
     ``live_frames`` (2) frames of the round; one that left the sensors' range before is not."""
     pipe = one_cav_pipeline()
-    frames = 5
     pos = np.array([[0.0, 0.0], [20.0, 0.0], [25.0, 5.0], [15.0, -6.0]])
-    table = FrameTable(
-        np.arange(1, frames + 1) / 5.0,
-        np.tile(np.arange(4), (frames, 1)),
-        np.tile(pos, (frames, 1, 1)),
-        np.zeros((frames, 4)),
-        np.zeros((frames, 4)),
-        np.full((frames, 4), 5.0),
-        np.full((frames, 4), 2.0),
-        np.zeros((frames, 1), int),
-    )
+    table = table_of(pos)
     table.position[3:, 1] = [500.0, 0.0]  # vehicle 1 out of range for the last 2 frames
     table.position[4:, 3] = [500.0, 0.0]  # vehicle 3 for the last frame only
     out = pipe.run(0, TruthWindow.from_table(table), np.random.default_rng(3))
