@@ -23,13 +23,13 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 from conclave_env.env.outcome import RewardWeights
 from conclave_env.errors import ConfigError
 
-FIELDS = ("position", "ghost", "dropped", "caught")
+FIELDS = tuple(f.name for f in fields(RewardWeights))  # position, ghost, dropped, caught
 ALIASES = {"penalty": "caught"}
 DEFAULT_FRACTION = 0.75
 _NUMBER = r"[0-9]+(?:\.[0-9]*)?(?:[eE][-+]?[0-9]+)?"

@@ -26,10 +26,10 @@ from conclave_env.defense import DEFENSES, Defense
 from conclave_env.env.attacker import ColludingParallelEnv
 from conclave_env.env.outcome import RewardWeights
 from conclave_env.errors import ConfigError
+from training.curriculum import weights_dict
 
 ENV_ID = "conclave_env:Attacker-v0"
 DEFAULT_MAX_ROUNDS = 100
-_WEIGHT_FIELDS = ("position", "ghost", "dropped", "caught")
 # keyword arguments of the env that are not ScenarioConfig fields
 _ENV_KEYS = frozenset(
     {"faults", "scene", "others", "render_mode", "reward_weights", "agent_index", "info_level"}
@@ -125,7 +125,7 @@ def set_game_reward_weights(game: Any, weights: Any = None) -> dict[str, float]:
     RewardWeights or a mapping of some of its fields (the others keep their defaults)."""
     if weights is not None:
         game.reward_weights = RewardWeights.create(weights)
-    return {f: float(getattr(game.reward_weights, f)) for f in _WEIGHT_FIELDS}
+    return weights_dict(game.reward_weights)
 
 
 class AttackStats(gymnasium.Wrapper):
