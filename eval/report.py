@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import statistics
 from pathlib import Path
 
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES
@@ -130,12 +131,9 @@ def fault_table(summary: dict) -> str:
 
 
 def _median(values: list[float]) -> float | None:
-    finite_or_inf = sorted(v for v in values if v == v)  # NaN: no score in the window
-    if not finite_or_inf:
-        return None
-    n = len(finite_or_inf)
-    mid = finite_or_inf[n // 2]
-    return mid if n % 2 else 0.5 * (finite_or_inf[n // 2 - 1] + mid)
+    """The median of the values that are not NaN (no score in the window); None if none."""
+    kept = [v for v in values if v == v]
+    return statistics.median(kept) if kept else None
 
 
 def _ratio(x: float | None) -> str:
