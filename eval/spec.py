@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 import attacks
+from conclave_env.config import ScenarioConfig
 from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConfigError
 from eval.detection import PAPER_RATIO, PAPER_WINDOW_S
@@ -25,7 +26,7 @@ NO_FAULT = "none"
 LEARNED = "learned"  # the pseudo-fault of a learned attacker (``attacker=<model path>``)
 #: the scenario keywords a campaign may set: they change the sensing and the registry, not the
 #: traffic, so every campaign replays the same default scene bank
-SCENARIO_KEYS = {"preset": ("full", "paper"), "sensing": ("imperfect", "ideal")}
+SCENARIO_KEYS = ("preset", "sensing")
 PROTOCOLS = {
     "paper": {"runs": 10, "start_range": (120, 540), "steps": None},
     "quick": {"runs": 2, "start_range": (120, 150), "steps": 3},
@@ -138,15 +139,15 @@ class CampaignSpec:
                 "start_range", f"must be (lo, hi) with 1 <= lo <= hi, got {start_range}"
             )
         scenario = dict(scenario or {})
-        for key, value in scenario.items():
+        for key in scenario:
             if key not in SCENARIO_KEYS:
                 raise ConfigError(
                     "scenario", f"unknown key {key!r} (known: {', '.join(SCENARIO_KEYS)})"
                 )
-            if value not in SCENARIO_KEYS[key]:
-                raise ConfigError(key, f"must be one of {SCENARIO_KEYS[key]}, got {value!r}")
+        ScenarioConfig.create(**scenario)  # its own checks: ConfigError naming the field
         # the defaults are left out, so a spec reads (and fingerprints) as before
-        scenario = {k: v for k, v in scenario.items() if v != SCENARIO_KEYS[k][0]}
+        default = ScenarioConfig()
+        scenario = {k: v for k, v in scenario.items() if v != getattr(default, k)}
         return CampaignSpec(
             protocol,
             tuple(faults),
