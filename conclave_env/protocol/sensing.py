@@ -145,14 +145,8 @@ class SensingPhase:
         if memo is None or memo[0] is not pkt:
             msg = self.decode(pkt)
             ok = type(msg) is SensingMessage
-            digest = b""
-            if ok:
-                sealed = self._sealed.get(id(pkt))
-                digest = (
-                    sealed[1]
-                    if sealed is not None and sealed[0] is pkt
-                    else hashlib.sha256(pkt[:-64]).digest()
-                )
+            # an owner-sealed frame is never here: ``sensing`` put its memo entry in at seal time
+            digest = hashlib.sha256(pkt[:-64]).digest() if ok else b""
             memo = (pkt, msg if ok else None, digest)
             self._sensing_memo[id(pkt)] = memo
         _, msg, digest = memo
