@@ -77,20 +77,20 @@ def _times_l(x: int, y: int) -> Ext:
 
 
 def ed25519_public_key_prime_order(pub: bytes) -> bool:
-    """``ed25519_public_key_ok`` and in the prime-order subgroup: [L]P is the identity, so no
-    small-order component either (a mixed-order key, a valid key plus a torsion point, is
-    refused). About 1 ms in pure Python; cached by key bytes, so each distinct key is
-    checked once (the enrollment check)."""
+    """``ed25519_public_key_ok`` and in the prime-order subgroup: P is not the identity and
+    [L]P is, so the order of P is the prime L (a small-order point or a mixed-order key, a
+    valid key plus a torsion point, fails: L is odd and not a multiple of any torsion order).
+    About 1 ms in pure Python; cached by key bytes, so each distinct key is checked once
+    (the enrollment check)."""
     if type(pub) is not bytes:  # before the cache: a bytearray or list is unhashable
         return False
     hit = _PRIME_ORDER.get(pub)
     if hit is None:
         hit = False
-        if ed25519_public_key_ok(pub):
-            pt = _decode_point(pub)
-            if pt is not None:
-                x, y, z, _ = _times_l(*pt)
-                hit = x % _P == 0 and (y - z) % _P == 0
+        pt = _decode_point(pub)
+        if pt is not None and pt != (0, 1):  # (0, 1): the identity, of order 1
+            x, y, z, _ = _times_l(*pt)
+            hit = x % _P == 0 and (y - z) % _P == 0
         if len(_PRIME_ORDER) >= 4096:
             _PRIME_ORDER.clear()
         _PRIME_ORDER[pub] = hit

@@ -298,7 +298,10 @@ def test_small_order_and_invalid_keys_are_refused_at_enrollment():
 
     from conclave_env.protocol.credentials import enroll
     from conclave_env.protocol.crypto import Verifier
-    from conclave_env.protocol.keycheck import ed25519_public_key_ok
+    from conclave_env.protocol.keycheck import (
+        ed25519_public_key_ok,
+        ed25519_public_key_prime_order,
+    )
 
     forged = IDENTITY + bytes(32)
     Ed25519PublicKey.from_public_bytes(IDENTITY).verify(forged, b"anything")  # the library: ok
@@ -310,6 +313,7 @@ def test_small_order_and_invalid_keys_are_refused_at_enrollment():
     small = [IDENTITY, (p - 1).to_bytes(32, "little"), bytes(32)]  # orders 1, 2, 4
     for bad in [*small, (p + 1).to_bytes(32, "little"), b"\x02" * 32]:  # + non-canonical, off
         assert not ed25519_public_key_ok(bad)
+        assert not ed25519_public_key_prime_order(bad)
         with pytest.raises(ConfigError) as exc:
             enroll(bytes(16), bad, good_kx, sc.proto.mnf, sc.proto.gov)
         assert exc.value.field == "sign_pub"
@@ -421,6 +425,7 @@ def test_mixed_order_keys_are_refused_at_enrollment():
     assert mixed != good
     assert kc.ed25519_public_key_ok(mixed)  # not of small order: the cheap check passes
     assert not kc.ed25519_public_key_prime_order(mixed)
+    assert not kc.ed25519_public_key_prime_order(ORDER_8)  # the torsion point itself
     assert kc.ed25519_public_key_prime_order(good)
     assert _encode(kc._times_l(ax, ay)) == IDENTITY
     kx = m.credential.public.kx_pub
