@@ -147,11 +147,15 @@ class SensingPipeline:
         pose[:, self.n_cavs :] = self.cis_pose
         return pose, speed, present, col
 
-    def localization_cov(self, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """The localization model's position covariance for each participant, (P, 2, 2)."""
+    def localization_sigmas(self, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The localization model's (along-heading, cross-heading) sigmas at ``speed``, (P,)."""
         b_long, x_long, b_lat, x_lat = self.loc_params.T
         v = np.abs(speed)
-        return oriented_covariance(b_long + x_long * v, b_lat + x_lat * v, heading)
+        return b_long + x_long * v, b_lat + x_lat * v
+
+    def localization_cov(self, heading: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """The localization model's position covariance for each participant, (P, 2, 2)."""
+        return oriented_covariance(*self.localization_sigmas(speed), heading)
 
     # ------------------------------------------------------------------ the round
     def run(
@@ -180,11 +184,10 @@ class SensingPipeline:
         imperf = self.imperfections if real else None
 
         # localize: one error draw per participant per round, along its heading
-        b_long, x_long, b_lat, x_lat = self.loc_params.T
-        v = np.abs(speed)
-        sig_long, sig_lat = b_long + x_long * v, b_lat + x_lat * v
+        sig_long, sig_lat = self.localization_sigmas(speed)
         cos_h, sin_h = np.cos(true_pose[:, 2]), np.sin(true_pose[:, 2])
-        loc_cov = oriented_covariance_cs(sig_long, sig_lat, cos_h, sin_h)  # localization_cov
+        # localization_cov, from the cos/sin the error draw below uses too
+        loc_cov = oriented_covariance_cs(sig_long, sig_lat, cos_h, sin_h)
         scale = np.ones(n_p)
         for f in active:
             if f.stage == Stage.LOCALIZE:

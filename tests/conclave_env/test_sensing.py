@@ -178,6 +178,31 @@ def test_report_covariance_includes_localization():
     assert np.all(np.linalg.eigvalsh(rep.pose_cov) > 0)
 
 
+def test_reported_pose_covariance_is_the_localization_model():
+    """Every report's pose covariance is ``localization_cov`` at its true heading and speed,
+    bit for bit (the round computes it from shared cos/sin, not by its own formula)."""
+    cfg = ScenarioConfig.create(n_cavs=2, n_cis=1, sensing="ideal")
+    pipe = SensingPipeline(cfg)
+    frames, pos = 5, np.array([[0.0, 0.0], [15.0, 3.0], [-10.0, 4.0]])
+    table = FrameTable(
+        np.arange(1, frames + 1) / 5.0,
+        np.tile(np.arange(3), (frames, 1)),
+        np.tile(pos, (frames, 1, 1)),
+        np.tile([0.3, 2.0, -1.1], (frames, 1)),
+        np.tile([6.0, 11.0, 3.0], (frames, 1)),  # speeds: the model's speed term acts
+        np.full((frames, 3), 5.0),
+        np.full((frames, 3), 2.0),
+        np.tile(np.array([0, 1]), (frames, 1)),
+    )
+    window = TruthWindow.from_table(table)
+    out = pipe.run(0, window, np.random.default_rng(4))
+    speed = np.array([out.reports[n].speed for n in pipe.names])
+    want = pipe.localization_cov(out.true_pose[:, 2], speed)
+    got = np.stack([out.reports[n].pose_cov for n in pipe.names])
+    assert got.tobytes() == want.tobytes()
+    assert np.all(speed[:2] > 0)  # the speed term takes part
+
+
 @pytest.mark.parametrize("kind", ["camera", "lidar"])
 def test_yaw_fault_rotates_that_sensor_only(kind):
     from conclave_env.stages import Fault, Stage
