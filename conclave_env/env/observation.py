@@ -131,15 +131,17 @@ def build_observations(
                 k_tracks,
             )
         if verdict is not None and len(verdict.fused):
-            fused = verdict.fused
-            rel = fused.position[None] - pose[:, None, 0:2]  # (sent, m, 2)
-            order = np.argsort(np.hypot(rel[..., 0], rel[..., 1]), axis=1, kind="stable")
-            order = order[:, :k_tracks]
-            feats = np.empty(order.shape + (TRACK_FEATURES,))
-            feats[..., 0] = 1.0
-            feats[..., 1:3] = np.take_along_axis(rel, order[..., None], axis=1) / 100.0
-            feats[..., 3:5] = fused.velocity[order] / 20.0
-            obs[rows, fused_start : fused_start + feats[0].size] = feats.reshape(len(sent), -1)
+            fused, m = verdict.fused, len(verdict.fused)
+            # every sender sees the whole fused picture: the same writer as its own tracks
+            _put_nearest(
+                obs,
+                fused_start,
+                np.repeat(rows, m),
+                np.tile(fused.position, (len(sent), 1)),
+                np.tile(fused.velocity, (len(sent), 1)),
+                origins,
+                k_tracks,
+            )
     obs[:, 4] = progress
     if actions is not None:
         for p, name in enumerate(names):
