@@ -81,3 +81,38 @@ def test_fork_gives_the_deepcopy_verdicts_and_leaves_the_original_alone(recorded
 def test_a_fork_of_a_fresh_defense_works():
     d = conclave_env.defense.make_defense("conclave")
     assert type(d.fork()) is type(d)
+
+
+def _hostile_episode(small_bank, monkeypatch, twin) -> list:
+    """A conclave episode in which cav_1 sends signed hostile reports every round (seeded
+    random actions) while cav_0 replays a peer: every round forks a twin (made by ``twin``),
+    past the trust stage's warm-up. Returns each round's rewards, verdict and infos."""
+    monkeypatch.setattr(Defense, "fork", twin)
+    env = conclave_env.parallel_env(
+        bank=small_bank,
+        defense="conclave",
+        max_rounds=36,
+        faults=[attacks.make("E13", None, 1.0)],
+    )
+    env.reset(seed=11)
+    space = env.action_space("cav_1")
+    space.seed(5)
+    out = []
+    while env.agents:
+        actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        actions["cav_1"] = space.sample()
+        _, rewards, _, _, infos = env.step(actions)
+        v = env.unwrapped.last_round.verdict
+        out.append((rewards, _verdict(v), [infos[a] for a in sorted(infos)]))
+    return out
+
+
+def test_an_insiders_hostile_rounds_fork_as_deepcopy_does(small_bank, monkeypatch):
+    """An insider's validly signed hostile reports (its own key, the protocol followed) run
+    through env.step with the shared-part fork: every round's rewards (the counterfactual
+    damage), verdicts and infos equal those of twins made by a plain deep copy."""
+    got = _hostile_episode(small_bank, monkeypatch, Defense.fork)
+    want = _hostile_episode(small_bank, monkeypatch, lambda d: copy.deepcopy(d))
+    assert len(got) == 36
+    assert repr(got) == repr(want)
+    assert any(r["cav_1"] != 0.0 for r, _, _ in got)  # the attack does damage (a real twin)
