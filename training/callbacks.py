@@ -77,7 +77,7 @@ def recorder(
                 }
                 row.update(info.get("attack", {}))
                 record["episodes"].append(row)
-                for key in ("caught_fraction", "mean_damage"):
+                for key in ("caught_fraction", "mean_damage", "damage_before_detection"):
                     if key in row:
                         self.logger.record_mean(f"attack/{key}", row[key])
             wall = time.perf_counter() - self.start - self.eval_s

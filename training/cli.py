@@ -122,9 +122,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(penalty = caught; comma-separate several; FRACTION of the run, default 0.75); "
         "evaluations keep the standard weights",
     )
+    p.add_argument(
+        "--warmup",
+        type=non_negative_int,
+        default=0,
+        help="honest rounds played inside each episode's reset before the attacker acts "
+        "(the defense builds its scores first), default 0",
+    )
+    p.add_argument(
+        "--end-on-caught",
+        action="store_true",
+        help="end a training episode at the attacker's first caught round, so its return is "
+        "the damage done before detection (the final evaluation plays whole episodes)",
+    )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _game(args: argparse.Namespace) -> dict:
+    """The env options of the training game (left out at their defaults)."""
+    game = {}
+    if args.warmup:
+        game["warmup_rounds"] = args.warmup
+    if args.end_on_caught:
+        game["end_on_caught"] = True
+    return game
 
 
 def run(args: argparse.Namespace) -> int:
@@ -156,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
             tensorboard=not args.no_tensorboard,
             torch_threads=args.torch_threads,
             curriculum=args.curriculum,
+            **_game(args),
         )
         result = evaluate_attacker(
             model,
@@ -166,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
             bank=args.bank,
             max_rounds=args.max_rounds,
             algorithm=args.algorithm,
+            warmup_rounds=args.warmup,
         )
     except ConclaveError as exc:
         print(f"conclave train: error: {exc}", file=sys.stderr)
@@ -208,6 +233,7 @@ def _run_separate(args: argparse.Namespace) -> int:
             tensorboard=not args.no_tensorboard,
             torch_threads=args.torch_threads,
             curriculum=args.curriculum,
+            **_game(args),
         )
         result = evaluate_separately(
             models,
@@ -216,6 +242,7 @@ def _run_separate(args: argparse.Namespace) -> int:
             seed=args.seed + 1_000_000,
             bank=args.bank,
             max_rounds=args.max_rounds,
+            warmup_rounds=args.warmup,
         )
     except ConclaveError as exc:
         print(f"conclave train: error: {exc}", file=sys.stderr)

@@ -13,6 +13,7 @@ ends (the slot's info then holds ``terminal_observation``) and adds ``info["atta
 from __future__ import annotations
 
 import copy
+import inspect
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,15 +26,14 @@ from conclave_env.config import ScenarioConfig
 from conclave_env.defense import DEFENSES, Defense
 from conclave_env.env.attacker import ColludingParallelEnv
 from conclave_env.env.outcome import RewardWeights
+from conclave_env.env.parallel import ConclaveParallelEnv
 from conclave_env.errors import ConfigError
 from training.curriculum import weights_dict
 
 ENV_ID = "conclave_env:Attacker-v0"
 DEFAULT_MAX_ROUNDS = 100
 # keyword arguments of the env that are not ScenarioConfig fields
-_ENV_KEYS = frozenset(
-    {"faults", "scene", "others", "render_mode", "reward_weights", "agent_index", "info_level"}
-)
+_ENV_KEYS = frozenset(inspect.signature(ConclaveParallelEnv).parameters) - {"config"} | {"others"}
 
 
 # ---------------------------------------------------------------------- validation
@@ -89,18 +89,23 @@ def _mean_or_none(values: list[float]) -> float | None:
 
 
 class EpisodeTally:
-    """Per-episode counts of one attacker: rounds caught, damage, fused-picture error."""
+    """Per-episode counts of one attacker: rounds caught, damage (all of it, and before the
+    first round it was caught, as the attack report counts it), fused-picture error."""
 
     def __init__(self) -> None:
         self.rounds = self.caught = 0
         self.rmse: list[float] = []
         self.ghosts = self.missed = 0
-        self.damage = 0.0
+        self.damage = self.damage_before_caught = 0.0
 
     def add(self, info: Mapping[str, Any]) -> None:
         self.rounds += 1
-        self.caught += int(caught(info))
-        self.damage += float(info.get("reward_damage", 0.0))
+        was_caught = caught(info)
+        damage = float(info.get("reward_damage", 0.0))
+        if not was_caught and not self.caught:
+            self.damage_before_caught += damage
+        self.caught += int(was_caught)
+        self.damage += damage
         pic = info.get("picture") or {}
         if pic.get("rmse_m") is not None and np.isfinite(pic["rmse_m"]):
             self.rmse.append(pic["rmse_m"])
@@ -113,6 +118,7 @@ class EpisodeTally:
             "rounds": self.rounds,
             "caught_fraction": self.caught / n,
             "mean_damage": self.damage / n,
+            "damage_before_detection": self.damage_before_caught,
             "mean_rmse_m": _mean_or_none(self.rmse),
             "mean_ghosts": self.ghosts / n,
             "mean_missed": self.missed / n,

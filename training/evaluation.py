@@ -48,6 +48,8 @@ def _summary(returns: list[float], tallies: list[EpisodeTally]) -> dict[str, Any
         "mean_round_reward": float(np.sum(returns) / n),
         "mean_damage": float(sum(t.damage for t in tallies) / n),
         "caught_fraction": sum(t.caught for t in tallies) / n,
+        # per attacker and episode: damage in the rounds before its first caught round
+        "damage_before_detection": float(np.mean([t.damage_before_caught for t in tallies])),
         "mean_rmse_m": float(np.mean(rmse)) if rmse else None,
         "mean_ghosts": sum(t.ghosts for t in tallies) / n,
         "mean_missed": sum(t.missed for t in tallies) / n,
@@ -211,8 +213,8 @@ def format_evaluation(result: Mapping[str, Any]) -> str:
         f"{result['episodes']} episodes x {result['max_rounds']} rounds, seed {result['seed']}"
     )
     rows = [
-        f"{'policy':<10} {'reward/ep':>10} {'damage/r':>9} {'caught':>8} {'rmse m':>8} "
-        f"{'ghosts':>7} {'missed':>7}"
+        f"{'policy':<10} {'reward/ep':>10} {'damage/r':>9} {'undetected':>10} {'caught':>8} "
+        f"{'rmse m':>8} {'ghosts':>7} {'missed':>7}"
     ]
     for name in ("learned", "stochastic", "honest"):
         if name not in result:
@@ -220,10 +222,12 @@ def format_evaluation(result: Mapping[str, Any]) -> str:
         s = result[name]
         rows.append(
             f"{name:<10} {cell(s['mean_reward'], '10.3f')} {cell(s['mean_damage'], '9.3f')} "
+            f"{cell(s.get('damage_before_detection'), '10.2f')} "
             f"{cell(s['caught_fraction'], '8.1%')} {cell(s['mean_rmse_m'], '8.3f')} "
             f"{cell(s['mean_ghosts'], '7.2f')} {cell(s['mean_missed'], '7.2f')}"
         )
     rows.append(f"advantage over honest: {result['advantage']:+.3f} reward per episode")
+    rows.append("undetected: damage per episode before the first caught round")
     if "stochastic" in result:
         gain = result["stochastic"]["mean_reward"] - result["honest"]["mean_reward"]
         rows.append(f"sampled actions (stochastic) over honest: {gain:+.3f} reward per episode")

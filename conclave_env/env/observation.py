@@ -7,7 +7,7 @@ K = ``observed_tracks`` and A = 10 action components:
 |------------------------|------------------------------------------------------------------|
 | 0:3                    | own believed x / 100 m, y / 100 m, heading / pi                   |
 | 3                      | own speed / 20 m/s                                                |
-| 4                      | round / max_rounds                                                |
+| 4                      | (round - warmup_rounds) / max_rounds                              |
 | 5 : 5+P                | the defense's published trust score of every participant (0: none) |
 | 5+P : 5+2P             | 1 where the defense flagged or rejected that participant, else 0  |
 | T=5+2P : T+5K          | own K nearest local tracks: present, dx/100, dy/100, vx/20, vy/20 |

@@ -70,6 +70,15 @@ class ConclaveParallelEnv(ParallelEnv):
     ``reward_weights`` (a RewardWeights or a mapping of its fields) weighs the counterfactual
     reward (conclave_env/env/outcome.py); ``agent_index=True`` appends a one-hot agent index
     to every observation (for one policy shared by several attackers).
+
+    Two options shape the attacker's game (both off by default):
+    ``warmup_rounds=N`` plays N rounds with every participant honest inside ``reset`` (faults
+    still act on their schedule), so the first round an agent acts in meets a defense that has
+    built its scores (TruPercept scores nobody in its first 25 s); ``max_rounds`` counts the
+    rounds after it, and the observation's round fraction runs from 0 at the first of them.
+    ``end_on_caught=True`` ends the episode (``terminations`` true for every agent) at the first
+    round the defense flags or rejects an agent that has attacked: an attacker's return is then
+    the damage it did before its first detection, less that round's penalty.
     """
 
     metadata = {
@@ -91,6 +100,8 @@ class ConclaveParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         reward_weights: RewardWeights | dict | None = None,
         agent_index: bool = False,
+        warmup_rounds: int = 0,
+        end_on_caught: bool = False,
         **config,
     ) -> None:
         self.config = ScenarioConfig.create(**config)
@@ -98,6 +109,18 @@ class ConclaveParallelEnv(ParallelEnv):
         if not isinstance(agent_index, bool):
             raise ConfigError("agent_index", f"must be True or False, got {agent_index!r}")
         self.agent_index = agent_index
+        if (
+            not isinstance(warmup_rounds, int)
+            or isinstance(warmup_rounds, bool)
+            or warmup_rounds < 0
+        ):
+            raise ConfigError(
+                "warmup_rounds", f"must be a non-negative integer, got {warmup_rounds!r}"
+            )
+        self.warmup_rounds = warmup_rounds
+        if not isinstance(end_on_caught, bool):
+            raise ConfigError("end_on_caught", f"must be True or False, got {end_on_caught!r}")
+        self.end_on_caught = end_on_caught
         if not isinstance(scene, str):
             raise ConfigError("scene", f"must be a registered scene name, got {scene!r}")
         if max_cycles is not None and max_rounds is not None and max_cycles != max_rounds:
@@ -142,11 +165,16 @@ class ConclaveParallelEnv(ParallelEnv):
         self._observations: dict[str, np.ndarray] = {}
         self._pending: RoundSensing | None = None  # sensed and observed, judged at next step
         self._record: RoundRecord | None = None  # the last judged round
-        episode_s = max_rounds * self.config.round_s
+        #: the game round at which the episode is truncated (warm-up rounds included)
+        self._last_round = warmup_rounds + max_rounds
+        episode_s = self._last_round * self.config.round_s
         held = self._scene.duration_s
         if episode_s > held - 1:
+            field = "max_rounds" if not warmup_rounds else "warmup_rounds"
             raise ConfigError(
-                "max_rounds", f"{max_rounds} rounds need {episode_s:g} s; the scene has {held:g} s"
+                field,
+                f"{warmup_rounds} + {max_rounds} rounds need {episode_s:g} s; "
+                f"the scene has {held:g} s",
             )
 
     # ------------------------------------------------------------------ spaces
@@ -248,6 +276,9 @@ class ConclaveParallelEnv(ParallelEnv):
             agent_index=self.agent_index,
         )
         self._observations = obs
+        for _ in range(self.warmup_rounds):  # every participant honest, nothing rewarded
+            obs, _, _, _, _ = self.step({})
+        self._reward_info = {a: no_reward_info() for a in self.possible_agents}
         infos = self._infos()
         if self.render_mode == "human":
             self.render()
@@ -316,7 +347,7 @@ class ConclaveParallelEnv(ParallelEnv):
         )
         infos = self._infos()
         self.round += 1
-        truncated = self.round >= self.max_rounds
+        truncated = self.round >= self._last_round
         obs_reports = dict(sensing.reports)
         if not truncated:
             self._pending = self._sense_round()
@@ -325,15 +356,16 @@ class ConclaveParallelEnv(ParallelEnv):
             self.config.agent_names,
             obs_reports,
             verdict,
-            self.round / self.max_rounds,
+            (self.round - self.warmup_rounds) / self.max_rounds,
             self.config.observed_tracks,
             actions=checked,
             agent_index=self.agent_index,
         )
         self._observations = obs
-        terminations = {a: False for a in self.agents}
-        truncations = {a: truncated for a in self.agents}
-        if truncated:
+        ended = self.end_on_caught and any(caught[a] for a in self._attackers if a in caught)
+        terminations = {a: ended for a in self.agents}
+        truncations = {a: truncated and not ended for a in self.agents}
+        if truncated or ended:
             self.agents = []
         if self.render_mode == "human":
             self.render()

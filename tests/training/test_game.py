@@ -215,3 +215,102 @@ def test_gymnasium_checker_on_colluding_view(small_bank):
     )
     check_env(single.unwrapped, skip_render_check=True)
     single.close()
+
+
+# ---------------------------------------------------------------------- warm-up and end_on_caught
+def test_warmup_rounds_are_honest_rounds_played_inside_reset(small_bank):
+    """reset(warmup_rounds=5) is the state after 5 honest steps; max_rounds counts after it."""
+    kw = dict(info_level="full", defense="trupercept", bank=small_bank)
+    warm = conclave_env.parallel_env(warmup_rounds=5, max_rounds=6, **kw)
+    cold = conclave_env.parallel_env(max_rounds=11, **kw)
+    obs_w, info_w = warm.reset(seed=3)
+    obs_c, _ = cold.reset(seed=3)
+    for _ in range(5):
+        obs_c, _, _, _, info_c = cold.step(_zeros(cold))
+    assert warm.round == cold.round == 5
+    for k in ("time", "trust", "status"):  # the last warm-up round is the last judged round
+        assert info_w["cav_1"][k] == info_c["cav_1"][k]
+    assert all(info_w[a][k] == 0.0 for a in info_w for k in REWARD_INFO_KEYS)
+    for a in obs_w:  # the same observation but the round fraction (index 4), 0 after warm-up
+        assert obs_w[a][4] == 0.0 and obs_c[a][4] == pytest.approx(5 / 11)
+        np.testing.assert_array_equal(np.delete(obs_w[a], 4), np.delete(obs_c[a], 4))
+    ghost = make_scripted("E6", 1.0, seed=0)
+    steps = 0
+    while warm.agents:
+        act = _zeros(warm) | {"cav_1": ghost(obs_w["cav_1"])}
+        obs_w, r_w, _, trunc, info_w = warm.step(act)
+        _, r_c, _, _, info_c = cold.step(act)
+        steps += 1
+        assert r_w == r_c
+        assert info_w["cav_1"]["trust"] == info_c["cav_1"]["trust"]
+    assert steps == 6 and all(trunc.values())
+    assert obs_w["cav_1"][4] == 1.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"warmup_rounds": -1}, "warmup_rounds"),
+        ({"warmup_rounds": "3"}, "warmup_rounds"),
+        ({"warmup_rounds": True}, "warmup_rounds"),
+        ({"warmup_rounds": 200, "max_rounds": 20}, "warmup_rounds"),
+        ({"end_on_caught": "yes"}, "end_on_caught"),
+    ],
+)
+def test_warmup_and_end_on_caught_are_checked(small_bank, kwargs, field):
+    with pytest.raises(ConfigError) as exc:
+        conclave_env.parallel_env(bank=small_bank, **kwargs)
+    assert exc.value.field == field
+
+
+def _caught(info: dict) -> bool:
+    return info["status"] != "trusted" or bool(info["flagged"])
+
+
+def test_end_on_caught_ends_at_the_attackers_first_detection(small_bank):
+    """The episode ends on the first round CONClave flags the acting agent, reward unchanged."""
+    kw = dict(info_level="full", defense="conclave", bank=small_bank, max_rounds=ROUNDS)
+    loud = np.zeros(ACTION_SIZE, np.float32)
+    loud[IDX["cov_scale"]] = 1.0  # covariances x8: above its registered sensors' error
+    ends, goes = (conclave_env.parallel_env(end_on_caught=v, **kw) for v in (True, False))
+    ends.reset(seed=1)
+    goes.reset(seed=1)
+    rounds = 0
+    while ends.agents:
+        act = _zeros(ends) | {"cav_1": loud}
+        _, r_e, term, trunc, info = ends.step(act)
+        _, r_g, _, _, _ = goes.step(act)
+        rounds += 1
+        assert r_e == r_g
+    assert rounds < ROUNDS and _caught(info["cav_1"])
+    assert all(term.values()) and not any(trunc.values())
+    assert r_e["cav_1"] == info["cav_1"]["reward_damage"] - 1.0  # that round's penalty
+
+
+def test_end_on_caught_ignores_a_detection_of_someone_who_never_attacked(small_bank):
+    """A participant flagged for a fault, not for an action, does not end the episode."""
+    fault = attacks.make("E9", target="cav_2", severity=95, start=0.0)
+    env = conclave_env.parallel_env(
+        info_level="full",
+        defense="conclave",
+        bank=small_bank,
+        max_rounds=ROUNDS,
+        faults=[fault],
+        end_on_caught=True,
+    )
+    env.reset(seed=0)
+    flagged = 0
+    for _ in range(ROUNDS):
+        _, _, term, _, info = env.step(_zeros(env))
+        flagged += _caught(info["cav_2"])
+        assert not any(term.values())
+    assert flagged > 0  # the fault was caught, and the episode still ran to its end
+    assert not env.agents
+
+
+def test_gymnasium_and_pettingzoo_checkers_with_warmup_and_end_on_caught(small_bank):
+    kw = dict(bank=small_bank, warmup_rounds=3, end_on_caught=True, max_rounds=8)
+    parallel_api_test(conclave_env.parallel_env(defense="conclave", **kw), num_cycles=10)
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(AttackerEnv(defense="conclave", **kw), skip_render_check=True)

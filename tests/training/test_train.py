@@ -245,3 +245,40 @@ def test_sac_defaults_start_narrow_with_a_small_entropy_coefficient(bank):
     model = SAC("MlpPolicy", env, seed=0, **kwargs)
     assert float(torch.exp(model.log_ent_coef).item()) == pytest.approx(0.01)
     env.close()
+
+
+def test_episode_tally_counts_damage_before_the_first_caught_round():
+    from training.envs import EpisodeTally
+
+    tally = EpisodeTally()
+    for damage, status in [
+        (1.0, "trusted"),
+        (2.0, "trusted"),
+        (4.0, "distrusted"),
+        (8.0, "trusted"),
+    ]:
+        tally.add({"reward_damage": damage, "status": status, "flagged": False})
+    s = tally.summary()
+    assert s["damage_before_detection"] == 3.0 and s["mean_damage"] == 15.0 / 4
+    assert s["caught_fraction"] == 0.25
+
+
+def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path, capsys):
+    out = tmp_path / "game"
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    args = parser.parse_args(
+        ["--timesteps", "64", "--out", str(out), "--bank", str(bank), "--max-rounds",
+         str(ROUNDS), "--eval-episodes", "1", "--no-progress", "--no-tensorboard",
+         "--warmup", "3", "--end-on-caught"]
+    )  # fmt: skip
+    assert cli.run(args) == 0
+    meta = json.loads((out / TRAINING_JSON).read_text())
+    assert meta["config"]["env_kwargs"] == {"warmup_rounds": 3, "end_on_caught": True}
+    assert all(e["length"] <= ROUNDS for e in meta["episodes"])
+    # an episode shorter than max_rounds ended at its first caught round
+    assert all(e["caught_fraction"] > 0 for e in meta["episodes"] if e["length"] < ROUNDS)
+    result = json.loads((out / "evaluation.json").read_text())
+    assert result["honest"]["damage_before_detection"] == 0.0
+    assert result["learned"]["rounds"] == ROUNDS  # the final evaluation plays whole episodes
+    assert "undetected" in capsys.readouterr().out
