@@ -1,8 +1,9 @@
 """Running tests: one warm-up per (defense, run), shared by every test of that run.
 
 Tests of one run differ only after the fault starts, so the fault-free warm-up up to the fault
-start is simulated once and the environment is copied (``copy.deepcopy``) for each test; where a
-defense cannot be copied, the warm-up is simulated again (same seed, same result).
+start is simulated once and the environment is copied for each test (``copy.deepcopy`` with the
+defense forked and the scene bank shared); where a defense cannot be copied, the warm-up is
+simulated again (same seed, same result).
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import copy
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -19,6 +21,7 @@ from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.defense.minimums import REASONS
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.env.outcome import picture_error
+from conclave_env.scene.bank import SceneBank
 from eval.detection import detect
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
@@ -75,7 +78,18 @@ class Trace:
         self.missed.append(pic.get("missed", 0))
 
     def copy(self) -> Trace:
-        return copy.deepcopy(self)
+        """An independent copy: new lists (their items are immutable) and a copied shadow."""
+        return Trace(
+            list(self.times),
+            {a: list(v) for a, v in self.scores.items()},
+            {a: list(v) for a, v in self.rejected.items()},
+            list(self.rmse),
+            list(self.ghosts),
+            list(self.missed),
+            list(self.rmse_no_trust),
+            {a: list(v) for a, v in self.excluded.items()},
+            copy.deepcopy(self.shadow),
+        )
 
 
 def _step(env, trace: Trace, zeros: dict, policies: dict | None = None, start: float = 0.0) -> None:
@@ -200,6 +214,8 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
     assert all((t.defense, t.run) == (first.defense, first.run) for t in tests)
     end = first.start - 1.0 + spec.window_s
     max_rounds = int(np.ceil(end)) + 1
+    if bank is not None and not isinstance(bank, SceneBank):
+        bank = SceneBank(Path(bank))  # one loaded bank, shared by every copy below
     base_env, base_trace, zeros = _warm_up(
         spec, first.defense, first.seed, first.start, bank, max_rounds
     )
@@ -210,7 +226,7 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
         env = trace = None
         if can_copy:
             try:
-                env, trace = copy.deepcopy(base_env), base_trace.copy()
+                env, trace = _copy_env(base_env, bank), base_trace.copy()
             except TypeError:
                 can_copy = False
         if env is None:
@@ -231,6 +247,17 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
         env.close()
         yield row, (_trace_record(test, trace) if keep else None)
     base_env.close()
+
+
+def _copy_env(env, bank):
+    """A deep copy of ``env`` whose defense is forked (``Defense.fork_memo``: the same verdicts
+    as a deep copy, its never-mutated parts shared) and whose scene bank, read-only recorded
+    traffic, is shared."""
+    memo = env.defense.fork_memo()
+    if bank is not None:
+        memo[id(bank)] = bank
+        memo[id(memo)].append(bank)
+    return copy.deepcopy(env, memo)
 
 
 def _trace_record(test: TestSpec, trace: Trace) -> dict:

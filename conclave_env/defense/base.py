@@ -172,11 +172,19 @@ class Defense(ABC):
         rather than mutated, and the protocol's key objects) are shared with the original
         instead of copied.
         """
+        return copy.deepcopy(self, self.fork_memo())
+
+    def fork_memo(self) -> dict[int, Any]:
+        """A ``copy.deepcopy`` memo that shares what ``fork`` shares.
+
+        Deep-copying something that holds this defense (an environment) with it forks the
+        defense inside the copy: ``fork``'s verdicts at ``fork``'s cost. A fresh memo per copy.
+        """
         shared = self._fork_shared()
         memo: dict[int, Any] = {id(o): o for o in shared}
         memo[id(memo)] = list(shared)  # deepcopy's keep-alive list
         memo[SHARE_KEYS] = True  # immutable key objects are shared, not rebuilt
-        return copy.deepcopy(self, memo)
+        return memo
 
     def _fork_shared(self) -> tuple:
         """Objects ``fork`` shares: ones no ``run_round`` mutates (here the wire's memory, which

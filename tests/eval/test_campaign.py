@@ -308,3 +308,32 @@ def test_scenario_reaches_every_test_and_bad_keys_are_refused(small_bank):
     with pytest.raises(ConfigError) as err:
         tiny_spec(scenario={"n_cavs": 8})
     assert err.value.field == "scenario"
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+def test_test_copies_fork_the_defense_and_share_the_bank(small_bank, defense):
+    """A test's copy of the warmed-up environment (``_copy_env``) shares the loaded bank and
+    the defense's fork-shared parts, and steps exactly as a plain deep copy does; the trace's
+    copy is independent of the original."""
+    import copy
+
+    import numpy as np
+
+    from conclave_env.scene.bank import SceneBank
+    from eval.runner import _copy_env, _step, _warm_up
+
+    bank = SceneBank(small_bank)
+    env, trace, zeros = _warm_up(tiny_spec(), defense, 3, 30.0, bank, 60)
+    fast, deep = _copy_env(env, bank), copy.deepcopy(env)
+    assert fast.unwrapped._bank() is bank and deep.unwrapped._bank() is not bank
+    assert fast.defense.participants is env.defense.participants
+    assert deep.defense.participants is not env.defense.participants
+    t_fast, t_deep = trace.copy(), copy.deepcopy(trace)
+    for _ in range(8):
+        _step(fast, t_fast, zeros)
+        _step(deep, t_deep, zeros)
+    for name in ("times", "scores", "rejected", "rmse", "ghosts", "missed", "excluded"):
+        assert getattr(t_fast, name) == getattr(t_deep, name), name
+    assert np.array_equal(t_fast.rmse_no_trust, t_deep.rmse_no_trust, equal_nan=True)
+    assert len(t_fast.times) == len(trace.times) + 8  # the original trace is left as it was
+    assert all(len(v) == len(trace.times) for v in trace.scores.values())
