@@ -1,8 +1,9 @@
 """Running a campaign: groups of tests on a local process pool or on Ray, appended as they end.
 
-A group is every unfinished test of one (defense, run): they share the warm-up. Results do not
-depend on the number of workers or the backend: each group's computation depends only on the
-spec, and rows are written in the order groups finish but identified by test id.
+A unit is every unfinished test of one run (or of one (defense, run), split when there are few
+runs); tests of one (defense, run) share the warm-up. Results do not depend on the number of
+workers or the backend: each unit's computation depends only on the spec, and rows are written
+in the order units finish but identified by test id.
 """
 
 from __future__ import annotations
@@ -31,13 +32,19 @@ UNITS_PER_WORKER = 2
 def groups_of(
     tests: list[TestSpec], chunk: int | None = None, workers: int = 1
 ) -> list[list[TestSpec]]:
-    """Tests grouped by (defense, run), the costliest first, each group one shared warm-up.
+    """Work units, the costliest first: each run's tests, one warm-up per (defense, run).
 
-    A group stays whole unless the campaign has fewer groups than ``UNITS_PER_WORKER x
-    workers``; then each is split into equal chunks, enough for every worker. ``chunk`` caps the
-    tests per unit instead (``chunk=1``: one warm-up per test). Splitting only repeats
-    warm-ups: the results are the same.
+    A unit is every test of one run (all defenses: their no-trust fusions of the same agreed
+    reports are computed once, eval/shadow.py) when the campaign has at least
+    ``UNITS_PER_WORKER x workers`` runs. Otherwise the units are (defense, run) groups, each
+    split into equal chunks, enough for every worker. ``chunk`` caps the tests per unit instead
+    (``chunk=1``: one warm-up per test). Splitting only repeats work: the results are the same.
     """
+    runs: dict[int, list[TestSpec]] = {}
+    for t in tests:
+        runs.setdefault(t.run, []).append(t)
+    if chunk is None and len(runs) >= UNITS_PER_WORKER * workers:
+        return sorted(runs.values(), key=lambda g: (-len(g), -g[0].start))
     by_run: dict[tuple[str, int], list[TestSpec]] = {}
     for t in tests:
         by_run.setdefault((t.defense, t.run), []).append(t)

@@ -20,9 +20,9 @@ import conclave_env
 from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.defense.minimums import REASONS
 from conclave_env.defense.trust_base import NoTrust
-from conclave_env.env.outcome import picture_error
 from conclave_env.scene.bank import SceneBank
 from eval.detection import detect
+from eval.shadow import Shadow, ShadowCache
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
 MINIMUM_REASONS = frozenset(REASONS.values())
@@ -43,14 +43,16 @@ class Trace:
     rmse_no_trust: list[float] = field(default_factory=list)
     #: rounds the trust stage's minimums left the participant out (``detected_by="minimums"``)
     excluded: dict[str, list[bool]] = field(default_factory=dict)
-    shadow: NoTrust | None = None
+    shadow: Shadow | None = None
 
     @staticmethod
-    def empty(agents: list[str], participants=(), shadow: bool = True) -> Trace:
+    def empty(
+        agents: list[str], participants=(), shadow: bool = True, cache: ShadowCache | None = None
+    ) -> Trace:
+        """A trace with nothing recorded; ``shadow``: with a no-trust fusion reading ``cache``."""
         trace = Trace([], {a: [] for a in agents}, {a: [] for a in agents}, [], [], [])
         if shadow:
-            trace.shadow = NoTrust()
-            trace.shadow.reset(tuple(participants), np.random.default_rng(0))
+            trace.shadow = Shadow(cache if cache is not None else ShadowCache(), participants)
         return trace
 
     def record_no_trust(self, env) -> None:
@@ -58,10 +60,10 @@ class Trace:
         if self.shadow is None:  # the defense fuses without trust itself: its picture is it
             self.rmse_no_trust.append(self.rmse[-1])
             return
-        record = env.unwrapped.last_round
-        out = self.shadow.score(record.round, record.time, record.agreed)
-        err = picture_error(out.fused, record.truth.position[-1], record.seen)
-        self.rmse_no_trust.append(err.rmse_m)
+        r = env.unwrapped.last_round
+        self.rmse_no_trust.append(
+            self.shadow.rmse(r.round, r.time, r.agreed, r.truth.position[-1], r.seen)
+        )
 
     def record(self, infos: dict) -> None:
         first = next(iter(infos.values()))
@@ -88,7 +90,7 @@ class Trace:
             list(self.missed),
             list(self.rmse_no_trust),
             {a: list(v) for a, v in self.excluded.items()},
-            copy.deepcopy(self.shadow),
+            None if self.shadow is None else self.shadow.fork(),
         )
 
 
@@ -118,7 +120,15 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
     return None
 
 
-def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, max_rounds: int):
+def _warm_up(
+    spec: CampaignSpec,
+    defense: str,
+    seed: int,
+    start: float,
+    bank,
+    max_rounds: int,
+    cache: ShadowCache | None = None,
+):
     env = conclave_env.parallel_env(
         defense=defense, bank=bank, max_rounds=max_rounds, info_level="full", **spec.scenario
     )
@@ -127,7 +137,7 @@ def _warm_up(spec: CampaignSpec, defense: str, seed: int, start: float, bank, ma
     # a defense whose trust stage is NoTrust ("none") already fuses without trust: no second
     # no-trust fusion alongside it
     shadow = type(getattr(env.defense, "trust", None)) is not NoTrust
-    trace = Trace.empty(env.possible_agents, env.config.participants(), shadow)
+    trace = Trace.empty(env.possible_agents, env.config.participants(), shadow, cache)
     round_s = env.config.round_s
     # rounds ending before the fault start are fault-free for every test of the run
     while (env.round + 1) * round_s < start:
@@ -209,15 +219,29 @@ def run_group(
 
 
 def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
-    """Run tests that share (defense, run), yielding (row, trace-or-None) as each one ends."""
-    first = tests[0]
-    assert all((t.defense, t.run) == (first.defense, first.run) for t in tests)
-    end = first.start - 1.0 + spec.window_s
-    max_rounds = int(np.ceil(end)) + 1
+    """Run a unit's tests, yielding (row, trace-or-None) as each one ends.
+
+    Tests of one (defense, run) share one warm-up; a unit holding several defenses of a run
+    runs them one defense after the other, with one ShadowCache: the no-trust fusion of rounds
+    another test already fused is read, not repeated (eval/shadow.py).
+    """
     if bank is not None and not isinstance(bank, SceneBank):
         bank = SceneBank(Path(bank))  # one loaded bank, shared by every copy below
+    cache = ShadowCache()
+    by_defense: dict[tuple[str, int], list[TestSpec]] = {}
+    for t in tests:
+        by_defense.setdefault((t.defense, t.run), []).append(t)
+    for group in by_defense.values():
+        yield from _iter_defense(spec, group, bank, cache)
+
+
+def _iter_defense(spec: CampaignSpec, tests: list[TestSpec], bank, cache: ShadowCache):
+    """Tests of one (defense, run): one warm-up, copied for each test."""
+    first = tests[0]
+    end = first.start - 1.0 + spec.window_s
+    max_rounds = int(np.ceil(end)) + 1
     base_env, base_trace, zeros = _warm_up(
-        spec, first.defense, first.seed, first.start, bank, max_rounds
+        spec, first.defense, first.seed, first.start, bank, max_rounds, cache
     )
     higher_is_worse = base_env.defense.higher_is_worse  # from its score_direction
     can_copy = True
@@ -230,7 +254,9 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
             except TypeError:
                 can_copy = False
         if env is None:
-            env, trace, _ = _warm_up(spec, test.defense, test.seed, test.start, bank, max_rounds)
+            env, trace, _ = _warm_up(
+                spec, test.defense, test.seed, test.start, bank, max_rounds, cache
+            )
         policies = _policies(spec, test)
         if test.fault != NO_FAULT and policies is None:
             fault = attacks.make(test.fault, list(test.targets), test.severity, test.start)

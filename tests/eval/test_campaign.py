@@ -121,15 +121,18 @@ def test_results_do_not_depend_on_chunk_size(reference, small_bank, tmp_path, mo
 
 
 def test_groups_share_one_warm_up_per_run_unless_workers_would_idle():
-    """Paper-sized campaigns keep each (defense, run) whole; small ones split for the workers."""
+    """Paper-sized campaigns make one unit per run (every defense of it); small ones split
+    each (defense, run) for the workers."""
     from eval.campaign import groups_of
 
     spec = CampaignSpec.create(protocol="paper", defenses=["conclave", "trupercept"])
     tests = spec.tests()
     whole = groups_of(tests, workers=2)
-    assert len(whole) == 2 * spec.runs  # one warm-up per (defense, run)
+    assert len(whole) == spec.runs  # one unit per run, one warm-up per (defense, run) in it
     assert sorted(t.test_id for g in whole for t in g) == sorted(t.test_id for t in tests)
-    assert all(len({(t.defense, t.run) for t in g}) == 1 for g in whole)
+    assert all(len({t.run for t in g}) == 1 for g in whole)
+    assert all({t.defense for t in g} == {"conclave", "trupercept"} for g in whole)
+    assert len(groups_of(tests, workers=6)) == 2 * spec.runs  # 10 runs < 12: (defense, run)
     few = [t for t in tests if t.run == 0 and t.defense == "conclave"]
     split = groups_of(few, workers=2)
     assert len(split) == 4  # 2 units per worker
@@ -337,3 +340,35 @@ def test_test_copies_fork_the_defense_and_share_the_bank(small_bank, defense):
     assert np.array_equal(t_fast.rmse_no_trust, t_deep.rmse_no_trust, equal_nan=True)
     assert len(t_fast.times) == len(trace.times) + 8  # the original trace is left as it was
     assert all(len(v) == len(trace.times) for v in trace.scores.values())
+
+
+def test_one_unit_per_run_shares_the_no_trust_fusion(reference, small_bank, monkeypatch):
+    """Both defenses' tests of a run in one unit (what paper-sized campaigns run) give the rows
+    of one unit per defense, while TruPercept's no-trust fusion of the reports CONClave agreed
+    on too is read from the unit's cache instead of fused again."""
+    import csv
+    import io
+
+    from conclave_env.defense.trust_base import NoTrust
+    from eval.runner import iter_group
+
+    calls = []
+    original = NoTrust.score
+
+    def counting(self, *args):
+        calls.append(1)
+        return original(self, *args)
+
+    monkeypatch.setattr(NoTrust, "score", counting)
+    spec = tiny_spec()
+    rows = [row for row, _ in iter_group(spec, spec.tests(), small_bank)]
+    buf = io.StringIO()  # the rows as results.csv holds them
+    writer = csv.DictWriter(buf, COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    got = list(csv.DictReader(io.StringIO(buf.getvalue())))
+    for r in got:
+        r.pop("wall_s")
+    assert sorted(got, key=lambda r: r["test_id"]) == comparable(reference)
+    rounds = sum(1 for r in rows if r["defense"] == "conclave") * 60 + 45
+    assert len(calls) < 1.3 * rounds  # about one defense's worth, not two

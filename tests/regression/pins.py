@@ -48,12 +48,20 @@ def pinned_spec() -> CampaignSpec:
     )
 
 
-def pinned_campaign(bank: Path) -> list[dict]:
-    """Every test's row of the pinned campaign (wall time dropped), JSON-ready, by test id."""
+def pinned_campaign(bank: Path, one_unit: bool = False) -> list[dict]:
+    """Every test's row of the pinned campaign (wall time dropped), JSON-ready, by test id.
+
+    ``one_unit``: both defenses' tests in one work unit (what a paper-sized campaign runs:
+    their no-trust fusions shared, eval/shadow.py) instead of one unit per defense.
+    """
     spec = pinned_spec()
     rows = []
-    for defense in spec.defenses:
-        tests = [t for t in spec.tests() if t.defense == defense]
+    units = (
+        [spec.tests()]
+        if one_unit
+        else [[t for t in spec.tests() if t.defense == d] for d in spec.defenses]
+    )
+    for tests in units:
         rows += [row for row, _ in run_group(spec, tests, bank)]
     for row in rows:
         row.pop("wall_s", None)

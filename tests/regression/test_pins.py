@@ -42,8 +42,9 @@ def _same(a, b) -> bool:
 
 
 @pytest.mark.slow
-def test_pinned_campaign(small_bank):
-    got = pins.pinned_campaign(small_bank)
+@pytest.mark.parametrize("one_unit", [False, True], ids=["unit-per-defense", "one-unit"])
+def test_pinned_campaign(small_bank, one_unit):
+    got = pins.pinned_campaign(small_bank, one_unit)
     want = pins.load()["campaign"]
     assert [r["test_id"] for r in got] == [r["test_id"] for r in want]
     diffs = [
