@@ -41,10 +41,49 @@ class Measurements:
         return int(self.z.shape[0])
 
 
+#: the last call's (reports, participants, result): a round's agreed reports are flattened once
+#: for every trust stage that reads them (the defense's and the campaign's no-trust shadow)
+_LAST: list = [None]
+#: registries found equal (by identity pair, the objects kept alive): compared once
+_EQUAL: dict[tuple[int, int], tuple] = {}
+
+
+def _same_registry(a: tuple, b: tuple) -> bool:
+    if a is b:
+        return True
+    key = (id(a), id(b))
+    if key in _EQUAL:
+        return True
+    if a != b:
+        return False
+    if len(_EQUAL) > 64:  # registries of finished episodes
+        _EQUAL.clear()
+    _EQUAL[key] = (a, b)
+    return True
+
+
 def build_measurements(
     reports: dict[str, SensingReport], participants: tuple[ParticipantInfo, ...]
 ) -> Measurements:
-    """Flatten ``reports`` (keyed by sender) in the order of ``participants``."""
+    """Flatten ``reports`` (keyed by sender) in the order of ``participants``.
+
+    The same reports object with an equal registry as the last call (another trust stage
+    reading the round's agreed reports) gets the same result, whose arrays are read-only:
+    no reader may write into them. Callers do not mutate a reports dict once read.
+    """
+    last = _LAST[0]
+    if last is not None and last[0] is reports and _same_registry(last[1], participants):
+        return last[2]
+    out = _build(reports, participants)
+    for a in vars(out).values():
+        a.flags.writeable = False
+    _LAST[0] = (reports, participants, out)
+    return out
+
+
+def _build(
+    reports: dict[str, SensingReport], participants: tuple[ParticipantInfo, ...]
+) -> Measurements:
     index = {p.name: i for i, p in enumerate(participants)}
     unknown = set(reports) - set(index)
     if unknown:

@@ -30,6 +30,7 @@ from conclave_env.protocol.messages import (
     encode,
     seal,
 )
+from conclave_env.protocol.schema import FrozenValue
 
 MNF = "mnf"
 GOV = "gov"
@@ -94,7 +95,7 @@ def attestation_digest(epoch: int, uuid_r: bytes, round_pub: bytes) -> bytes:
 
 
 @dataclass(frozen=True)
-class Credential:
+class Credential(FrozenValue):
     """A participant's enrollment: the public part it shows, and Resp_c which it keeps."""
 
     public: PublicCredential

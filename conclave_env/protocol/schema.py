@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
+from typing import Any
 
 from conclave_env.report import SensingReport
 
@@ -17,9 +19,30 @@ AEAD_NONCE = 12
 Value = bytes | None  # a report digest, or None: "nothing received from that sender"
 
 
+_ATOMS = frozenset((bytes, str, int, float, bool, type(None)))
+
+
 # --- authentication material --------------------------------------------------------------
+class FrozenValue:
+    """Mixin of a frozen dataclass of immutable fields: a deep copy is the object itself (as
+    for a tuple of strings), which makes forks and copies of the protocol's state cheaper.
+    Fields of any other type (a hostile participant's) are deep-copied as usual."""
+
+    def _immutable(self) -> bool:
+        return all(
+            type(v) in _ATOMS or (isinstance(v, FrozenValue) and v._immutable())
+            for v in vars(self).values()
+        )
+
+    def __deepcopy__(self, memo: dict) -> Any:
+        if self._immutable():
+            return self
+        fields = {k: copy.deepcopy(v, memo) for k, v in vars(self).items()}
+        return type(self)(**fields)
+
+
 @dataclass(frozen=True)
-class PublicCredential:
+class PublicCredential(FrozenValue):
     """What a participant shows of its enrollment: UUID, public keys and Chal_c."""
 
     uuid: bytes
@@ -33,7 +56,7 @@ class PublicCredential:
 
 
 @dataclass(frozen=True)
-class RoundToken:
+class RoundToken(FrozenValue):
     """Chal_t: the RSU's statement, signed with the round key: binds name, keys and Chal_c."""
 
     name: str
@@ -47,7 +70,7 @@ class RoundToken:
 
 
 @dataclass(frozen=True)
-class EpochKey:
+class EpochKey(FrozenValue):
     """A round public key, attested by both stakeholders (part of Resp_t)."""
 
     epoch: int

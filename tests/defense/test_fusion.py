@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from defense_synth import ring_participants, static_reports
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
@@ -89,3 +90,30 @@ def test_cav_own_pose_is_fused_with_the_others_view_of_it() -> None:
         )
     assert len(out.fused) == 1
     assert out.contributors[0].all()  # the CAV's pose and the four views of it
+
+
+def test_measurements_of_one_reports_object_are_built_once_and_read_only() -> None:
+    """Two trust stages reading the same agreed reports (the defense's, the campaign's no-trust
+    shadow) share one flattening, which nobody may write into; other reports, an unequal
+    registry or a fresh dict of the same reports get their own, equal to a fresh build."""
+    from conclave_env.defense.measurements import _build
+
+    rng = np.random.default_rng(1)
+    infos, poses = ring_participants(3)
+    reports = static_reports(rng, infos, poses, OBJECTS)
+    first = build_measurements(reports, infos)
+    twin_registry = tuple(ParticipantInfo(p.name, p.kind, p.sensors) for p in infos)
+    assert twin_registry == infos and twin_registry is not infos
+    assert build_measurements(reports, twin_registry) is first
+    assert not first.z.flags.writeable and not first.present.flags.writeable
+    again = build_measurements(dict(reports), infos)
+    assert again is not first
+    fresh = _build(reports, infos)
+    for name, value in vars(fresh).items():
+        assert np.array_equal(getattr(first, name), value), name
+        assert np.array_equal(getattr(again, name), value), name
+    other = static_reports(rng, infos, poses, OBJECTS)
+    assert not np.array_equal(build_measurements(other, infos).z, first.z)
+    fewer = tuple(infos[:2]) + (ParticipantInfo("cis_9", infos[2].kind, infos[2].sensors),)
+    with pytest.raises(ValueError):  # a registry that differs is not served the cached result
+        build_measurements(other, fewer)

@@ -178,3 +178,28 @@ def test_env_copy_continues_identically(bank, fid):
         assert "rejected" not in statuses
     else:
         assert any(infos["cav_1"]["status"] == "rejected" for *_, infos, _tx in ref), fid
+
+
+def test_immutable_credentials_and_tokens_are_shared_by_copies(warmed):
+    """Tokens, credentials and epoch keys (frozen, every field immutable) are their own deep
+    copy; one holding a mutable field (as a hostile participant might build) is copied."""
+    from dataclasses import replace
+
+    from conclave_env.protocol.schema import EpochKey, RoundToken
+
+    proto = warmed[0]
+    member = next(iter(proto.members.values()))
+    token, cred = member.token, member.credential
+    assert isinstance(token, RoundToken)
+    twin = copy.deepcopy(proto)
+    copied = twin.members[member.name]
+    assert copied is not member and copied.token is token and copied.credential is cred
+    key = EpochKey(1, bytes(16), bytes(32), bytes(64), bytes(64))
+    assert copy.deepcopy(key) is key
+    odd = replace(token, signature=bytearray(token.signature))
+    dup = copy.deepcopy(odd)
+    assert dup is not odd and dup == odd and dup.signature is not odd.signature
+    nested = replace(cred, public=replace(cred.public, chal=bytearray(cred.public.chal)))
+    dup = copy.deepcopy(nested)
+    assert dup is not nested and dup.public.chal == nested.public.chal
+    assert dup.public.chal is not nested.public.chal
