@@ -18,6 +18,7 @@ import numpy as np
 import attacks
 import conclave_env
 from agents.scripted import SCRIPTED, make_scripted
+from conclave_env.defense.history import TrustMemo
 from conclave_env.defense.minimums import REASONS
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.scene.bank import SceneBank
@@ -61,8 +62,9 @@ class Trace:
             self.rmse_no_trust.append(self.rmse[-1])
             return
         r = env.unwrapped.last_round
+        history = env.defense.history  # the defense's digest of the same rounds, if it keeps one
         self.rmse_no_trust.append(
-            self.shadow.rmse(r.round, r.time, r.agreed, r.truth.position[-1], r.seen)
+            self.shadow.rmse(r.round, r.time, r.agreed, r.truth.position[-1], r.seen, history)
         )
 
     def record(self, infos: dict) -> None:
@@ -128,10 +130,14 @@ def _warm_up(
     bank,
     max_rounds: int,
     cache: ShadowCache | None = None,
+    trust_memo: TrustMemo | None = None,
 ):
     env = conclave_env.parallel_env(
         defense=defense, bank=bank, max_rounds=max_rounds, info_level="full", **spec.scenario
     )
+    # tests of one run are copies of one episode: their trust outcomes are shared where their
+    # agreed reports are (conclave_env/defense/history.py)
+    env.defense.share_trust(trust_memo)
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
     # a defense whose trust stage is NoTrust ("none") already fuses without trust: no second
@@ -240,8 +246,9 @@ def _iter_defense(spec: CampaignSpec, tests: list[TestSpec], bank, cache: Shadow
     first = tests[0]
     end = first.start - 1.0 + spec.window_s
     max_rounds = int(np.ceil(end)) + 1
+    memo = TrustMemo()  # one episode's: this (defense, run)
     base_env, base_trace, zeros = _warm_up(
-        spec, first.defense, first.seed, first.start, bank, max_rounds, cache
+        spec, first.defense, first.seed, first.start, bank, max_rounds, cache, memo
     )
     higher_is_worse = base_env.defense.higher_is_worse  # from its score_direction
     can_copy = True
@@ -255,7 +262,7 @@ def _iter_defense(spec: CampaignSpec, tests: list[TestSpec], bank, cache: Shadow
                 can_copy = False
         if env is None:
             env, trace, _ = _warm_up(
-                spec, test.defense, test.seed, test.start, bank, max_rounds, cache
+                spec, test.defense, test.seed, test.start, bank, max_rounds, cache, memo
             )
         policies = _policies(spec, test)
         if test.fault != NO_FAULT and policies is None:

@@ -16,44 +16,20 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import struct
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from conclave_env.defense.base import FusedTracks
+from conclave_env.defense.history import ROOT, extend
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.env.outcome import picture_error
-from conclave_env.report import SensingReport
-
-_HEAD = struct.Struct("<qd")  # round, time
-_SCALARS = struct.Struct("<dd")  # report time, speed
-
-
-def _arrays(r: SensingReport) -> tuple[np.ndarray, ...]:
-    t = r.tracks
-    return (r.pose, r.pose_cov, t.position, t.covariance, t.velocity, t.size, t.heading,
-            t.confidence)  # fmt: skip
-
-
-def chain(prev: bytes, round: int, time: float, agreed: dict[str, SensingReport]) -> bytes:
-    """The digest of a history ``prev`` extended by one round's agreed reports: every field
-    NoTrust reads (names, round, times, speed; each array's dtype, shape and bytes)."""
-    h = hashlib.blake2b(prev, digest_size=32)
-    h.update(_HEAD.pack(round, time))
-    for name in sorted(agreed):
-        r = agreed[name]
-        h.update(repr((name, r.sender, r.round)).encode())
-        h.update(_SCALARS.pack(r.time, r.speed))
-        for a in _arrays(r):
-            h.update(f"{a.dtype.str}{a.shape}".encode())
-            h.update(np.ascontiguousarray(a).tobytes())
-    return h.digest()
 
 
 @dataclass
 class ShadowCache:
-    """Shadow results of one work unit, by the digest of the history that produced them."""
+    """Shadow results of one work unit (one registry), by the digest of the history that
+    produced them (``conclave_env.defense.history.extend`` from ``ROOT``)."""
 
     #: history digest -> (the round's fused output, RMSE per (truth, seen) of the round)
     results: dict[bytes, tuple[FusedTracks, dict[bytes, float | None]]] = field(
@@ -61,6 +37,7 @@ class ShadowCache:
     )
     #: history digest -> a NoTrust state after that history, never stepped (copied to resume)
     states: dict[bytes, NoTrust] = field(default_factory=dict)
+    registry: tuple | None = None  # the participants every Shadow of the cache fuses
 
 
 class Shadow:
@@ -69,15 +46,29 @@ class Shadow:
     def __init__(self, cache: ShadowCache, participants: tuple, base: bytes | None = None):
         self.cache = cache
         self.participants = tuple(participants)
+        if cache.registry is None:
+            cache.registry = self.participants
+        elif cache.registry != self.participants:
+            raise ValueError("a ShadowCache holds the fusions of one registry")
         #: the history the state is resumed from (None: the episode's start, a fresh NoTrust)
         self.base = base
-        self.chain = base if base is not None else repr(self.participants).encode()
+        self.chain = base if base is not None else ROOT
         self.pending: list[tuple[int, float, dict]] = []  # rounds read from the cache since
         self.live: NoTrust | None = None
 
-    def rmse(self, round: int, time: float, agreed: dict, truth: np.ndarray, seen: np.ndarray):
-        """This round's no-trust picture error (``picture_error(...).rmse_m``)."""
-        self.chain = chain(self.chain, round, time, agreed)
+    def rmse(
+        self,
+        round: int,
+        time: float,
+        agreed: dict,
+        truth: np.ndarray,
+        seen: np.ndarray,
+        history: bytes | None = None,
+    ):
+        """This round's no-trust picture error (``picture_error(...).rmse_m``). ``history``:
+        the digest of the history with this round, if the defense computed it already (its
+        ``history``: the same digest of the same reports since the same reset)."""
+        self.chain = history if history is not None else extend(self.chain, round, time, agreed)
         ctx = hashlib.blake2b(truth.tobytes() + b"|" + seen.tobytes(), digest_size=32).digest()
         ctx += repr((truth.shape, seen.shape)).encode()
         if self.live is None:

@@ -128,6 +128,10 @@ class Defense(ABC):
     _wire_round: int = -2
     _wire_sent: dict[str, SensingReport] = {}  # replaced each round, never mutated
 
+    #: the digest of the episode's history of agreed reports, where the defense keeps one
+    #: (``share_trust``; conclave_env/defense/history.py), else None
+    history: bytes | None = None
+
     #: what ``Defense(...)`` builds (ComposedDefense, set by conclave_env.defense.compose)
     _composer: Callable[..., Defense] | None = None
 
@@ -163,6 +167,12 @@ class Defense(ABC):
         delivered and ``round_input.faults`` is empty; with it, they are the reports as sent and
         the round's transmit faults, for the defense's own protocol to carry.
         """
+
+    def share_trust(self, memo: Any) -> None:
+        """Share trust outcomes with copies of this episode through ``memo`` (a
+        ``conclave_env.defense.history.TrustMemo``), where the defense can; call before
+        ``reset``. Nothing by default."""
+        return None
 
     def fork(self) -> Defense:
         """An independent copy of the episode state, for a counterfactual round.

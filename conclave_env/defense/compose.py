@@ -31,7 +31,8 @@ from conclave_env.defense.base import (
     Verdict,
     register_defense,
 )
-from conclave_env.defense.trust_base import NoTrust, TrustStage
+from conclave_env.defense.history import ROOT, TrustMemo, extend, freeze
+from conclave_env.defense.trust_base import NoTrust, TrustOutcome, TrustStage
 from conclave_env.defense.trust_conclave import ConclaveTrust
 from conclave_env.defense.trust_trupercept import TruPerceptTrust
 from conclave_env.errors import ConfigError
@@ -87,6 +88,8 @@ class ComposedDefense(Defense):
         self.name = name or "+".join(
             [x for x in (auth, consensus) if x] + [getattr(self.trust, "name", "trust")]
         )
+        self._memo: TrustMemo | None = None
+        self._behind: list[tuple[int, float, dict]] = []  # rounds read from the memo since
 
     def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:
         self.participants = participants
@@ -95,6 +98,32 @@ class ComposedDefense(Defense):
             self.protocol.reset(participants, protocol_rng)
         self.trust.reset(participants, trust_rng)
         self.validator = ReportValidator(participants)
+        self.history = ROOT if self._memo is not None else None
+        self._behind = []
+
+    def share_trust(self, memo: TrustMemo | None) -> None:
+        """Read trust outcomes from ``memo`` where this episode's history of agreed reports
+        equals one a copy already scored (docs: conclave_env/defense/history.py); before
+        ``reset``, and one memo per episode. ``history`` then holds the digest."""
+        self._memo = memo
+
+    def _score(self, round: int, time: float, agreed: dict) -> TrustOutcome:
+        if self._memo is None:
+            return self.trust.score(round, time, agreed)
+        self.history = extend(self.history, round, time, agreed)
+        key = (self.name, self.history)
+        hit = self._memo.outcomes.get(key)
+        if hit is not None:
+            self._behind.append((round, time, agreed))
+            return hit
+        for r, t, a in self._behind:  # catch up: the rounds read from the memo, in order
+            self.trust.score(r, t, a)
+        self._behind = []
+        out = self.trust.score(round, time, agreed)
+        f = out.fused
+        freeze(f.position, f.covariance, f.velocity, out.track_ids, out.contributors)
+        self._memo.outcomes[key] = out
+        return out
 
     def _fork_shared(self) -> tuple:
         """The registry, the validator, the trust stage's constant parts and the protocol's
@@ -130,7 +159,7 @@ class ComposedDefense(Defense):
             for name in self.validator.problems(agreed):
                 rejected[name] = "invalid-report"
                 del agreed[name]
-        result = self.trust.score(round_input.round, round_input.time, agreed)
+        result = self._score(round_input.round, round_input.time, agreed)
         verdicts = {}
         for p in self.participants:
             trust = float(result.trust.get(p.name, float("nan")))

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 import conclave_env
+from conclave_env.defense.history import extend as chain
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.env.outcome import picture_error
-from eval.shadow import Shadow, ShadowCache, chain
+from eval.shadow import Shadow, ShadowCache
 
 
 @pytest.fixture(scope="module")
