@@ -229,9 +229,19 @@ def play_episode(
     warmup: int = 0,
 ) -> Episode:
     """One episode of ``player`` against ``defense`` on episode seed ``seed``: ``warmup`` honest
-    rounds (the defense builds its scores), then ``rounds`` attacked and measured rounds."""
+    rounds (the defense builds its scores), then ``rounds`` attacked and measured rounds.
+
+    A player acting through actions meets the game a policy trained with ``--warmup`` (or
+    without) meets: the env plays the warm-up inside ``reset`` (``warmup_rounds``), so the
+    observation's round progress is 0 at the attack's first round. A fault is scheduled after
+    ``reset`` at the warm-up's end instead; both give the same rounds (tested)."""
+    in_reset = 0 if player.kind == "fault" else warmup
     env = conclave_env.parallel_env(
-        defense=defense, bank=bank, max_rounds=warmup + rounds, info_level="full"
+        defense=defense,
+        bank=bank,
+        max_rounds=warmup + rounds - in_reset,
+        warmup_rounds=in_reset,
+        info_level="full",
     )
     try:
         policies = _policies(player, seed)

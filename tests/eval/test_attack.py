@@ -142,3 +142,48 @@ def test_a_separate_runs_model_plays_with_its_partners_models(model, tmp_path):
     with pytest.raises(ConfigError) as info:
         players("cav_1", ["E6"], models=[run / "cis_0" / "model.zip"])
     assert info.value.field == "models"
+
+
+def test_an_acting_players_warm_up_runs_in_reset_same_rounds_progress_from_zero(
+    small_bank, monkeypatch
+):
+    """A policy sees round progress 0 at the attack's first round, as a policy trained with
+    (or without) --warmup does, and the rounds are those of stepping the warm-up honestly."""
+    import numpy as np
+
+    import conclave_env
+    from agents.scripted import make_scripted
+    from eval import attack
+
+    warmup, seen = 3, []
+    scripted = make_scripted("E6", 1.0, seed=0)
+
+    def record(obs):
+        seen.append(obs.copy())
+        return scripted(obs)
+
+    monkeypatch.setattr(attack, "_policies", lambda player, seed: {"cav_1": record})
+    player = attack.Player("scripted-E6@1", "scripted", ("cav_1",), fault="E6", severity=1.0)
+    ep = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, warmup)
+    assert len(seen) == ROUNDS
+    assert [float(o[4]) for o in seen] == pytest.approx([r / ROUNDS for r in range(ROUNDS)])
+    # the same rounds as the warm-up stepped with honest actions in an episode of 3 + 8 rounds
+    env = conclave_env.parallel_env(
+        defense="conclave", bank=small_bank, max_rounds=warmup + ROUNDS, info_level="full"
+    )
+    obs, _ = env.reset(seed=0)
+    again = make_scripted("E6", 1.0, seed=0)
+    zeros = np.zeros(10, np.float32)
+    fused, caught = [], []
+    for r in range(warmup + ROUNDS):
+        acts = {a: zeros for a in env.agents}
+        if r >= warmup:
+            acts["cav_1"] = again(obs["cav_1"])
+        obs, _, _, _, infos = env.step(acts)
+        if r >= warmup:
+            fused.append(env.unwrapped.last_round.fused)
+            caught.append(infos["cav_1"]["flagged"] or infos["cav_1"]["status"] != "trusted")
+    assert ep.caught == caught and len(ep.fused) == len(fused) == ROUNDS
+    for a, b in zip(ep.fused, fused, strict=True):
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
