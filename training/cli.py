@@ -135,6 +135,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="end a training episode at the attacker's first caught round, so its return is "
         "the damage done before detection (the final evaluation plays whole episodes)",
     )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run saved in --out for --timesteps more (its curve, checkpoints and "
+        "algorithm settings go on; not with --policies separate)",
+    )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -179,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
             tensorboard=not args.no_tensorboard,
             torch_threads=args.torch_threads,
             curriculum=args.curriculum,
+            resume=args.resume,
             **_game(args),
         )
         result = evaluate_attacker(
@@ -215,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_separate(args: argparse.Namespace) -> int:
     """One policy per colluding attacker, trained in turns, evaluated together."""
+    if args.resume:
+        print("conclave train: error: resume: not with --policies separate", file=sys.stderr)
+        return 2
     from training.separate import evaluate_separately, train_separately
     from training.train import format_evaluation, write_json_atomic
 

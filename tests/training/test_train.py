@@ -282,3 +282,20 @@ def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path
     assert result["honest"]["damage_before_detection"] == 0.0
     assert result["learned"]["rounds"] == ROUNDS  # the final evaluation plays whole episodes
     assert "undetected" in capsys.readouterr().out
+
+
+def test_cli_resume_continues_the_saved_run(bank, tmp_path, capsys):
+    out = tmp_path / "resumed"
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    argv = ["--timesteps", "64", "--out", str(out), "--bank", str(bank), "--max-rounds",
+            str(ROUNDS), "--eval-episodes", "1", "--no-progress", "--no-tensorboard"]  # fmt: skip
+    assert cli.run(parser.parse_args(argv)) == 0
+    first = json.loads((out / TRAINING_JSON).read_text())
+    assert cli.run(parser.parse_args([*argv, "--resume"])) == 0
+    again = json.loads((out / TRAINING_JSON).read_text())
+    assert again["timesteps_done"] > first["timesteps_done"]
+    assert again["episodes"][: len(first["episodes"])] == first["episodes"]
+    assert len(again["episodes"]) > len(first["episodes"])
+    separate = parser.parse_args([*argv, "--resume", "--policies", "separate"])
+    assert cli.run(separate) == 2 and "resume" in capsys.readouterr().err
