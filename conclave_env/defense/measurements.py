@@ -41,8 +41,10 @@ class Measurements:
         return int(self.z.shape[0])
 
 
-#: the last call's (reports, participants, result): a round's agreed reports are flattened once
-#: for every trust stage that reads them (the defense's and the campaign's no-trust shadow)
+#: the last call's (reports, their items, participants, result): a round's agreed reports are
+#: flattened once for every trust stage that reads them (the defense's and the campaign's
+#: no-trust shadow). The (frozen) report objects are held and compared too, so a dict changed
+#: after it was read is not mistaken for the one that was.
 _LAST: list = [None]
 #: registries found equal (by identity pair, the objects kept alive): compared once
 _EQUAL: dict[tuple[int, int], tuple] = {}
@@ -67,18 +69,30 @@ def build_measurements(
 ) -> Measurements:
     """Flatten ``reports`` (keyed by sender) in the order of ``participants``.
 
-    The same reports object with an equal registry as the last call (another trust stage
-    reading the round's agreed reports) gets the same result, whose arrays are read-only:
-    no reader may write into them. Callers do not mutate a reports dict once read.
+    The same reports dict, still holding the same senders and report objects, with an equal
+    registry as the last call (another trust stage reading the round's agreed reports) gets
+    the same result, whose arrays are read-only: no reader may write into them.
     """
+    items = tuple(reports.items())
     last = _LAST[0]
-    if last is not None and last[0] is reports and _same_registry(last[1], participants):
-        return last[2]
+    if (
+        last is not None
+        and last[0] is reports
+        and _same_items(last[1], items)
+        and _same_registry(last[2], participants)
+    ):
+        return last[3]
     out = _build(reports, participants)
     for a in vars(out).values():
         a.flags.writeable = False
-    _LAST[0] = (reports, participants, out)
+    _LAST[0] = (reports, items, participants, out)
     return out
+
+
+def _same_items(a: tuple, b: tuple) -> bool:
+    return len(a) == len(b) and all(
+        ka == kb and va is vb for (ka, va), (kb, vb) in zip(a, b, strict=True)
+    )
 
 
 def _build(

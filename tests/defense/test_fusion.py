@@ -117,3 +117,19 @@ def test_measurements_of_one_reports_object_are_built_once_and_read_only() -> No
     fewer = tuple(infos[:2]) + (ParticipantInfo("cis_9", infos[2].kind, infos[2].sensors),)
     with pytest.raises(ValueError):  # a registry that differs is not served the cached result
         build_measurements(other, fewer)
+
+
+def test_a_reports_dict_changed_after_it_was_read_is_flattened_again():
+    """The one-entry cache compares the report objects, not only the dict's identity."""
+    from conclave_env.defense.measurements import _build
+
+    rng = np.random.default_rng(2)
+    infos, poses = ring_participants(3)
+    reports = static_reports(rng, infos, poses, OBJECTS)
+    first = build_measurements(reports, infos)
+    name = next(iter(reports))
+    reports[name] = static_reports(rng, infos, poses, OBJECTS)[name]  # the same dict, changed
+    again = build_measurements(reports, infos)
+    assert again is not first
+    assert np.array_equal(again.z, _build(reports, infos).z)
+    assert not np.array_equal(again.z, first.z)
