@@ -68,7 +68,17 @@ class SensingChecker(KeyHolder):
         round_pubs: Mapping[int, bytes],
     ) -> str | None:
         """None if acceptable, else the reason (blamed on ``link_sender``)."""
-        key = (digest, msg.signature, link_sender, round, epoch, round_pubs.get(msg.token.epoch))
+        pubs = self.stakeholder_pubs
+        key = (
+            digest,
+            msg.signature,
+            link_sender,
+            round,
+            epoch,
+            round_pubs.get(msg.token.epoch),
+            pubs.get(MNF),
+            pubs.get(GOV),
+        )
         hit = self._results.get(key, 0)
         if hit != 0:
             return hit

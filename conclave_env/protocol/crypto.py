@@ -67,8 +67,9 @@ def load_key(state: tuple[str, bytes] | None) -> Any:
 
 
 #: a deepcopy memo entry (``memo[SHARE_KEYS] = True``, an id no object has) under which copies
-#: share the key objects and link MACs, which are immutable, instead of rebuilding them from
-#: raw bytes (``Defense.fork``, conclave_env/defense/base.py; plain deep copies own theirs)
+#: share the key objects and link MACs, which are immutable, and the caches of pure functions
+#: (``_SHALLOW``), instead of rebuilding or copying them (``Defense.fork``,
+#: conclave_env/defense/base.py; plain deep copies own theirs)
 SHARE_KEYS = -1
 
 
@@ -77,9 +78,12 @@ class KeyHolder:
 
     ``_KEYS`` names attributes holding a key (or None), ``_KEY_MAPS`` dicts whose values are
     keys (or None); in the state they are raw bytes (``dump_key``), rebuilt by ``load_key``.
-    ``_SHALLOW`` names caches whose keys and values are all immutable (bytes, str, numbers,
-    frozen records of those): a deep copy gets a plain ``dict`` copy of them, which is the same
-    thing, only without walking every entry. Everything else is copied (or pickled) as usual.
+    ``_SHALLOW`` names caches of pure functions whose keys and values are all immutable (bytes,
+    str, numbers, frozen records of those), each key holding every input its value depends on:
+    a plain deep copy gets a ``dict`` copy of them, which is the same thing, only without walking
+    every entry; a fork (``SHARE_KEYS``) shares the very dicts, so what one copy verified or
+    derived, every copy of the episode reads (the counterfactual round re-checks the unchanged
+    messages of the real one). Everything else is copied (or pickled) as usual.
     """
 
     _KEYS: ClassVar[tuple[str, ...]] = ()
@@ -110,10 +114,8 @@ class KeyHolder:
         new = memo[id(self)] = object.__new__(type(self))
         if memo.get(SHARE_KEYS):
             state = self.__dict__.copy()
-            kept = {a: state.pop(a) for a in self._KEYS if a in state}
-            kept.update(
-                {a: dict(state.pop(a)) for a in self._KEY_MAPS + self._SHALLOW if a in state}
-            )
+            kept = {a: state.pop(a) for a in self._KEYS + self._SHALLOW if a in state}
+            kept.update({a: dict(state.pop(a)) for a in self._KEY_MAPS if a in state})
             state = copy.deepcopy(state, memo)
             state.update(kept)
             new.__dict__.update(state)
@@ -145,9 +147,26 @@ def x_pub(key: X25519PrivateKey) -> bytes:
     return key.public_key().public_bytes(*_RAW)
 
 
+#: id(key) -> (key, {(domain, digest): signature}); the key is kept alive with its entry, so ids
+#: stay unique. Ed25519 signing is deterministic (RFC 8032), so a message signed again under the
+#: same key (a counterfactual round, a campaign's copies of one episode) gets the same bytes.
+_SIGNED: dict[int, tuple[Ed25519PrivateKey, dict[tuple[bytes, bytes], bytes]]] = {}
+
+
 def sign(key: Ed25519PrivateKey, domain: bytes, digest: bytes) -> bytes:
-    """Ed25519 signature over a domain tag and a 32-byte digest."""
-    return key.sign(b"conclave/v1/sig/" + domain + b"/" + digest)
+    """Ed25519 signature over a domain tag and a 32-byte digest (each distinct one made once)."""
+    hit = _SIGNED.get(id(key))
+    if hit is None or hit[0] is not key:
+        if len(_SIGNED) > 4_096:
+            _SIGNED.clear()
+        hit = _SIGNED[id(key)] = (key, {})
+    sigs = hit[1]
+    sig = sigs.get((domain, digest))
+    if sig is None:
+        if len(sigs) > 4_096:
+            sigs.clear()
+        sig = sigs[domain, digest] = key.sign(b"conclave/v1/sig/" + domain + b"/" + digest)
+    return sig
 
 
 class Verifier(KeyHolder):

@@ -116,3 +116,38 @@ def test_an_insiders_hostile_rounds_fork_as_deepcopy_does(small_bank, monkeypatc
     assert len(got) == 36
     assert repr(got) == repr(want)
     assert any(r["cav_1"] != 0.0 for r, _, _ in got)  # the attack does damage (a real twin)
+
+
+def test_a_fork_shares_the_protocols_pure_caches_so_the_twin_reverifies_only_what_changed(
+    recorded,
+):
+    """The counterfactual twin of a round re-sends the honest participants' unchanged messages:
+    it shares the original's verification and link-key caches (pure functions, keyed by every
+    input), so it verifies none of them again, and its verdicts stay those of a deep copy."""
+    start, inputs, verdicts = recorded["conclave"]
+    d = copy.deepcopy(start)
+    for ri in inputs[:20]:
+        d.run_round(ri)
+    fork, deep = d.fork(), copy.deepcopy(d)
+    for holder in ("verifier", "checker", "link_keys"):
+        for name in type(getattr(d.protocol, holder))._SHALLOW:
+            assert getattr(getattr(fork.protocol, holder), name) is getattr(
+                getattr(d.protocol, holder), name
+            )
+            assert getattr(getattr(deep.protocol, holder), name) is not getattr(
+                getattr(d.protocol, holder), name
+            )
+    assert _verdict(d.run_round(inputs[20])) == verdicts[20]
+    calls = fork.protocol.verifier.calls
+    assert _verdict(fork.run_round(inputs[20])) == verdicts[20]
+    assert fork.protocol.verifier.calls == calls  # every signature was checked by the original
+    # a twin whose round differs by one participant verifies only what that one changed
+    twin = d.fork()
+    deep = copy.deepcopy(twin)
+    changed = RoundInput(
+        inputs[21].round, inputs[21].time, _without(inputs[21].reports, "cav_2"), inputs[21].faults
+    )
+    assert _verdict(d.run_round(inputs[21])) == verdicts[21]
+    calls = twin.protocol.verifier.calls
+    assert _verdict(twin.run_round(changed)) == _verdict(deep.run_round(changed))
+    assert twin.protocol.verifier.calls - calls < deep.protocol.verifier.calls - calls

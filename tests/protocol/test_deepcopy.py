@@ -203,3 +203,20 @@ def test_immutable_credentials_and_tokens_are_shared_by_copies(warmed):
     dup = copy.deepcopy(nested)
     assert dup is not nested and dup.public.chal == nested.public.chal
     assert dup.public.chal is not nested.public.chal
+
+
+def test_signing_is_memoized_per_key_and_gives_the_keys_own_signature():
+    """``sign`` makes each distinct (key, domain, digest) signature once (Ed25519 is
+    deterministic): the bytes are the key's own, and another key never gets them."""
+    from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+    from conclave_env.protocol.crypto import sign
+
+    a, b = Ed25519PrivateKey.generate(), Ed25519PrivateKey.generate()
+    digest = bytes(range(32))
+    sa = sign(a, b"sensing", digest)
+    assert sa == a.sign(b"conclave/v1/sig/sensing/" + digest)
+    assert sign(a, b"sensing", digest) is sa  # served from the memo
+    assert sign(b, b"sensing", digest) == b.sign(b"conclave/v1/sig/sensing/" + digest) != sa
+    assert sign(a, b"token", digest) != sa
+    a.public_key().verify(sa, b"conclave/v1/sig/sensing/" + digest)
