@@ -22,6 +22,7 @@ from conclave_env.defense.history import TrustMemo
 from conclave_env.defense.minimums import REASONS
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.scene.bank import SceneBank
+from conclave_env.sensing.memo import SensingMemo
 from eval.detection import detect
 from eval.shadow import Shadow, ShadowCache
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
@@ -131,13 +132,16 @@ def _warm_up(
     max_rounds: int,
     cache: ShadowCache | None = None,
     trust_memo: TrustMemo | None = None,
+    sense_memo: SensingMemo | None = None,
 ):
     env = conclave_env.parallel_env(
         defense=defense, bank=bank, max_rounds=max_rounds, info_level="full", **spec.scenario
     )
     # tests of one run are copies of one episode: their trust outcomes are shared where their
-    # agreed reports are (conclave_env/defense/history.py)
+    # agreed reports are (conclave_env/defense/history.py), and their sensed rounds where every
+    # sensing input is the same (a test under each defense; conclave_env/sensing/memo.py)
     env.defense.share_trust(trust_memo)
+    env.unwrapped.share_sensing(sense_memo)
     env.reset(seed=seed)
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
     # a defense whose trust stage is NoTrust ("none") already fuses without trust: no second
@@ -228,27 +232,39 @@ def iter_group(spec: CampaignSpec, tests: list[TestSpec], bank=None):
     """Run a unit's tests, yielding (row, trace-or-None) as each one ends.
 
     Tests of one (defense, run) share one warm-up; a unit holding several defenses of a run
-    runs them one defense after the other, with one ShadowCache: the no-trust fusion of rounds
-    another test already fused is read, not repeated (eval/shadow.py).
+    takes their tests in turn (the first test under each defense, then the second, ...), with
+    one ShadowCache, so the no-trust fusion of rounds another test already fused is read, not
+    repeated (eval/shadow.py), and one SensingMemo, so each test's rounds are sensed once for
+    all defenses (sensing does not read the defense). Each result is the one the test gives
+    alone.
     """
     if bank is not None and not isinstance(bank, SceneBank):
         bank = SceneBank(Path(bank))  # one loaded bank, shared by every copy below
     cache = ShadowCache()
+    sensed = SensingMemo()
     by_defense: dict[tuple[str, int], list[TestSpec]] = {}
     for t in tests:
         by_defense.setdefault((t.defense, t.run), []).append(t)
-    for group in by_defense.values():
-        yield from _iter_defense(spec, group, bank, cache)
+    runs = [_iter_defense(spec, group, bank, cache, sensed) for group in by_defense.values()]
+    while runs:  # round robin: a test's rounds are still in the memo when the next defense plays
+        for run in list(runs):
+            item = next(run, None)
+            if item is None:
+                runs.remove(run)
+            else:
+                yield item
 
 
-def _iter_defense(spec: CampaignSpec, tests: list[TestSpec], bank, cache: ShadowCache):
+def _iter_defense(
+    spec: CampaignSpec, tests: list[TestSpec], bank, cache: ShadowCache, sensed: SensingMemo
+):
     """Tests of one (defense, run): one warm-up, copied for each test."""
     first = tests[0]
     end = first.start - 1.0 + spec.window_s
     max_rounds = int(np.ceil(end)) + 1
     memo = TrustMemo()  # one episode's: this (defense, run)
     base_env, base_trace, zeros = _warm_up(
-        spec, first.defense, first.seed, first.start, bank, max_rounds, cache, memo
+        spec, first.defense, first.seed, first.start, bank, max_rounds, cache, memo, sensed
     )
     higher_is_worse = base_env.defense.higher_is_worse  # from its score_direction
     can_copy = True
@@ -262,7 +278,7 @@ def _iter_defense(spec: CampaignSpec, tests: list[TestSpec], bank, cache: Shadow
                 can_copy = False
         if env is None:
             env, trace, _ = _warm_up(
-                spec, test.defense, test.seed, test.start, bank, max_rounds, cache, memo
+                spec, test.defense, test.seed, test.start, bank, max_rounds, cache, memo, sensed
             )
         policies = _policies(spec, test)
         if test.fault != NO_FAULT and policies is None:

@@ -30,6 +30,7 @@ from conclave_env.errors import ConfigError, EpisodeError
 from conclave_env.scene import Scene, make_scene
 from conclave_env.scene.bank import BankSpec, SceneBank
 from conclave_env.scene.truth import TruthWindow
+from conclave_env.sensing.memo import SensingMemo
 from conclave_env.sensing.pipeline import RoundSensing, SensingPipeline
 from conclave_env.stages import Fault, ReportContext, Stage
 
@@ -139,6 +140,7 @@ class ConclaveParallelEnv(ParallelEnv):
         self.possible_agents = list(self.config.agent_names)
         self.faults = tuple(self._check_faults(faults))
         self._fault_schedule = _pristine(self.faults)
+        self._sense_memo: SensingMemo | None = None
         self.scene_kind = scene
         self.max_rounds = max_rounds
         self.render_mode = render_mode
@@ -289,7 +291,17 @@ class ConclaveParallelEnv(ParallelEnv):
         window = TruthWindow.from_table(table)
         geometry = self.scene.geometry
         intersection = (np.asarray(geometry.center_xy, float), float(geometry.radius))
-        return self._sensing.run(self.round, window, self.np_random, self.faults, intersection)
+        return self._sensing.run(
+            self.round, window, self.np_random, self.faults, intersection, self._sense_memo
+        )
+
+    def share_sensing(self, memo: SensingMemo | None) -> None:
+        """Share sensed rounds with copies of this episode through ``memo`` (a
+        ``conclave_env.sensing.memo.SensingMemo``; copies of the env keep the same one): a round
+        whose every sensing input a copy already sensed is read, not computed again, with the
+        same result and random stream. Campaigns use it across their defenses' copies of a
+        test; None (the default) senses every round."""
+        self._sense_memo = memo
 
     def step(self, actions: dict):
         """Apply each agent's report action, run the defense on the round, then sense the next."""

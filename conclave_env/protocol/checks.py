@@ -82,7 +82,7 @@ class SensingChecker(KeyHolder):
         hit = self._results.get(key, 0)
         if hit != 0:
             return hit
-        if len(self._results) > 100_000:
+        if len(self._results) > 30_000:  # bounded: forks share it
             self._results.clear()
         out = self._results[key] = self._check(msg, digest, link_sender, round, epoch, round_pubs)
         return out

@@ -204,7 +204,7 @@ class Verifier(KeyHolder):
                 ok = True
             except InvalidSignature:
                 ok = False
-        if len(self._results) > 200_000:
+        if len(self._results) > 30_000:  # bounded: forks share it (a campaign unit)
             self._results.clear()
         self._results[key] = ok
         return ok

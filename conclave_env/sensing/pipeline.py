@@ -8,6 +8,8 @@ covariance adds the localization covariance. Fault hooks of these stages act her
 
 from __future__ import annotations
 
+import hashlib
+import pickle
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,9 +26,12 @@ from conclave_env.sensing.covariance import (
     sample_oriented_cs,
 )
 from conclave_env.sensing.local_fusion import BatchedCV
+from conclave_env.sensing.memo import SensingMemo
 from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
 from conclave_env.stages import Fault, Stage
 
+#: the stages this pipeline runs: the only faults it reads
+SENSING_STAGES = (Stage.SENSE, Stage.LOCALIZE, Stage.LOCAL_FUSION)
 SIZE_STD = 0.1  # m, box length/width noise
 #: box of a clutter detection (length, width), metres: a car-sized false positive
 CLUTTER_SIZE = (4.5, 1.8)
@@ -165,11 +170,54 @@ class SensingPipeline:
         rng: np.random.Generator,
         faults: tuple[Fault, ...] = (),
         intersection: tuple[np.ndarray, float] | None = None,
+        memo: SensingMemo | None = None,
     ) -> RoundSensing:
         """Sense, localize and fuse locally; returns every participant's honest report.
 
         ``intersection`` (centre, radius) is the scene geometry local-fusion faults may use.
+        With a ``memo`` (conclave_env/sensing/memo.py), a round whose every input another copy
+        already sensed is read from it: the same result and the same random stream after it.
         """
+        if memo is None:
+            return self._run(round_index, window, rng, faults, intersection)
+        # the faults these stages read: the started ones of these stages (report and transmit
+        # faults act later, and what they drew from ``rng`` is in its state)
+        time = float(window.times[-1])
+        mine = tuple(f for f in faults if f.stage in SENSING_STAGES and f.start <= time)
+        key = memo.key(self._fingerprint(intersection), round_index, window, rng, mine)
+        hit = memo.get(key)
+        if hit is not None:
+            out, state, self.imperfections = hit
+            rng.bit_generator.state = state
+            return out
+        out = self._run(round_index, window, rng, faults, intersection)
+        memo.put(key, out, rng.bit_generator.state, self.imperfections)
+        return out
+
+    def _fingerprint(self, intersection) -> bytes:
+        """A digest of everything but the round's inputs that sensing reads (configuration,
+        sensor placement, drawn imperfections, the intersection); recomputed when the
+        imperfections are drawn."""
+        where = None
+        if intersection is not None:
+            where = (np.asarray(intersection[0], float).tobytes(), float(intersection[1]))
+        cached = self.__dict__.get("_print")
+        if cached is not None and cached[0] is self.imperfections and cached[1] == where:
+            return cached[2]
+        h = hashlib.blake2b(digest_size=20)
+        h.update(pickle.dumps((self.config, self.imperfections, where), protocol=5))
+        h.update(np.ascontiguousarray(self.cis_pose).data)
+        self._print = (self.imperfections, where, h.digest())
+        return self._print[2]
+
+    def _run(
+        self,
+        round_index: int,
+        window: TruthWindow,
+        rng: np.random.Generator,
+        faults: tuple[Fault, ...],
+        intersection: tuple[np.ndarray, float] | None,
+    ) -> RoundSensing:
         cfg = self.config
         time = float(window.times[-1])
         pose_f, speed_f, present_f, own_col_f = self.true_poses(window)

@@ -372,3 +372,28 @@ def test_one_unit_per_run_shares_the_no_trust_fusion(reference, small_bank, monk
     assert sorted(got, key=lambda r: r["test_id"]) == comparable(reference)
     rounds = sum(1 for r in rows if r["defense"] == "conclave") * 60 + 45
     assert len(calls) < 1.3 * rounds  # about one defense's worth, not two
+
+
+def test_one_unit_per_run_senses_each_round_once_for_both_defenses(small_bank, monkeypatch):
+    """A unit of both defenses' tests takes them in turn and shares one SensingMemo: each
+    test's rounds are sensed once, not once per defense (the rows are the reference's: the
+    test above runs the same unit)."""
+    from conclave_env.sensing.pipeline import SensingPipeline
+    from eval.runner import iter_group
+
+    calls = []
+    original = SensingPipeline._run
+
+    def counting(self, *args):
+        calls.append(1)
+        return original(self, *args)
+
+    monkeypatch.setattr(SensingPipeline, "_run", counting)
+    spec = tiny_spec()
+    rows = [row for row, _ in iter_group(spec, spec.tests(), small_bank)]
+    assert [r["defense"] for r in rows[:2]] == ["conclave", "trupercept"]  # taken in turn
+    shared = len(calls)
+    calls.clear()
+    for d in spec.defenses:  # one unit per defense: nothing to share across defenses
+        list(iter_group(spec, [t for t in spec.tests() if t.defense == d], small_bank))
+    assert 0 < shared <= 0.55 * len(calls)

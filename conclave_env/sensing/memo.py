@@ -1,0 +1,111 @@
+"""Sensing shared between copies of one episode that sense the same round the same way.
+
+A campaign runs each test once per defense, every copy from a warm-up of the same seed and
+scene, and sensing never reads the defense: the copies sense identical rounds (the same truth,
+the same random stream, the same faults), each at the full cost of the sense, localize and
+local-fusion stages. A ``SensingMemo`` handed to every copy (``ConclaveParallelEnv.share_sensing``)
+computes each such round once.
+
+The key holds every input the stages read: the pipeline's own fingerprint (configuration, scene
+centre, drawn imperfections), the round, a digest of the truth window, the random generator's
+state and a serialization of the faults of the sensing stages (their parameters and any state
+they drew; a report or transmit fault acts after sensing, and what it drew is in the random
+generator's state, so copies differing only there share their sensing too). The value
+is the round's ``RoundSensing`` (its arrays made read-only: copies share it, nobody may write
+it) and the generator's state after the round, which a hit restores, so the stream goes on as
+if the round had been computed. A different input is a different key: computed, never shared.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+from collections import OrderedDict
+from dataclasses import fields, is_dataclass
+from typing import Any
+
+import numpy as np
+
+#: the window's arrays that sensing reads, in a fixed order
+_WINDOW = ("times", "ids", "valid", "position", "heading", "speed", "length", "width", "cav_index")
+
+
+def window_digest(window: Any) -> bytes:
+    """A digest of a TruthWindow's arrays (shapes and dtypes included)."""
+    h = hashlib.blake2b(digest_size=20)
+    for name in _WINDOW:
+        a = np.ascontiguousarray(getattr(window, name))
+        h.update(f"{name}{a.dtype.str}{a.shape}".encode())
+        h.update(a.data)
+    return h.digest()
+
+
+def freeze(obj: Any) -> None:
+    """Make every numpy array reachable through dataclasses, dicts and tuples read-only."""
+    if isinstance(obj, np.ndarray):
+        obj.flags.writeable = False
+    elif is_dataclass(obj) and not isinstance(obj, type):
+        for f in fields(obj):
+            freeze(getattr(obj, f.name))
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            freeze(v)
+    elif isinstance(obj, list | tuple):
+        for v in obj:
+            freeze(v)
+
+
+class SensingMemo:
+    """A bounded map from a round's sensing inputs to its outputs (least recently used out).
+
+    The default size (128 rounds, about 6 MB) holds the rounds of the last two tests of a
+    campaign unit that takes its defenses' tests in turn (60 rounds each), not a whole warm-up
+    (up to 500 rounds): the warm-ups are sensed once per defense.
+
+    Copies of an environment share one memo: ``copy.deepcopy`` returns the memo itself, and a
+    pickle (a worker process) gets a fresh empty one. ``hits`` and ``misses`` count lookups.
+    """
+
+    def __init__(self, size: int = 128) -> None:
+        self.size = int(size)
+        self._entries: OrderedDict[tuple, tuple[Any, dict, Any]] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __deepcopy__(self, memo: dict) -> SensingMemo:
+        return self
+
+    def __reduce__(self):
+        return (SensingMemo, (self.size,))
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    @staticmethod
+    def key(
+        pipeline_print: bytes, round_index: int, window: Any, rng: np.random.Generator, faults
+    ) -> tuple:
+        """Every input of one round's sensing, hashable."""
+        return (
+            pipeline_print,
+            int(round_index),
+            window_digest(window),
+            pickle.dumps(rng.bit_generator.state, protocol=5),
+            pickle.dumps(tuple(faults), protocol=5),
+        )
+
+    def get(self, key: tuple) -> tuple[Any, dict, Any] | None:
+        """(sensing, generator state after it, imperfections after it), or None."""
+        hit = self._entries.get(key)
+        if hit is None:
+            self.misses += 1
+            return None
+        self._entries.move_to_end(key)
+        self.hits += 1
+        return hit
+
+    def put(self, key: tuple, sensing: Any, rng_state: dict, imperfections: Any) -> None:
+        freeze(sensing)
+        self._entries[key] = (sensing, rng_state, imperfections)
+        if len(self._entries) > self.size:
+            self._entries.popitem(last=False)
