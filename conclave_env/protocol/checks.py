@@ -7,6 +7,7 @@ Bosco assumes): a stale or foreign message re-sent by p is p's replay, never its
 from __future__ import annotations
 
 import hashlib
+import struct
 from collections.abc import Mapping
 
 from conclave_env.protocol.credentials import GOV, MNF, credential_digest
@@ -46,7 +47,7 @@ class SensingChecker(KeyHolder):
         # id(credential) -> (credential, MNF key, GOV key, verdict): the same credential
         # object is shown round after round; kept alive with its entry, so ids stay unique
         self._certified: dict[int, tuple] = {}
-        self._tok: dict[RoundToken, bytes] = {}
+        self._tok: dict[tuple[RoundToken, bytes], bytes] = {}
         self._results: dict[tuple, str | None] = {}
         self.stakeholder_pubs: dict[str, bytes] = {}  # public, known to every participant
 
@@ -106,11 +107,14 @@ class SensingChecker(KeyHolder):
         return ok
 
     def token_digest(self, tok: RoundToken) -> bytes:
-        d = self._tok.get(tok)
+        # keyed by the token and the bits of its float: tokens equal as dataclasses (0.0 and
+        # -0.0) but encoded differently must not share a digest
+        key = (tok, struct.pack("<d", tok.issued_at))
+        d = self._tok.get(key)
         if d is None:
             if len(self._tok) > 10_000:
                 self._tok.clear()
-            d = self._tok[tok] = token_digest(tok)
+            d = self._tok[key] = token_digest(tok)
         return d
 
     def _check(

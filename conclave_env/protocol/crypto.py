@@ -147,25 +147,24 @@ def x_pub(key: X25519PrivateKey) -> bytes:
     return key.public_key().public_bytes(*_RAW)
 
 
-#: id(key) -> (key, {(domain, digest): signature}); the key is kept alive with its entry, so ids
+#: (id(key), domain, digest) -> (key, signature); the key is kept alive with its entry, so ids
 #: stay unique. Ed25519 signing is deterministic (RFC 8032), so a message signed again under the
 #: same key (a counterfactual round, a campaign's copies of one episode) gets the same bytes.
-_SIGNED: dict[int, tuple[Ed25519PrivateKey, dict[tuple[bytes, bytes], bytes]]] = {}
+#: Bounded in all (not per key): a worker signs under many episodes' keys.
+_SIGNED: dict[tuple[int, bytes, bytes], tuple[Ed25519PrivateKey, bytes]] = {}
+_SIGNED_MAX = 20_000
 
 
 def sign(key: Ed25519PrivateKey, domain: bytes, digest: bytes) -> bytes:
     """Ed25519 signature over a domain tag and a 32-byte digest (each distinct one made once)."""
-    hit = _SIGNED.get(id(key))
-    if hit is None or hit[0] is not key:
-        if len(_SIGNED) > 4_096:
-            _SIGNED.clear()
-        hit = _SIGNED[id(key)] = (key, {})
-    sigs = hit[1]
-    sig = sigs.get((domain, digest))
-    if sig is None:
-        if len(sigs) > 4_096:
-            sigs.clear()
-        sig = sigs[domain, digest] = key.sign(b"conclave/v1/sig/" + domain + b"/" + digest)
+    memo = (id(key), domain, digest)
+    hit = _SIGNED.get(memo)
+    if hit is not None and hit[0] is key:
+        return hit[1]
+    sig = key.sign(b"conclave/v1/sig/" + domain + b"/" + digest)
+    if len(_SIGNED) >= _SIGNED_MAX:
+        _SIGNED.clear()
+    _SIGNED[memo] = (key, sig)
     return sig
 
 

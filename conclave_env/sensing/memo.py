@@ -84,14 +84,19 @@ class SensingMemo:
     @staticmethod
     def key(
         pipeline_print: bytes, round_index: int, window: Any, rng: np.random.Generator, faults
-    ) -> tuple:
-        """Every input of one round's sensing, hashable."""
+    ) -> tuple | None:
+        """Every input of one round's sensing, hashable; None if a fault cannot be serialized
+        (a plug-in fault holding, say, a lambda): that round is then sensed, not shared."""
+        try:
+            described = pickle.dumps(tuple(faults), protocol=5)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return None
         return (
             pipeline_print,
             int(round_index),
             window_digest(window),
             pickle.dumps(rng.bit_generator.state, protocol=5),
-            pickle.dumps(tuple(faults), protocol=5),
+            described,
         )
 
     def get(self, key: tuple) -> tuple[Any, dict, Any] | None:

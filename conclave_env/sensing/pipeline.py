@@ -185,6 +185,8 @@ class SensingPipeline:
         time = float(window.times[-1])
         mine = tuple(f for f in faults if f.stage in SENSING_STAGES and f.start <= time)
         key = memo.key(self._fingerprint(intersection), round_index, window, rng, mine)
+        if key is None:
+            return self._run(round_index, window, rng, faults, intersection)
         hit = memo.get(key)
         if hit is not None:
             out, state, self.imperfections = hit

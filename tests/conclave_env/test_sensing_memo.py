@@ -95,3 +95,18 @@ def test_no_memo_senses_every_round(small_bank, monkeypatch):
     _episode(small_bank, "none", (), None, rounds=5)
     assert len(calls) == 10
     assert np.isfinite(len(calls))
+
+
+def test_a_fault_that_cannot_be_serialized_is_sensed_not_shared(small_bank):
+    """A plug-in sensing fault holding something pickle refuses (a lambda): its rounds are
+    sensed every time, never shared and never an error, with the results of sensing alone."""
+
+    def episode(memo):
+        fault = attacks.make("E2", ["cav_1"], 5.0, 8.0)
+        fault.__dict__["hook"] = lambda x: x  # unpicklable
+        return _episode(small_bank, "none", [fault], memo, rounds=16)
+
+    memo = SensingMemo()
+    first, second = episode(memo), episode(memo)
+    assert first == second == episode(None)
+    assert 0 < memo.hits < 16  # the rounds before the fault starts are shared

@@ -220,3 +220,20 @@ def test_signing_is_memoized_per_key_and_gives_the_keys_own_signature():
     assert sign(b, b"sensing", digest) == b.sign(b"conclave/v1/sig/sensing/" + digest) != sa
     assert sign(a, b"token", digest) != sa
     a.public_key().verify(sa, b"conclave/v1/sig/sensing/" + digest)
+
+
+def test_token_digest_cache_tells_negative_zero_from_zero():
+    """Tokens equal as values but encoded differently (issued_at 0.0 and -0.0) get their own
+    digests: a cached digest of one never vouches for the other's signature."""
+    from dataclasses import replace
+
+    from conclave_env.protocol.checks import SensingChecker
+    from conclave_env.protocol.crypto import Verifier
+    from conclave_env.protocol.rsu import token_digest
+    from conclave_env.protocol.sensing import _ZERO_TOKEN
+
+    c = SensingChecker(Verifier())
+    t0 = replace(_ZERO_TOKEN, issued_at=0.0)
+    t1 = replace(_ZERO_TOKEN, issued_at=-0.0)
+    assert c.token_digest(t0) == token_digest(t0)
+    assert c.token_digest(t1) == token_digest(t1) != token_digest(t0)
