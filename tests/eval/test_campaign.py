@@ -397,3 +397,24 @@ def test_one_unit_per_run_senses_each_round_once_for_both_defenses(small_bank, m
     for d in spec.defenses:  # one unit per defense: nothing to share across defenses
         list(iter_group(spec, [t for t in spec.tests() if t.defense == d], small_bank))
     assert 0 < shared <= 0.55 * len(calls)
+
+
+def test_a_unit_gives_the_rows_it_gives_without_the_sensing_memo(small_bank, monkeypatch):
+    """The whole campaign path against sensing every round: a unit of both defenses (tests in
+    turn, one SensingMemo; E4 draws from the stream, E10 acts after sensing) gives the rows the
+    same unit gives with the memo never hit."""
+    from conclave_env.sensing.memo import SensingMemo
+    from eval.runner import iter_group
+
+    spec = tiny_spec(faults=["E4", "E10"], severities={"E4": [0.5], "E10": [1.0]})
+
+    def rows() -> list[dict]:
+        out = [dict(row) for row, _ in iter_group(spec, spec.tests(), small_bank)]
+        for r in out:
+            r.pop("wall_s")
+        return sorted(out, key=lambda r: r["test_id"])
+
+    shared = rows()
+    monkeypatch.setattr(SensingMemo, "get", lambda self, key: None)
+    assert repr(rows()) == repr(shared)  # repr: NaN cells compare equal
+    assert any(r["fault"] == "E4" for r in shared)
