@@ -40,19 +40,20 @@ def window_digest(window: Any) -> bytes:
     return h.digest()
 
 
-def freeze(obj: Any) -> None:
-    """Make every numpy array reachable through dataclasses, dicts and tuples read-only."""
+def freeze_all(obj: Any) -> None:
+    """Make every numpy array reachable through dataclasses, dicts and tuples read-only (the
+    recursive form of ``conclave_env.defense.history.freeze``, which takes arrays)."""
     if isinstance(obj, np.ndarray):
         obj.flags.writeable = False
     elif is_dataclass(obj) and not isinstance(obj, type):
         for f in fields(obj):
-            freeze(getattr(obj, f.name))
+            freeze_all(getattr(obj, f.name))
     elif isinstance(obj, dict):
         for v in obj.values():
-            freeze(v)
+            freeze_all(v)
     elif isinstance(obj, list | tuple):
         for v in obj:
-            freeze(v)
+            freeze_all(v)
 
 
 class SensingMemo:
@@ -110,7 +111,7 @@ class SensingMemo:
         return hit
 
     def put(self, key: tuple, sensing: Any, rng_state: dict, imperfections: Any) -> None:
-        freeze(sensing)
+        freeze_all(sensing)
         self._entries[key] = (sensing, rng_state, imperfections)
         if len(self._entries) > self.size:
             self._entries.popitem(last=False)

@@ -32,6 +32,19 @@ def tiny_spec(**kw) -> CampaignSpec:
     return CampaignSpec.create("quick", **args)
 
 
+def count_calls(monkeypatch, cls, name: str) -> list:
+    """Wrap ``cls.name`` so that each call appends to the returned list (then runs it)."""
+    calls: list = []
+    original = getattr(cls, name)
+
+    def counting(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, name, counting)
+    return calls
+
+
 def comparable(folder: Path) -> list[dict]:
     rows = load_rows(folder)
     for r in rows:
@@ -352,14 +365,7 @@ def test_one_unit_per_run_shares_the_no_trust_fusion(reference, small_bank, monk
     from conclave_env.defense.trust_base import NoTrust
     from eval.runner import iter_group
 
-    calls = []
-    original = NoTrust.score
-
-    def counting(self, *args):
-        calls.append(1)
-        return original(self, *args)
-
-    monkeypatch.setattr(NoTrust, "score", counting)
+    calls = count_calls(monkeypatch, NoTrust, "score")
     spec = tiny_spec()
     rows = [row for row, _ in iter_group(spec, spec.tests(), small_bank)]
     buf = io.StringIO()  # the rows as results.csv holds them
@@ -381,14 +387,7 @@ def test_one_unit_per_run_senses_each_round_once_for_both_defenses(small_bank, m
     from conclave_env.sensing.pipeline import SensingPipeline
     from eval.runner import iter_group
 
-    calls = []
-    original = SensingPipeline._run
-
-    def counting(self, *args):
-        calls.append(1)
-        return original(self, *args)
-
-    monkeypatch.setattr(SensingPipeline, "_run", counting)
+    calls = count_calls(monkeypatch, SensingPipeline, "_run")
     spec = tiny_spec()
     rows = [row for row, _ in iter_group(spec, spec.tests(), small_bank)]
     assert [r["defense"] for r in rows[:2]] == ["conclave", "trupercept"]  # taken in turn
