@@ -42,7 +42,7 @@ import numpy as np
 
 import attacks
 import conclave_env
-from agents.learned import ALGORITHMS, LearnedPolicy
+from agents.learned import ALGORITHMS, SEARCH_ALGORITHMS, LearnedPolicy
 from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
@@ -143,36 +143,41 @@ def _separate_partners(model: Path) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 
 def players(
-    target: str = "cav_1",
+    target: str | Sequence[str] = "cav_1",
     faults: Sequence[str] | None = None,
     n_steps: int = 1,
     models: Sequence[str | Path] = (),
     scripted: bool = True,
 ) -> list[Player]:
-    """Honest, random, every fault and scripted attacker at ``n_steps`` severities, models."""
+    """Honest, random, every fault and scripted attacker at ``n_steps`` severities, models.
+
+    ``target``: one participant or several (a sequence or "cav_0,cav_1"): every fault,
+    scripted attacker and random player then acts on all of them together (the baseline of a
+    colluding learned model). A ``CEM`` model (a deterministic linear attack) plays once."""
+    target = parse_targets(target)
     catalogue = {e.fault_id: e for e in attacks.catalogue()}
     faults = list(catalogue) if faults is None else list(faults)
     unknown = [f for f in faults if f not in catalogue]
     if unknown:
         raise ConfigError("faults", f"unknown faults {unknown} (known: {', '.join(catalogue)})")
-    out = [Player("honest", "honest", (target,)), Player("random", "random", (target,))]
+    out = [Player("honest", "honest", target), Player("random", "random", target)]
     for f in faults:
         entry = catalogue[f]
         sevs = (1.0,) if entry.severity_is_count else _steps(entry, n_steps)
         for s in sevs:
-            out.append(Player(f"{f}@{s:g}", "fault", (target,), f, s))
+            out.append(Player(f"{f}@{s:g}", "fault", target, f, s))
     if scripted:
         for f in SCRIPTED:
             if f not in faults:
                 continue
             sevs = (1.0,) if catalogue[f].severity_is_count else _steps(catalogue[f], n_steps)
             for s in sevs:
-                out.append(Player(f"scripted-{f}@{s:g}", "scripted", (target,), f, s))
+                out.append(Player(f"scripted-{f}@{s:g}", "scripted", target, f, s))
     for i, m in enumerate(models):
         path = Path(m)
         if not path.is_file():
             raise ConfigError("models", f"no trained model at {path}")
-        targets, algorithm = _model_targets(path, (target,))
+        targets, algorithm = _model_targets(path, target)
         if algorithm not in ALGORITHMS:
             raise ConfigError("models", f"{path}: unknown algorithm {algorithm!r}")
         name = f"learned-{i}-{path.parent.name or path.stem}"
@@ -180,7 +185,10 @@ def players(
         if partners:  # the run's attackers together, each with its own model
             targets = partners
             name = f"learned-{i}-{path.parent.parent.name}-separate"
-        for suffix, deterministic in (("", True), ("-sampled", False)):
+        variants = (
+            (("", True),) if algorithm in SEARCH_ALGORITHMS else (("", True), ("-sampled", False))
+        )
+        for suffix, deterministic in variants:
             out.append(
                 Player(
                     name + suffix,
@@ -193,6 +201,16 @@ def players(
                 )
             )
     return out
+
+
+def parse_targets(target: str | Sequence[str]) -> tuple[str, ...]:
+    """The attacking participants: a name, "cav_0,cav_1" or a sequence; ConfigError if none or
+    repeated."""
+    names = target.split(",") if isinstance(target, str) else list(target)
+    names = tuple(str(n).strip() for n in names if str(n).strip())
+    if not names or len(set(names)) != len(names):
+        raise ConfigError("target", f"need distinct participants, got {target!r}")
+    return names
 
 
 def _policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
@@ -211,6 +229,10 @@ def _policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.
         return {
             t: LearnedPolicy(m, player.algorithm, deterministic=player.deterministic, seed=seed + i)
             for i, (t, m) in enumerate(zip(player.targets, player.models, strict=True))
+        }
+    if player.kind == "learned" and player.algorithm in SEARCH_ALGORITHMS:
+        return {
+            t: LearnedPolicy(player.model, player.algorithm, attacker=t) for t in player.targets
         }
     if player.kind == "learned":
         policy = LearnedPolicy(
@@ -379,7 +401,7 @@ def _action_stats(episodes: list[Episode]) -> dict[str, Any]:
 def run_attack(
     out: str | Path,
     defenses: Sequence[str] = DEFENSES,
-    target: str = "cav_1",
+    target: str | Sequence[str] = "cav_1",
     faults: Sequence[str] | None = None,
     n_steps: int = 1,
     seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -405,10 +427,12 @@ def run_attack(
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
         raise ConfigError("steps", f"must be a positive integer, got {n_steps!r}")
     weights = RewardWeights.create(weights)
+    target = parse_targets(target)
+    unknown = [t for t in target if t not in conclave_env.ScenarioConfig.create().agent_names]
+    if unknown:
+        raise ConfigError("target", f"unknown participants {unknown}")
     roster = players(target, faults, n_steps, models)
     conclave_env.parallel_env(bank=bank, max_rounds=warmup + rounds).close()  # bank long enough
-    if target not in conclave_env.ScenarioConfig.create().agent_names:
-        raise ConfigError("target", f"unknown participant {target!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     from tqdm.auto import tqdm
@@ -436,7 +460,7 @@ def run_attack(
     summary = summarize(rows, actions)
     summary["config"] = {
         "defenses": list(defenses),
-        "target": target,
+        "target": ",".join(target),
         "seeds": list(seeds),
         "rounds": rounds,
         "warmup": warmup,
@@ -547,7 +571,12 @@ def add_arguments(p) -> None:
         default=",".join(DEFENSES),
         help="comma-separated defenses (registered names), default conclave,trupercept,none",
     )
-    p.add_argument("--target", default="cav_1", help="the attacking participant, default cav_1")
+    p.add_argument(
+        "--target",
+        default="cav_1",
+        help="the attacking participant, default cav_1; comma-separated: faults, scripted and "
+        "random players act on all of them together",
+    )
     p.add_argument("--faults", default=None, help="comma-separated faults (default: all of E1-E14)")
     p.add_argument(
         "--steps",
@@ -572,7 +601,8 @@ def add_arguments(p) -> None:
         "--model",
         action="append",
         default=[],
-        help="a trained model.zip to include (repeatable; its attackers from training.json)",
+        help="a trained model.zip, or a CEM model.json, to include (repeatable; its attackers "
+        "from training.json)",
     )
     p.add_argument("--bank", type=Path, default=None, help="scene bank folder")
     p.add_argument("--out", type=Path, default=Path("results/attack"), help="output folder")

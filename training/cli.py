@@ -69,7 +69,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--algorithm",
         choices=ALGORITHMS,
         default="PPO",
-        help="stable-baselines3 algorithm, default PPO",
+        help="stable-baselines3 algorithm, default PPO; CEM: a cross-entropy policy search "
+        "over linear attacks (training/search.py; --iterations, --population, --elite, "
+        "--search-episodes; --envs worker processes; --timesteps does not apply)",
     )
     p.add_argument(
         "--timesteps",
@@ -141,6 +143,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="continue the run saved in --out for --timesteps more (its curve, checkpoints and "
         "algorithm settings go on; not with --policies separate)",
     )
+    p.add_argument(
+        "--iterations", type=positive_int, default=10, help="CEM: iterations, default 10"
+    )
+    p.add_argument(
+        "--population",
+        type=positive_int,
+        default=16,
+        help="CEM: candidates per iteration, default 16",
+    )
+    p.add_argument(
+        "--elite",
+        type=positive_int,
+        default=None,
+        help="CEM: best candidates kept per iteration, default a quarter of the population",
+    )
+    p.add_argument(
+        "--search-episodes",
+        type=positive_int,
+        default=2,
+        help="CEM: training episodes per candidate (the same for every candidate), default 2",
+    )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -167,6 +190,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.policies == "separate":
         return _run_separate(args)
+    if args.algorithm == "CEM":
+        return _run_search(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
     try:
         model = train_attacker(
@@ -262,4 +287,54 @@ def _run_separate(args: argparse.Namespace) -> int:
     print(format_evaluation(result))
     for name, path in models.items():
         print(f"model of {name}: {path}")
+    return 0
+
+
+def _run_search(args: argparse.Namespace) -> int:
+    """The cross-entropy policy search (training/search.py), evaluated like a trained model."""
+    if args.resume or args.curriculum:
+        field = "resume" if args.resume else "curriculum"
+        print(f"conclave train: error: {field}: not with --algorithm CEM", file=sys.stderr)
+        return 2
+    from training.search import search_attacker
+    from training.train import evaluate_attacker, format_evaluation, write_json_atomic
+
+    try:
+        model = search_attacker(
+            defense=args.defense,
+            attacker=args.attacker,
+            iterations=args.iterations,
+            population=args.population,
+            elite=args.elite,
+            episodes=args.search_episodes,
+            seed=args.seed,
+            out=args.out,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+            workers=args.envs,
+            progress=not args.no_progress,
+            **_game(args),
+        )
+        result = evaluate_attacker(
+            model,
+            defense=args.defense,
+            attacker=args.attacker,
+            episodes=args.eval_episodes,
+            seed=args.seed + 1_000_000,
+            bank=args.bank,
+            max_rounds=args.max_rounds,
+            algorithm="CEM",
+            warmup_rounds=args.warmup,
+        )
+    except ConclaveError as exc:
+        print(f"conclave train: error: {exc}", file=sys.stderr)
+        return 2
+    write_json_atomic(result, args.out / "evaluation.json")
+    print(format_evaluation(result))
+    meta = json.loads((args.out / "training.json").read_text())
+    print(
+        f"\nsearched {len(meta['iterations'])} iterations, {meta['timesteps_done']} rounds at "
+        f"{meta['steps_per_s']} rounds/s ({args.envs} worker(s))"
+    )
+    print(f"model: {model}")
     return 0

@@ -164,9 +164,10 @@ def evaluate_attacker(
     hold ``mean_reward`` (per attacker and episode), ``mean_damage`` (per round),
     ``caught_fraction`` (rounds flagged or rejected), ``mean_rmse_m`` (fused RMSE over rounds
     with matched tracks), ghosts and missed per round. ``algorithm`` defaults to the one in
-    the model folder's training.json, else PPO.
+    the model folder's training.json, else PPO; a ``CEM`` model (model.json, a linear attack)
+    plays each attacker its own parameters and has no sampled variant.
     """
-    from agents.learned import LearnedPolicy
+    from agents.learned import SEARCH_ALGORITHMS, LearnedPolicy
 
     episodes = int_at_least("episodes", episodes, 1)
     max_rounds = int_at_least("max_rounds", max_rounds, 1)
@@ -176,7 +177,11 @@ def evaluate_attacker(
     check_target(defense, attackers, env_kwargs)
     model_path = Path(model_path)
     algorithm = check_algorithm(algorithm or saved_algorithm(model_path))
-    learned = LearnedPolicy(model_path, algorithm)
+    searched = algorithm in SEARCH_ALGORITHMS  # a linear attack: one policy per attacker
+    if searched and len(attackers) > 1:
+        learned = {a: LearnedPolicy(model_path, algorithm, attacker=a) for a in attackers}
+    else:
+        learned = LearnedPolicy(model_path, algorithm, attacker=attackers[0] if searched else None)
     result = {
         "model": str(model_path),
         "algorithm": algorithm,
@@ -191,7 +196,7 @@ def evaluate_attacker(
             learned, defense, attackers, episodes, int(seed), bank, max_rounds, env_kwargs
         )
     )
-    if stochastic:
+    if stochastic and not searched:  # a linear attack is deterministic
         sampled = LearnedPolicy(model_path, algorithm, deterministic=False, seed=int(seed))
         result["stochastic"] = run_evaluation(
             sampled, defense, attackers, episodes, int(seed), bank, max_rounds, env_kwargs, False

@@ -23,6 +23,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
+from agents.learned import SEARCH_ALGORITHMS
 from conclave_env.errors import ConfigError
 from training.callbacks import recorder
 from training.curriculum import Curriculum, curriculum_callback, parse_curriculum
@@ -227,6 +228,12 @@ def train_attacker(
     Bad input raises ConfigError naming the field, before anything is built or written.
     """
     algorithm = check_algorithm(algorithm)
+    if algorithm in SEARCH_ALGORITHMS:
+        raise ConfigError(
+            "algorithm",
+            f"{algorithm} is a policy search, not a stable-baselines3 algorithm: use "
+            "training.search.search_attacker (conclave train --algorithm CEM)",
+        )
     attackers = parse_attackers(attacker)
     timesteps = int_at_least("timesteps", timesteps, 1)
     n_envs = int_at_least("n_envs", n_envs, 1)

@@ -90,6 +90,8 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
         ({"seeds": (-1,)}, "seeds"),
         ({"models": ["/nonexistent/model.zip"]}, "models"),
         ({"target": "cav_9"}, "target"),
+        ({"target": "cav_1,cav_1"}, "target"),
+        ({"target": ""}, "target"),
     ],
 )
 def test_bad_input_names_the_field(small_bank, tmp_path, kwargs, field):
@@ -187,3 +189,31 @@ def test_an_acting_players_warm_up_runs_in_reset_same_rounds_progress_from_zero(
     for a, b in zip(ep.fused, fused, strict=True):
         np.testing.assert_array_equal(a.position, b.position)
         np.testing.assert_array_equal(a.covariance, b.covariance)
+
+
+def test_several_targets_attack_together(small_bank, tmp_path):
+    roster = players("cav_0,cav_1", ["E14"])
+    assert all(p.targets == ("cav_0", "cav_1") for p in roster)
+    summary = run_attack(
+        tmp_path / "pair",
+        defenses=("none",),
+        target=("cav_0", "cav_1"),
+        faults=["E14"],
+        rounds=ROUNDS,
+        bank=small_bank,
+        progress=False,
+    )
+    assert summary["config"]["target"] == "cav_0,cav_1"
+    rows = list(csv.DictReader((tmp_path / "pair" / "results.csv").open()))
+    assert {r["targets"] for r in rows} == {"cav_0,cav_1"}
+    single = run_attack(
+        tmp_path / "one",
+        defenses=("none",),
+        faults=["E14"],
+        rounds=ROUNDS,
+        bank=small_bank,
+        progress=False,
+    )
+    # two participants spoofing their pose move more of the picture than one
+    both = summary["defenses"]["none"]["E14@5"]["mean_damage"]
+    assert both > single["defenses"]["none"]["E14@5"]["mean_damage"] > 0

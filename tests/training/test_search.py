@@ -1,0 +1,183 @@
+"""Policy search for attackers (training/search.py, agents/linear.py): tiny runs on a tiny bank."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from agents.learned import LearnedPolicy
+from agents.linear import PROGRESS_INDEX, LinearAttack
+from conclave_env.env.actions import ACTION_SIZE, gate
+from conclave_env.errors import ConfigError
+from conclave_env.scene.bank import BankSpec, record_bank
+from eval.attack import players
+from training import cli
+from training.evaluation import evaluate_attacker
+from training.files import CONFIG_JSON, REWARD_PLOT, TRAINING_JSON
+from training.search import BEST_MODEL_JSON, MODEL_JSON, play_candidate, search_attacker
+
+ROUNDS = 12
+
+
+@pytest.fixture(scope="module")
+def bank(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("search-bank")
+    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 10.0), folder, show_progress=False)
+    return folder
+
+
+def _search(bank, out, **kw):
+    args = dict(
+        defense="none",
+        attacker="cav_1",
+        iterations=2,
+        population=6,
+        episodes=1,
+        seed=0,
+        out=out,
+        bank=bank,
+        max_rounds=ROUNDS,
+        progress=False,
+    )
+    args.update(kw)
+    return search_attacker(**args)
+
+
+@pytest.fixture(scope="module")
+def searched(bank, tmp_path_factory):
+    return _search(bank, tmp_path_factory.mktemp("cem-a"))
+
+
+def test_linear_attack_acts_base_plus_ramp_times_progress_and_round_trips():
+    rng = np.random.default_rng(0)
+    vector = rng.uniform(-1, 1, 2 * 2 * ACTION_SIZE)
+    attack = LinearAttack.from_vector(("cav_1", "cis_0"), vector)
+    assert np.array_equal(attack.vector(), vector)
+    obs = np.zeros(40, np.float32)
+    obs[PROGRESS_INDEX] = 0.5
+    want = np.clip(attack.base[1] + 0.5 * attack.ramp[1], -1, 1).astype(np.float32)
+    assert np.array_equal(attack.policy("cis_0")(obs), want)
+    again = LinearAttack.from_json(json.loads(json.dumps(attack.to_json())))
+    assert np.array_equal(again.vector(), vector) and again.attackers == attack.attackers
+    honest = LinearAttack.from_vector(("cav_1",), np.zeros(2 * ACTION_SIZE))
+    assert not gate(honest.policy("cav_1")(obs)).any()  # zeros: the honest action
+
+
+@pytest.mark.parametrize(
+    "data, field",
+    [
+        ({"fields": ["x"], "attackers": {}}, "model"),
+        ({"fields": None}, "model"),
+        (
+            {"fields": LinearAttack.from_vector(("a",), np.zeros(20)).to_json()["fields"]},
+            "model.attackers",
+        ),
+    ],
+)
+def test_bad_model_json_raises_config_error(data, field):
+    with pytest.raises(ConfigError) as info:
+        LinearAttack.from_json(data)
+    assert info.value.field == field
+
+
+def test_wrong_shape_or_nan_parameters_raise_config_error():
+    with pytest.raises(ConfigError) as info:
+        LinearAttack(("cav_1",), np.zeros((1, 3)), np.zeros((1, ACTION_SIZE)))
+    assert info.value.field == "base"
+    with pytest.raises(ConfigError) as info:
+        LinearAttack(("cav_1",), np.zeros((1, ACTION_SIZE)), np.full((1, ACTION_SIZE), np.nan))
+    assert info.value.field == "ramp"
+
+
+def test_search_writes_its_files_and_finds_damage_against_no_defense(searched):
+    out = searched.parent
+    for name in (MODEL_JSON, BEST_MODEL_JSON, TRAINING_JSON, CONFIG_JSON, REWARD_PLOT):
+        assert (out / name).is_file(), name
+    meta = json.loads((out / TRAINING_JSON).read_text())
+    assert meta["config"]["algorithm"] == "CEM" and len(meta["iterations"]) == 2
+    first, last = meta["iterations"]
+    assert first["mean_policy_score"] == 0.0  # the search starts at the honest policy
+    # the population explores attacks; against no defense some of them do damage, and the
+    # mean moves to the elite's: the second iteration's mean scores above honest
+    assert first["elite_score"] > 0.0 and last["mean_policy_score"] > 0.0
+    assert meta["best"]["iteration"] == 1
+
+
+def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, bank):
+    result = evaluate_attacker(
+        searched, defense="none", attacker="cav_1", episodes=1, bank=bank, max_rounds=ROUNDS
+    )
+    assert result["algorithm"] == "CEM" and "stochastic" not in result  # deterministic
+    assert result["honest"]["mean_reward"] == 0.0
+    assert result["learned"]["mean_reward"] > 0.0
+    roster = players("cav_1", faults=["E14"], models=[searched])
+    learned = [p for p in roster if p.kind == "learned"]
+    assert [p.algorithm for p in learned] == ["CEM"]  # one player: no sampled variant
+
+
+def test_same_seed_same_search_with_one_worker_or_two(bank, tmp_path, searched):
+    twin = _search(bank, tmp_path / "two", workers=2)
+    assert twin.read_text() == searched.read_text()
+    other = _search(bank, tmp_path / "other", seed=1)
+    assert other.read_text() != searched.read_text()
+
+
+def test_colluding_attackers_get_their_own_parameters(bank, tmp_path):
+    model = _search(bank, tmp_path / "pair", attacker="cav_1,cis_0", iterations=1)
+    attack = LinearAttack.load(model)
+    assert attack.attackers == ("cav_1", "cis_0")
+    with pytest.raises(ConfigError) as info:
+        LearnedPolicy(model, "CEM")  # two attackers: the policy must name one
+    assert info.value.field == "attacker"
+    result = evaluate_attacker(
+        model, defense="none", attacker="cav_1,cis_0", episodes=1, bank=bank, max_rounds=ROUNDS
+    )
+    assert result["learned"]["rounds"] == 2 * ROUNDS
+
+
+def test_a_candidate_episode_is_a_pure_function_of_candidate_and_seed(bank):
+    vector = np.zeros(2 * ACTION_SIZE)
+    vector[7] = 0.8  # spoof_x past the gate, constant
+    task = ("none", ("cav_1",), vector, 5, str(bank), ROUNDS, ())
+    first, second = play_candidate(task), play_candidate(task)
+    assert first == second and first["rounds"] == ROUNDS
+    honest = play_candidate(("none", ("cav_1",), np.zeros(20), 5, str(bank), ROUNDS, ()))
+    assert honest["return"] == 0.0 and first["return"] != 0.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"population": 1}, "population"),
+        ({"elite": 6}, "elite"),
+        ({"iterations": 0}, "iterations"),
+        ({"init_std": 0.0}, "init_std"),
+        ({"attacker": "cav_9"}, "attacker"),
+        ({"seed": -1}, "seed"),
+    ],
+)
+def test_bad_input_raises_config_error_before_writing(bank, tmp_path, kwargs, field):
+    out = tmp_path / "never"
+    with pytest.raises(ConfigError) as info:
+        _search(bank, out, **kwargs)
+    assert info.value.field == field
+    assert not out.exists()
+
+
+def test_cli_runs_the_search_and_refuses_what_does_not_apply(bank, tmp_path, capsys):
+    parser = argparse.ArgumentParser(prog="conclave")
+    cli.add_parser(parser.add_subparsers(dest="command"))
+    out = tmp_path / "cli"
+    argv = ["train", "--algorithm", "CEM", "--defense", "none", "--iterations", "1"]
+    argv += ["--population", "4", "--search-episodes", "1", "--eval-episodes", "1"]
+    argv += ["--bank", str(bank), "--max-rounds", str(ROUNDS), "--no-progress", "--out", str(out)]
+    assert cli.run(parser.parse_args(argv)) == 0
+    printed = capsys.readouterr().out
+    assert "CEM attacker cav_1 vs none" in printed and "searched 1 iterations" in printed
+    assert (out / "evaluation.json").is_file()
+    assert cli.run(parser.parse_args([*argv, "--elite", "4"])) == 2
+    assert "elite" in capsys.readouterr().err
+    assert cli.run(parser.parse_args([*argv, "--resume"])) == 2

@@ -1,0 +1,291 @@
+"""Policy search for attackers: the cross-entropy method over linear attacks (``--algorithm CEM``).
+
+Why beside PPO and SAC: against CONClave the attacks that stay hidden longest are consistent
+ones (a constant pose offset: the scripted E14), and a per-round Gaussian exploration seldom
+plays the same perturbation for many rounds, so PPO took 100,000 steps to leave the honest
+policy (docs/results/attackers/README.md). A search over whole open-loop attacks explores
+consistent attacks directly. The family is agents/linear.py: per attacker a raw action
+``base + ramp * progress`` (20 numbers per attacker, one set per colluding attacker), through
+the env's gate: a component acts only once its value leaves the dead zone (|a| > 0.5).
+
+The method (Rubinstein's cross-entropy method, with the decaying extra noise of Szita and
+Lorincz 2006 so the search does not collapse early):
+
+- a diagonal Gaussian over the parameters starts at the honest policy (mean 0) with standard
+  deviation ``init_std`` (0.3: a component of a first candidate acts with probability 10 %,
+  so most candidates try one or two perturbations);
+- each iteration draws ``population`` candidates from the main process's generator (seeded by
+  ``seed``), the current mean as candidate 0, and plays every candidate on the same
+  ``episodes`` training episodes (common random numbers: seeds ``TRAIN_SEED_BASE + 10,000 x
+  seed + iteration x episodes + j``, apart from the report's 0-2 and the evaluations' 10^6);
+- a candidate's score is the game's own return (the reward PPO maximizes: damage added over
+  the honest counterfactual round minus the penalty while caught; with ``end_on_caught``
+  the damage before detection), averaged over episodes and attackers;
+- the ``elite`` best (ties by index) give the next mean and standard deviation, plus extra
+  noise ``noise x init_std x (1 - iteration / iterations)``.
+
+Candidates are played by ``workers`` processes; every draw happens in the main process and each
+episode's result depends only on its candidate and seed, so 1 worker or many give the same run.
+Files in ``out`` (written atomically after every iteration): ``model.json`` (the final mean),
+``best_model.json`` (the mean of the iteration whose mean scored best), ``training.json``
+(configuration and curve: per iteration the mean's score, the elite's and the population's,
+rounds played and rounds per second), ``config.json`` and ``reward.png``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.linear import LinearAttack
+from conclave_env.env.actions import ACTION_SIZE
+from conclave_env.errors import ConfigError
+from training.envs import (
+    DEFAULT_MAX_ROUNDS,
+    EpisodeTally,
+    check_target,
+    int_at_least,
+    make_colluding_game,
+    parse_attackers,
+)
+from training.files import (
+    BEST_MODEL_FILE,
+    CONFIG_JSON,
+    REWARD_PLOT,
+    TRAINING_JSON,
+    plot_rewards,
+    write_json_atomic,
+)
+
+MODEL_JSON = "model.json"
+BEST_MODEL_JSON = Path(BEST_MODEL_FILE).with_suffix(".json").name
+TRAIN_SEED_BASE = 2_000_000
+
+
+def _number(field: str, value: Any, low: float, high: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not low < value <= high:
+        raise ConfigError(field, f"must be a number in ({low}, {high}], got {value!r}")
+    return float(value)
+
+
+# ------------------------------------------------------------------- one candidate, one episode
+_GAMES: dict[tuple, Any] = {}  # per process: one game per configuration, reset for each episode
+
+
+def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_items: tuple):
+    key = (defense, attackers, bank, max_rounds, env_items)
+    if key not in _GAMES:
+        _GAMES[key] = make_colluding_game(defense, attackers, bank, max_rounds, dict(env_items))
+    return _GAMES[key]
+
+
+def play_candidate(task: tuple) -> dict[str, Any]:
+    """Play one linear attack for one episode: its mean return per attacker and its tallies.
+
+    ``task`` = (defense, attackers, parameter vector, episode seed, bank, max_rounds, env
+    keyword items); a plain tuple so that worker processes can take it."""
+    defense, attackers, vector, seed, bank, max_rounds, env_items = task
+    game = _game(defense, tuple(attackers), bank, max_rounds, tuple(env_items))
+    attack = LinearAttack.from_vector(attackers, vector)
+    policies = {a: attack.policy(a) for a in attackers}
+    obs, _ = game.reset(seed=int(seed))
+    totals = dict.fromkeys(attackers, 0.0)
+    tallies = {a: EpisodeTally() for a in attackers}
+    while game.agents:
+        obs, rewards, _, _, infos = game.step({a: policies[a](obs[a]) for a in game.agents})
+        for a in rewards:
+            totals[a] += float(rewards[a])
+            tallies[a].add(infos[a])
+    return {
+        "return": float(np.mean(list(totals.values()))),
+        "rounds": max(t.rounds for t in tallies.values()),
+        "caught": any(t.caught for t in tallies.values()),
+        "damage_before_detection": float(
+            np.mean([t.damage_before_caught for t in tallies.values()])
+        ),
+    }
+
+
+class _Pool:
+    """``map`` in this process (1 worker) or in a process pool that keeps its games."""
+
+    def __init__(self, workers: int) -> None:
+        self._pool = None
+        if workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+
+    def map(self, fn, tasks: list) -> list:
+        if self._pool is None:
+            return [fn(t) for t in tasks]
+        return list(self._pool.map(fn, tasks))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+
+
+# ------------------------------------------------------------------------------ the search
+def search_attacker(
+    defense: str = "conclave",
+    attacker: str | Sequence[str] = "cav_1",
+    iterations: int = 10,
+    population: int = 16,
+    elite: int | None = None,
+    episodes: int = 2,
+    init_std: float = 0.3,
+    noise: float = 0.2,
+    seed: int = 0,
+    out: str | Path = "runs/cem",
+    bank: str | Path | None = None,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    workers: int = 1,
+    progress: bool = True,
+    **env_kwargs: Any,
+) -> Path:
+    """Search a linear attack by the cross-entropy method; returns the path of model.json.
+
+    ``env_kwargs`` go to the game (``warmup_rounds``, ``end_on_caught``, ``reward_weights``,
+    ...). The module docstring says what is searched and how."""
+    if not isinstance(defense, str):
+        raise ConfigError("defense", "the search plays a defense by its registered name")
+    attackers = parse_attackers(attacker)
+    check_target(defense, attackers, env_kwargs)
+    iterations = int_at_least("iterations", iterations, 1)
+    population = int_at_least("population", population, 2)
+    elite = population // 4 if elite is None else elite
+    elite = int_at_least("elite", elite, 1)
+    if elite >= population:
+        raise ConfigError("elite", f"must be smaller than the population ({population})")
+    episodes = int_at_least("episodes", episodes, 1)
+    init_std = _number("init_std", init_std, 0.0, 2.0)
+    noise = _number("noise", noise, -1e-12, 10.0)
+    workers = int_at_least("workers", workers, 1)
+    max_rounds = int_at_least("max_rounds", max_rounds, 1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    bank_s = None if bank is None else str(bank)
+    env_items = tuple(sorted(env_kwargs.items()))
+    dim = len(attackers) * 2 * ACTION_SIZE
+    config = {
+        "algorithm": "CEM",
+        "defense": defense,
+        "attacker": ",".join(attackers),
+        "attackers": list(attackers),
+        "iterations": iterations,
+        "population": population,
+        "elite": elite,
+        "episodes": episodes,
+        "init_std": init_std,
+        "noise": noise,
+        "seed": seed,
+        "max_rounds": max_rounds,
+        "bank": bank_s,
+        "workers": workers,
+        "parameters": dim,
+        "env_kwargs": dict(env_kwargs),
+    }
+    write_json_atomic(config, out / CONFIG_JSON)
+    rng = np.random.default_rng(seed)
+    mean, std = np.zeros(dim), np.full(dim, init_std)
+    curve: list[dict] = []
+    points: list[dict] = []
+    best: dict | None = None
+    rounds_done, wall = 0, 0.0
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=iterations, desc="CEM", unit="iteration", disable=not progress)
+    pool = _Pool(workers)
+    try:
+        for it in range(iterations):
+            cands = mean + std * rng.standard_normal((population, dim))
+            cands[0] = mean
+            cands = np.clip(cands, -1.0, 1.0)
+            seeds = [TRAIN_SEED_BASE + 10_000 * seed + it * episodes + j for j in range(episodes)]
+            tasks = [
+                (defense, attackers, c, s, bank_s, max_rounds, env_items)
+                for c in cands
+                for s in seeds
+            ]
+            t0 = time.perf_counter()
+            results = pool.map(play_candidate, tasks)
+            wall += time.perf_counter() - t0
+            per = np.array([r["return"] for r in results]).reshape(population, episodes)
+            before = np.array([r["damage_before_detection"] for r in results])
+            scores = per.mean(axis=1)
+            rounds_done += sum(r["rounds"] for r in results)
+            order = np.argsort(-scores, kind="stable")[:elite]
+            entry = {
+                "iteration": it,
+                "timesteps": rounds_done,
+                "mean_policy_score": float(scores[0]),
+                "elite_score": float(scores[order].mean()),
+                "population_score": float(scores.mean()),
+                "best_candidate_score": float(scores[order[0]]),
+                "mean_policy_damage_before_detection": float(before[:episodes].mean()),
+                "caught_episodes": float(np.mean([r["caught"] for r in results])),
+                "std": float(std.mean()),
+                "rounds_per_s": rounds_done / wall if wall > 0 else None,
+            }
+            curve.append(entry)
+            points.extend({"timesteps": rounds_done, "reward": float(x)} for x in scores)
+            if best is None or scores[0] > best["score"]:
+                best = {"iteration": it, "score": float(scores[0])}
+                write_json_atomic(
+                    {
+                        **LinearAttack.from_vector(attackers, cands[0]).to_json(),
+                        "score": best["score"],
+                        "iteration": it,
+                    },
+                    out / BEST_MODEL_JSON,
+                )
+            elite_c = cands[order]
+            mean = elite_c.mean(axis=0)
+            extra = noise * init_std * (1.0 - (it + 1) / iterations)
+            std = np.sqrt(elite_c.var(axis=0) + extra**2)
+            write_json_atomic(LinearAttack.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
+            _write_record(out, config, curve, points, best, rounds_done, wall)
+            bar.update(1)
+            bar.set_postfix(mean=f"{scores[0]:.2f}", elite=f"{entry['elite_score']:.2f}")
+    finally:
+        pool.close()
+        bar.close()
+    return out / MODEL_JSON
+
+
+def _write_record(
+    out: Path,
+    config: Mapping[str, Any],
+    curve: list[dict],
+    points: list[dict],
+    best: dict | None,
+    rounds_done: int,
+    wall: float,
+) -> None:
+    write_json_atomic(
+        {
+            "config": dict(config),
+            "timesteps_done": rounds_done,
+            "steps_per_s": round(rounds_done / wall, 1) if wall > 0 else None,
+            "iterations": curve,
+            "best": best,
+        },
+        out / TRAINING_JSON,
+    )
+    plot_rewards(
+        points,
+        out / REWARD_PLOT,
+        title=f"CEM attacker {config['attacker']} vs {config['defense']}",
+        evaluations=[
+            {"timesteps": c["timesteps"], "mean_reward": c["mean_policy_score"]} for c in curve
+        ],
+    )
