@@ -29,7 +29,7 @@ episode's result depends only on its candidate and seed, so 1 worker or many giv
 Files in ``out`` (written atomically after every iteration): ``model.json`` (the final mean),
 ``best_model.json`` (the mean of the iteration whose mean scored best), ``training.json``
 (configuration and curve: per iteration the mean's score, the elite's and the population's,
-rounds played and rounds per second), ``config.json`` and ``reward.png``.
+rounds played and rounds per second), ``config.json`` and ``reward.png`` (the curve).
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ import numpy as np
 from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.errors import ConfigError
+from conclave_env.io import atomic_write
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     EpisodeTally,
@@ -58,7 +59,6 @@ from training.files import (
     CONFIG_JSON,
     REWARD_PLOT,
     TRAINING_JSON,
-    plot_rewards,
     write_json_atomic,
 )
 
@@ -198,7 +198,6 @@ def search_attacker(
     rng = np.random.default_rng(seed)
     mean, std = np.zeros(dim), np.full(dim, init_std)
     curve: list[dict] = []
-    points: list[dict] = []
     best: dict | None = None
     rounds_done, wall = 0, 0.0
     from tqdm.auto import tqdm
@@ -237,7 +236,6 @@ def search_attacker(
                 "rounds_per_s": rounds_done / wall if wall > 0 else None,
             }
             curve.append(entry)
-            points.extend({"timesteps": rounds_done, "reward": float(x)} for x in scores)
             if best is None or scores[0] > best["score"]:
                 best = {"iteration": it, "score": float(scores[0])}
                 write_json_atomic(
@@ -253,7 +251,7 @@ def search_attacker(
             extra = noise * init_std * (1.0 - (it + 1) / iterations)
             std = np.sqrt(elite_c.var(axis=0) + extra**2)
             write_json_atomic(LinearAttack.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
-            _write_record(out, config, curve, points, best, rounds_done, wall)
+            _write_record(out, config, curve, best, rounds_done, wall)
             bar.update(1)
             bar.set_postfix(mean=f"{scores[0]:.2f}", elite=f"{entry['elite_score']:.2f}")
     finally:
@@ -266,7 +264,6 @@ def _write_record(
     out: Path,
     config: Mapping[str, Any],
     curve: list[dict],
-    points: list[dict],
     best: dict | None,
     rounds_done: int,
     wall: float,
@@ -281,11 +278,32 @@ def _write_record(
         },
         out / TRAINING_JSON,
     )
-    plot_rewards(
-        points,
-        out / REWARD_PLOT,
-        title=f"CEM attacker {config['attacker']} vs {config['defense']}",
-        evaluations=[
-            {"timesteps": c["timesteps"], "mean_reward": c["mean_policy_score"]} for c in curve
-        ],
+    plot_search(
+        curve, out / REWARD_PLOT, f"CEM attacker {config['attacker']} vs {config['defense']}"
     )
+
+
+def plot_search(curve: list[dict], path: Path, title: str = "") -> Path:
+    """PNG of the search's curve (training.json's ``iterations``): the mean policy's score,
+    the elite's and the population's, against rounds played."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 4), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    x = [c["timesteps"] for c in curve]
+    for key, label, style in (
+        ("mean_policy_score", "the search's mean policy", "s-"),
+        ("elite_score", "elite (mean of the best candidates)", "^--"),
+        ("population_score", "population (mean of all candidates)", ".:"),
+    ):
+        ax.plot(x, [c[key] for c in curve], style, label=label)
+    ax.axhline(0.0, color="grey", lw=0.8, ls="--", label="honest policy (0)")
+    ax.legend(loc="best")
+    ax.set_xlabel("rounds played (all candidates)")
+    ax.set_ylabel("score: mean episode return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
