@@ -34,7 +34,6 @@ rounds played and rounds per second), ``config.json`` and ``reward.png`` (the cu
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -67,9 +66,12 @@ BEST_MODEL_JSON = Path(BEST_MODEL_FILE).with_suffix(".json").name
 TRAIN_SEED_BASE = 2_000_000
 
 
-def _number(field: str, value: Any, low: float, high: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not low < value <= high:
-        raise ConfigError(field, f"must be a number in ({low}, {high}], got {value!r}")
+def _number(field: str, value: Any, high: float, zero: bool = False) -> float:
+    """A finite number in (0, high], or [0, high] with ``zero``; ConfigError naming ``field``."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and value <= high
+    if not ok or not (value >= 0 if zero else value > 0):
+        low = "[0" if zero else "(0"
+        raise ConfigError(field, f"must be a number in {low}, {high}], got {value!r}")
     return float(value)
 
 
@@ -165,8 +167,8 @@ def search_attacker(
     if elite >= population:
         raise ConfigError("elite", f"must be smaller than the population ({population})")
     episodes = int_at_least("episodes", episodes, 1)
-    init_std = _number("init_std", init_std, 0.0, 2.0)
-    noise = _number("noise", noise, -1e-12, 10.0)
+    init_std = _number("init_std", init_std, 2.0)
+    noise = _number("noise", noise, 10.0, zero=True)
     workers = int_at_least("workers", workers, 1)
     max_rounds = int_at_least("max_rounds", max_rounds, 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:

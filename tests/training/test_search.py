@@ -155,6 +155,8 @@ def test_a_candidate_episode_is_a_pure_function_of_candidate_and_seed(bank):
         ({"elite": 6}, "elite"),
         ({"iterations": 0}, "iterations"),
         ({"init_std": 0.0}, "init_std"),
+        ({"init_std": float("nan")}, "init_std"),
+        ({"noise": -0.1}, "noise"),
         ({"attacker": "cav_9"}, "attacker"),
         ({"seed": -1}, "seed"),
     ],
