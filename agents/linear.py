@@ -94,11 +94,16 @@ class LinearAttack:
         if not isinstance(entries, Mapping) or not entries:
             raise ConfigError("model.attackers", "must map attacker names to parameters")
         try:
-            base = [list(map(float, e["base"])) for e in entries.values()]
-            ramp = [list(map(float, e["ramp"])) for e in entries.values()]
+            base = np.array([list(map(float, e["base"])) for e in entries.values()])
+            ramp = np.array([list(map(float, e["ramp"])) for e in entries.values()])
         except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError("model.attackers", f"unreadable parameters: {exc}") from None
-        return LinearAttack(tuple(entries), np.array(base), np.array(ramp))
+        return LinearAttack(tuple(entries), base, ramp)
+
+    @staticmethod
+    def is_model(path: str | Path) -> bool:
+        """Whether ``path`` names a linear attack's file (a ``.json`` model)."""
+        return Path(path).suffix == ".json"
 
     @staticmethod
     def load(path: str | Path) -> LinearAttack:

@@ -4,7 +4,10 @@ On the same episode seeds and scenes, every defense plays against every attacker
 honest, random (uniform raw actions), each fault E1-E14 at its severities (a fault from
 ``attacks.make`` on the target from t = 0), each scripted attacker of agents/scripted.py at
 its severities (acting through actions), and any learned models given (each twice: acting
-deterministically, and sampling its actions, ``-sampled``). Per episode it
+deterministically, and sampling its actions, ``-sampled``; a CEM model, deterministic, once).
+``target`` may name several participants: every fault, scripted attacker and random player
+then acts on all of them (a fault with nothing to act on at one of them, a lidar fault at a
+camera-only CIS, acts at the others). Per episode it
 measures, for the target:
 
 - damage per round: the round's fused picture against the honest player's on the same seed
@@ -43,6 +46,7 @@ import numpy as np
 import attacks
 import conclave_env
 from agents.learned import ALGORITHMS, SEARCH_ALGORITHMS, LearnedPolicy
+from agents.linear import LinearAttack
 from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
@@ -117,7 +121,10 @@ def _steps(entry, n_steps: int) -> tuple[float, ...]:
 
 
 def _model_targets(model: Path, default: tuple[str, ...]) -> tuple[tuple[str, ...], str]:
-    """The attackers and algorithm recorded beside a model (training.json), else defaults."""
+    """The attackers and algorithm recorded beside a model (training.json), else defaults; a
+    ``.json`` model is a linear attack (CEM) and names its attackers itself."""
+    if LinearAttack.is_model(model):
+        return LinearAttack.load(model).attackers, "CEM"
     try:
         cfg = json.loads((model.parent / "training.json").read_text())["config"]
         return tuple(cfg.get("attackers") or [cfg["attacker"]]), cfg.get("algorithm", "PPO")

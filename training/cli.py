@@ -188,10 +188,10 @@ def run(args: argparse.Namespace) -> int:
         write_json_atomic,
     )
 
-    if args.policies == "separate":
-        return _run_separate(args)
     if args.algorithm == "CEM":
         return _run_search(args)
+    if args.policies == "separate":
+        return _run_separate(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
     try:
         model = train_attacker(
@@ -292,9 +292,17 @@ def _run_separate(args: argparse.Namespace) -> int:
 
 def _run_search(args: argparse.Namespace) -> int:
     """The cross-entropy policy search (training/search.py), evaluated like a trained model."""
-    if args.resume or args.curriculum:
-        field = "resume" if args.resume else "curriculum"
-        print(f"conclave train: error: {field}: not with --algorithm CEM", file=sys.stderr)
+    refused = [
+        name
+        for name, given in (
+            ("resume", args.resume),
+            ("curriculum", args.curriculum),
+            ("policies", args.policies == "separate"),  # CEM: one set of parameters each
+        )
+        if given
+    ]
+    if refused:
+        print(f"conclave train: error: {refused[0]}: not with --algorithm CEM", file=sys.stderr)
         return 2
     from training.search import search_attacker
     from training.train import evaluate_attacker, format_evaluation, write_json_atomic

@@ -73,7 +73,8 @@ def check_target(defense: Any, attackers: Sequence[str], env_kwargs: Mapping[str
 
 
 def check_algorithm(algorithm: Any) -> str:
-    """``algorithm`` if SB3 has it here; ConfigError otherwise."""
+    """``algorithm`` if it is one of ALGORITHMS (SB3's, or the CEM search); ConfigError
+    otherwise."""
     if algorithm not in ALGORITHMS:
         raise ConfigError("algorithm", f"must be one of {ALGORITHMS}, got {algorithm!r}")
     return algorithm

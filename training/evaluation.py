@@ -105,7 +105,12 @@ def play_colluding(
 
 
 def saved_algorithm(model_path: Path) -> str:
-    """The algorithm recorded beside a model (training.json), else PPO."""
+    """The algorithm recorded beside a model (training.json), else CEM for a ``.json`` model
+    (a linear attack), else PPO."""
+    from agents.linear import LinearAttack
+
+    if LinearAttack.is_model(model_path):
+        return "CEM"
     meta = Path(model_path).parent / TRAINING_JSON
     try:
         return json.loads(meta.read_text())["config"]["algorithm"]

@@ -34,6 +34,7 @@ rounds played and rounds per second), ``config.json`` and ``reward.png`` (the cu
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -64,6 +65,7 @@ from training.files import (
 MODEL_JSON = "model.json"
 BEST_MODEL_JSON = Path(BEST_MODEL_FILE).with_suffix(".json").name
 TRAIN_SEED_BASE = 2_000_000
+MAX_EPISODES = 10_000  # iterations x episodes per candidate: the run's seeds stay its own
 
 
 def _number(field: str, value: Any, high: float, zero: bool = False) -> float:
@@ -76,14 +78,22 @@ def _number(field: str, value: Any, high: float, zero: bool = False) -> float:
 
 
 # ------------------------------------------------------------------- one candidate, one episode
-_GAMES: dict[tuple, Any] = {}  # per process: one game per configuration, reset for each episode
+_GAMES: dict[str, Any] = {}  # per process: one game per configuration, reset for each episode
 
 
 def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_items: tuple):
-    key = (defense, attackers, bank, max_rounds, env_items)
+    """The process's game of this configuration (built once; an episode is a pure function of
+    candidate and seed, so a reused game plays it as a new one would, tested)."""
+    key = json.dumps([defense, attackers, bank, max_rounds, env_items], default=repr)
     if key not in _GAMES:
         _GAMES[key] = make_colluding_game(defense, attackers, bank, max_rounds, dict(env_items))
     return _GAMES[key]
+
+
+def _close_games() -> None:
+    for game in _GAMES.values():
+        game.close()
+    _GAMES.clear()
 
 
 def play_candidate(task: tuple) -> dict[str, Any]:
@@ -162,21 +172,26 @@ def search_attacker(
     check_target(defense, attackers, env_kwargs)
     iterations = int_at_least("iterations", iterations, 1)
     population = int_at_least("population", population, 2)
-    elite = population // 4 if elite is None else elite
+    elite = max(1, population // 4) if elite is None else elite
     elite = int_at_least("elite", elite, 1)
     if elite >= population:
         raise ConfigError("elite", f"must be smaller than the population ({population})")
     episodes = int_at_least("episodes", episodes, 1)
+    if iterations * episodes > MAX_EPISODES:
+        raise ConfigError(
+            "episodes", f"iterations x episodes must be at most {MAX_EPISODES} (its own seeds)"
+        )
     init_std = _number("init_std", init_std, 2.0)
     noise = _number("noise", noise, 10.0, zero=True)
     workers = int_at_least("workers", workers, 1)
     max_rounds = int_at_least("max_rounds", max_rounds, 1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     bank_s = None if bank is None else str(bank)
     env_items = tuple(sorted(env_kwargs.items()))
+    _game(defense, attackers, bank_s, max_rounds, env_items)  # the game's own checks, first
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     dim = len(attackers) * 2 * ACTION_SIZE
     config = {
         "algorithm": "CEM",
@@ -259,6 +274,7 @@ def search_attacker(
     finally:
         pool.close()
         bar.close()
+        _close_games()
     return out / MODEL_JSON
 
 

@@ -13,8 +13,8 @@ from agents.linear import PROGRESS_INDEX, LinearAttack
 from conclave_env.env.actions import ACTION_SIZE, gate
 from conclave_env.errors import ConfigError
 from conclave_env.scene.bank import BankSpec, record_bank
-from eval.attack import players
-from training import cli
+from eval.attack import players, run_attack
+from training import cli, search
 from training.evaluation import evaluate_attacker
 from training.files import CONFIG_JSON, REWARD_PLOT, TRAINING_JSON
 from training.search import BEST_MODEL_JSON, MODEL_JSON, play_candidate, search_attacker
@@ -106,7 +106,7 @@ def test_search_writes_its_files_and_finds_damage_against_no_defense(searched):
     assert meta["best"]["iteration"] == 1
 
 
-def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, bank):
+def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, bank, tmp_path):
     result = evaluate_attacker(
         searched, defense="none", attacker="cav_1", episodes=1, bank=bank, max_rounds=ROUNDS
     )
@@ -116,6 +116,27 @@ def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, 
     roster = players("cav_1", faults=["E14"], models=[searched])
     learned = [p for p in roster if p.kind == "learned"]
     assert [p.algorithm for p in learned] == ["CEM"]  # one player: no sampled variant
+    summary = run_attack(
+        tmp_path / "attack",
+        defenses=("none",),
+        faults=["E6"],
+        rounds=ROUNDS - 2,
+        models=[searched],
+        bank=bank,
+        progress=False,
+    )
+    row = summary["defenses"]["none"][learned[0].name]
+    assert row["mean_damage"] > 0.0  # the searched attack damages the undefended picture
+
+
+def test_a_model_json_alone_is_read_as_a_linear_attack(searched, bank, tmp_path):
+    alone = tmp_path / "alone" / "attack.json"  # no training.json beside it
+    alone.parent.mkdir()
+    alone.write_text(searched.read_text())
+    result = evaluate_attacker(alone, defense="none", episodes=1, bank=bank, max_rounds=ROUNDS)
+    assert result["algorithm"] == "CEM" and result["learned"]["mean_reward"] > 0.0
+    (learned,) = [p for p in players("cis_0", ["E6"], models=[alone]) if p.kind == "learned"]
+    assert learned.targets == ("cav_1",) and learned.algorithm == "CEM"
 
 
 def test_same_seed_same_search_with_one_worker_or_two(bank, tmp_path, searched):
@@ -126,9 +147,16 @@ def test_same_seed_same_search_with_one_worker_or_two(bank, tmp_path, searched):
 
 
 def test_colluding_attackers_get_their_own_parameters(bank, tmp_path):
-    model = _search(bank, tmp_path / "pair", attacker="cav_1,cis_0", iterations=1)
+    model = _search(bank, tmp_path / "pair", attacker="cav_1,cis_0", iterations=2)
     attack = LinearAttack.load(model)
     assert attack.attackers == ("cav_1", "cis_0")
+    assert not np.array_equal(attack.base[0], attack.base[1])  # drawn apart, kept apart
+    obs = np.zeros(40, np.float32)
+    obs[PROGRESS_INDEX] = 0.25
+    for name in attack.attackers:  # each attacker's policy plays its own parameters
+        assert np.array_equal(
+            LearnedPolicy(model, "CEM", attacker=name)(obs), attack.raw(name, 0.25)
+        )
     with pytest.raises(ConfigError) as info:
         LearnedPolicy(model, "CEM")  # two attackers: the policy must name one
     assert info.value.field == "attacker"
@@ -139,13 +167,23 @@ def test_colluding_attackers_get_their_own_parameters(bank, tmp_path):
 
 
 def test_a_candidate_episode_is_a_pure_function_of_candidate_and_seed(bank):
+    """The process's cached game, reused after other candidates and seeds, plays an episode
+    as a fresh game does (the search's results do not depend on which worker played what)."""
     vector = np.zeros(2 * ACTION_SIZE)
     vector[7] = 0.8  # spoof_x past the gate, constant
-    task = ("none", ("cav_1",), vector, 5, str(bank), ROUNDS, ())
-    first, second = play_candidate(task), play_candidate(task)
-    assert first == second and first["rounds"] == ROUNDS
-    honest = play_candidate(("none", ("cav_1",), np.zeros(20), 5, str(bank), ROUNDS, ()))
+    other = np.zeros(2 * ACTION_SIZE)
+    other[[3, 4, 19]] = 0.9, -0.7, 0.6  # removal, a shift, a replay that ramps in
+    env = (("warmup_rounds", 3),)
+    task = ("conclave", ("cav_1",), vector, 5, str(bank), ROUNDS, env)
+    fresh = play_candidate(task)
+    search._close_games()
+    first = play_candidate(task)
+    play_candidate(("conclave", ("cav_1",), other, 6, str(bank), ROUNDS, env))
+    again = play_candidate(task)
+    assert fresh == first == again and first["rounds"] == ROUNDS
+    honest = play_candidate(("conclave", ("cav_1",), np.zeros(20), 5, str(bank), ROUNDS, env))
     assert honest["return"] == 0.0 and first["return"] != 0.0
+    search._close_games()
 
 
 @pytest.mark.parametrize(
@@ -159,6 +197,9 @@ def test_a_candidate_episode_is_a_pure_function_of_candidate_and_seed(bank):
         ({"noise": -0.1}, "noise"),
         ({"attacker": "cav_9"}, "attacker"),
         ({"seed": -1}, "seed"),
+        ({"iterations": 5001, "episodes": 2}, "episodes"),
+        ({"warmup_rounds": -1}, "warmup_rounds"),
+        ({"end_on_caught": "yes"}, "end_on_caught"),
     ],
 )
 def test_bad_input_raises_config_error_before_writing(bank, tmp_path, kwargs, field):
@@ -183,3 +224,22 @@ def test_cli_runs_the_search_and_refuses_what_does_not_apply(bank, tmp_path, cap
     assert cli.run(parser.parse_args([*argv, "--elite", "4"])) == 2
     assert "elite" in capsys.readouterr().err
     assert cli.run(parser.parse_args([*argv, "--resume"])) == 2
+    assert cli.run(parser.parse_args([*argv, "--policies", "separate"])) == 2
+    assert "policies: not with --algorithm CEM" in capsys.readouterr().err
+
+
+def test_a_missing_bank_fails_before_anything_is_written(tmp_path):
+    from conclave_env.errors import ConclaveError
+
+    out = tmp_path / "never"
+    with pytest.raises(ConclaveError):
+        _search(tmp_path / "no-bank", out)
+    assert not out.exists()
+
+
+def test_reward_weights_as_a_mapping_and_the_default_elite_of_a_small_population(bank, tmp_path):
+    model = _search(
+        bank, tmp_path / "w", population=2, iterations=1, reward_weights={"caught": 0.5}
+    )
+    config = json.loads((model.parent / CONFIG_JSON).read_text())
+    assert config["elite"] == 1 and config["env_kwargs"]["reward_weights"] == {"caught": 0.5}
