@@ -321,6 +321,7 @@ def _run_search(args: argparse.Namespace) -> int:
             max_rounds=args.max_rounds,
             workers=args.envs,
             progress=not args.no_progress,
+            tensorboard=not args.no_tensorboard,
             **_game(args),
         )
         result = evaluate_attacker(

@@ -29,7 +29,8 @@ episode's result depends only on its candidate and seed, so 1 worker or many giv
 Files in ``out`` (written atomically after every iteration): ``model.json`` (the final mean),
 ``best_model.json`` (the mean of the iteration whose mean scored best), ``training.json``
 (configuration and curve: per iteration the mean's score, the elite's and the population's,
-rounds played and rounds per second), ``config.json`` and ``reward.png`` (the curve).
+rounds played and rounds per second), ``config.json``, ``reward.png`` (the curve) and
+``tensorboard/`` (the same scalars, per rounds played, when TensorBoard is installed).
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ from training.files import (
     BEST_MODEL_FILE,
     CONFIG_JSON,
     REWARD_PLOT,
+    TENSORBOARD_DIR,
     TRAINING_JSON,
     write_json_atomic,
 )
@@ -160,12 +162,14 @@ def search_attacker(
     max_rounds: int = DEFAULT_MAX_ROUNDS,
     workers: int = 1,
     progress: bool = True,
+    tensorboard: bool = True,
     **env_kwargs: Any,
 ) -> Path:
     """Search a linear attack by the cross-entropy method; returns the path of model.json.
 
     ``env_kwargs`` go to the game (``warmup_rounds``, ``end_on_caught``, ``reward_weights``,
-    ...). The module docstring says what is searched and how."""
+    ...). ``tensorboard``: the curve's scalars also as TensorBoard logs in ``out/tensorboard``
+    (when the package is installed). The module docstring says what is searched and how."""
     if not isinstance(defense, str):
         raise ConfigError("defense", "the search plays a defense by its registered name")
     attackers = parse_attackers(attacker)
@@ -220,6 +224,7 @@ def search_attacker(
     from tqdm.auto import tqdm
 
     bar = tqdm(total=iterations, desc="CEM", unit="iteration", disable=not progress)
+    board = _board(out, tensorboard)
     pool = _Pool(workers)
     try:
         for it in range(iterations):
@@ -253,6 +258,11 @@ def search_attacker(
                 "rounds_per_s": rounds_done / wall if wall > 0 else None,
             }
             curve.append(entry)
+            if board is not None:
+                for key, value in entry.items():
+                    if key not in ("iteration", "timesteps") and value is not None:
+                        board.add_scalar(f"search/{key}", value, rounds_done)
+                board.flush()
             if best is None or scores[0] > best["score"]:
                 best = {"iteration": it, "score": float(scores[0])}
                 write_json_atomic(
@@ -275,7 +285,20 @@ def search_attacker(
         pool.close()
         bar.close()
         _close_games()
+        if board is not None:
+            board.close()
     return out / MODEL_JSON
+
+
+def _board(out: Path, wanted: bool):
+    """A TensorBoard writer into ``out/tensorboard``, or None (not wanted, or not installed)."""
+    if not wanted:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(out / TENSORBOARD_DIR))
 
 
 def _write_record(

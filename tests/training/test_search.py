@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 
 import numpy as np
@@ -16,7 +17,7 @@ from conclave_env.scene.bank import BankSpec, record_bank
 from eval.attack import players, run_attack
 from training import cli, search
 from training.evaluation import evaluate_attacker
-from training.files import CONFIG_JSON, REWARD_PLOT, TRAINING_JSON
+from training.files import CONFIG_JSON, REWARD_PLOT, TENSORBOARD_DIR, TRAINING_JSON
 from training.search import BEST_MODEL_JSON, MODEL_JSON, play_candidate, search_attacker
 
 ROUNDS = 12
@@ -104,6 +105,9 @@ def test_search_writes_its_files_and_finds_damage_against_no_defense(searched):
     # mean moves to the elite's: the second iteration's mean scores above honest
     assert first["elite_score"] > 0.0 and last["mean_policy_score"] > 0.0
     assert meta["best"]["iteration"] == 1
+    logs = list((out / TENSORBOARD_DIR).glob("events.out.tfevents.*"))
+    if importlib.util.find_spec("tensorboard") is not None:
+        assert logs and logs[0].stat().st_size > 0  # the same scalars for TensorBoard
 
 
 def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, bank, tmp_path):
