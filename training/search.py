@@ -47,6 +47,7 @@ from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write
+from conclave_env.workers import exit_with_parent
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     EpisodeTally,
@@ -132,9 +133,16 @@ class _Pool:
         self._pool = None
         if workers > 1:
             import multiprocessing as mp
+            import os
             from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"))
+            # workers end with the search, even when it is killed (no orphans left computing)
+            self._pool = ProcessPoolExecutor(
+                workers,
+                mp_context=mp.get_context("spawn"),
+                initializer=exit_with_parent,
+                initargs=(os.getpid(),),
+            )
 
     def map(self, fn, tasks: list) -> list:
         if self._pool is None:
