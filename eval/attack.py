@@ -36,6 +36,7 @@ import csv
 import io
 import json
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,7 @@ from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write_text
+from conclave_env.workers import exit_with_parent
 
 DEFENSES = ("conclave", "trupercept", "none")
 DEFAULT_ROUNDS = 40
@@ -418,8 +420,12 @@ def run_attack(
     bank: str | Path | None = None,
     weights: RewardWeights | dict | None = None,
     progress: bool = True,
+    workers: int = 1,
 ) -> dict[str, Any]:
-    """Play every player against every defense on ``seeds``; write the folder; the summary."""
+    """Play every player against every defense on ``seeds``; write the folder; the summary.
+
+    ``workers`` processes play the episodes; each is a pure function of its defense, player
+    and seed, so the folder is the same with 1 worker or many (tested)."""
     from conclave_env.defense import DEFENSES as KNOWN
 
     for d in defenses:
@@ -433,6 +439,8 @@ def run_attack(
         raise ConfigError("warmup", f"must be a non-negative integer, got {warmup!r}")
     if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 1:
         raise ConfigError("steps", f"must be a positive integer, got {n_steps!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", f"must be a positive integer, got {workers!r}")
     weights = RewardWeights.create(weights)
     target = parse_targets(target)
     unknown = [t for t in target if t not in conclave_env.ScenarioConfig.create().agent_names]
@@ -450,19 +458,20 @@ def run_attack(
         unit="episode",
         disable=not progress,
     )
-    rows, played = [], {p.name: [] for p in roster}
-    for defense in defenses:
-        for seed in seeds:
-            honest = play_episode(defense, roster[0], seed, rounds, bank, warmup)
-            bar.update(1)
-            rows.append(measure(honest, honest, weights, roster[0], defense, seed))
-            for player in roster[1:]:
-                ep = play_episode(defense, player, seed, rounds, bank, warmup)
-                bar.update(1)
-                rows.append(measure(ep, honest, weights, player, defense, seed))
-                if player.acts:
-                    played[player.name].append(ep)
+    tasks = [
+        (defense, player, seed, rounds, None if bank is None else str(bank), warmup)
+        for defense in defenses
+        for seed in seeds
+        for player in roster
+    ]
+    episodes = _play_all(tasks, workers, bar, models=bool(models))
     bar.close()
+    rows, played = [], {p.name: [] for p in roster}
+    for i, (defense, player, seed, *_rest) in enumerate(tasks):
+        honest = episodes[i - i % len(roster)]  # each (defense, seed) starts with honest
+        rows.append(measure(episodes[i], honest, weights, player, defense, seed))
+        if player.acts:
+            played[player.name].append(episodes[i])
     actions = {n: _action_stats(eps) for n, eps in played.items() if eps}
     summary = summarize(rows, actions)
     summary["config"] = {
@@ -482,6 +491,42 @@ def run_attack(
     attack_plots.plot_all(rows, summary, played, out)
     _write(out / "report.md", report(summary))
     return summary
+
+
+def _play_task(task: tuple) -> Episode:
+    return play_episode(*task)
+
+
+def _init_worker(parent_pid: int, models: bool) -> None:
+    exit_with_parent(parent_pid)
+    if models:  # learned players: one torch thread per process (2 cores, 2 workers)
+        import torch
+
+        torch.set_num_threads(1)
+
+
+def _play_all(tasks: list[tuple], workers: int, bar, models: bool) -> list[Episode]:
+    """Every task's episode, in the tasks' order; in this process or in ``workers`` processes
+    that end with it."""
+    if workers == 1 or len(tasks) < 2:
+        out = []
+        for t in tasks:
+            out.append(_play_task(t))
+            bar.update(1)
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ctx = multiprocessing.get_context("spawn")
+    out: list[Episode | None] = [None] * len(tasks)
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), models)
+    ) as pool:
+        futures = {pool.submit(_play_task, t): i for i, t in enumerate(tasks)}
+        for fut in as_completed(futures):
+            out[futures[fut]] = fut.result()
+            bar.update(1)
+    return out
 
 
 def _csv(rows: list[dict]) -> str:
@@ -612,6 +657,12 @@ def add_arguments(p) -> None:
         "from training.json)",
     )
     p.add_argument("--bank", type=Path, default=None, help="scene bank folder")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        help="processes playing the episodes, default: all cores (the same results with any)",
+    )
     p.add_argument("--out", type=Path, default=Path("results/attack"), help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -643,6 +694,7 @@ def run(args) -> int:
             models=args.model,
             bank=args.bank,
             progress=not args.no_progress,
+            workers=args.workers or os.cpu_count() or 1,
         )
     except ConclaveError as exc:
         print(f"conclave attack: error: {exc}", file=sys.stderr)

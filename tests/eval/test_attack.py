@@ -92,6 +92,7 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
         ({"target": "cav_9"}, "target"),
         ({"target": "cav_1,cav_1"}, "target"),
         ({"target": ""}, "target"),
+        ({"workers": 0}, "workers"),
     ],
 )
 def test_bad_input_names_the_field(small_bank, tmp_path, kwargs, field):
@@ -217,3 +218,20 @@ def test_several_targets_attack_together(small_bank, tmp_path):
     # two participants spoofing their pose move more of the picture than one
     both = summary["defenses"]["none"]["E14@5"]["mean_damage"]
     assert both > single["defenses"]["none"]["E14@5"]["mean_damage"] > 0
+
+
+def test_two_workers_write_the_same_folder_as_one(small_bank, tmp_path):
+    args = dict(
+        defenses=("conclave",),
+        faults=["E6", "E14"],
+        rounds=ROUNDS,
+        warmup=2,
+        seeds=(0, 1),
+        bank=small_bank,
+        progress=False,
+    )
+    one = run_attack(tmp_path / "one", **args)
+    two = run_attack(tmp_path / "two", workers=2, **args)
+    assert one == two
+    for name in ("results.csv", "summary.json", "report.md"):
+        assert (tmp_path / "one" / name).read_text() == (tmp_path / "two" / name).read_text()
