@@ -27,7 +27,8 @@ Writes into ``out``: ``results.csv`` (one row per defense x player x seed), ``su
 ``damage_before_detection.png``, ``caught_fraction.png``, ``time_to_detection.png``,
 ``pareto.png``: damage against caught fraction, the Pareto front drawn) and, per player acting
 through actions, what it does: ``actions_<player>.png`` (histograms of each effective action
-component and its trace over the first episode) with the numbers in summary.json.
+component and its trace over the first episode) with the numbers in summary.json; a player of
+several targets shows each as ``<player>.<target>``.
 """
 
 from __future__ import annotations
@@ -108,7 +109,9 @@ class Episode:
     caught: list[bool] = field(default_factory=list)
     cf_damage: list[float] = field(default_factory=list)
     reward: list[float] = field(default_factory=list)
-    actions: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)  # the first target's
+    #: every target's effective actions, round by round (several targets: a colluding player)
+    target_actions: dict[str, list[np.ndarray]] = field(default_factory=dict)
 
 
 def _steps(entry, n_steps: int) -> tuple[float, ...]:
@@ -309,7 +312,9 @@ def play_episode(
             ep.cf_damage.append(float(infos[first].get("reward_damage", 0.0)))
             ep.reward.append(float(rewards[first]))
             if player.acts:
-                ep.actions.append(gate(np.clip(actions[first], -1, 1)))
+                for t in player.targets:
+                    ep.target_actions.setdefault(t, []).append(gate(np.clip(actions[t], -1, 1)))
+                ep.actions = ep.target_actions[first]
         return ep
     finally:
         env.close()
@@ -466,12 +471,13 @@ def run_attack(
     ]
     episodes = _play_all(tasks, workers, bar, models=bool(models))
     bar.close()
-    rows, played = [], {p.name: [] for p in roster}
+    rows, played = [], {}
     for i, (defense, player, seed, *_rest) in enumerate(tasks):
         honest = episodes[i - i % len(roster)]  # each (defense, seed) starts with honest
         rows.append(measure(episodes[i], honest, weights, player, defense, seed))
         if player.acts:
-            played[player.name].append(episodes[i])
+            for name, ep in _by_target(player, episodes[i]):
+                played.setdefault(name, []).append(ep)
     actions = {n: _action_stats(eps) for n, eps in played.items() if eps}
     summary = summarize(rows, actions)
     summary["config"] = {
@@ -491,6 +497,14 @@ def run_attack(
     attack_plots.plot_all(rows, summary, played, out)
     _write(out / "report.md", report(summary))
     return summary
+
+
+def _by_target(player: Player, ep: Episode) -> list[tuple[str, Episode]]:
+    """What each target of ``player`` did: the player's name for one target; for several,
+    ``<player>.<target>`` each (a colluding player's attackers act differently)."""
+    if len(player.targets) == 1:
+        return [(player.name, ep)]
+    return [(f"{player.name}.{t}", Episode(actions=ep.target_actions[t])) for t in player.targets]
 
 
 def _play_task(task: tuple) -> Episode:
