@@ -117,9 +117,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--attacker",
         default=None,
-        metavar="scripted|MODEL.zip",
+        metavar="scripted|MODEL",
         help="'scripted': E5, E6, E13, E14 played by scripted attackers through "
-        "actions; a model file: add a learned attacker's test to every run",
+        "actions; a model file (an SB3 model.zip, or a CEM model.json): add a learned "
+        "attacker's test to every run",
     )
 
 

@@ -113,8 +113,11 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
     """Attackers that play the test's fault through actions instead of the fault's hook."""
     if test.fault == LEARNED:
         from agents.learned import LearnedPolicy
+        from training.evaluation import saved_algorithm
 
-        return {test.targets[0]: LearnedPolicy(spec.attacker)}
+        # the model's own algorithm (training.json beside it; a .json model is a CEM attack)
+        algorithm = saved_algorithm(Path(spec.attacker))
+        return {test.targets[0]: LearnedPolicy(spec.attacker, algorithm)}
     if spec.attacker == "scripted" and test.fault in SCRIPTED:
         return {
             t: make_scripted(test.fault, test.severity, seed=test.seed + i)

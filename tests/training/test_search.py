@@ -247,3 +247,22 @@ def test_reward_weights_as_a_mapping_and_the_default_elite_of_a_small_population
     )
     config = json.loads((model.parent / CONFIG_JSON).read_text())
     assert config["elite"] == 1 and config["env_kwargs"]["reward_weights"] == {"caught": 0.5}
+
+
+def test_a_campaign_plays_a_searched_attacker(searched, small_bank, tmp_path):
+    from eval.campaign import run_campaign
+    from eval.spec import LEARNED, CampaignSpec
+    from eval.store import load_rows
+
+    spec = CampaignSpec.create(
+        "quick",
+        faults=["E2"],
+        defenses=["conclave"],
+        runs=1,
+        severities={"E2": [5.0]},
+        start_range=(40, 45),
+        attacker=str(searched),  # a .json model: its algorithm is CEM, no training.json needed
+    )
+    run_campaign(spec, tmp_path / "c", workers=1, bank=small_bank, progress=False)
+    learned = [r for r in load_rows(tmp_path / "c") if r["fault"] == LEARNED]
+    assert len(learned) == 1 and learned[0]["defense"] == "conclave"
