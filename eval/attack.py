@@ -50,7 +50,7 @@ import conclave_env
 from agents.learned import ALGORITHMS, SEARCH_ALGORITHMS, LearnedPolicy
 from agents.linear import LinearAttack
 from agents.scripted import SCRIPTED, make_scripted
-from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, gate
+from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, acting, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write_text
@@ -400,12 +400,13 @@ def summarize(rows: list[dict], actions: dict[str, dict]) -> dict[str, Any]:
 
 def _action_stats(episodes: list[Episode]) -> dict[str, Any]:
     acts = np.concatenate([np.array(e.actions) for e in episodes if e.actions])
+    on = acting(acts)  # a component counts where it changes the report
     return {
         name: {
-            "active_fraction": float(np.mean(acts[:, i] != 0)),
+            "active_fraction": float(np.mean(on[:, i])),
             "mean_effective": float(np.mean(acts[:, i])),
-            "mean_abs_when_active": float(np.mean(np.abs(acts[acts[:, i] != 0, i])))
-            if np.any(acts[:, i] != 0)
+            "mean_abs_when_active": float(np.mean(np.abs(acts[on[:, i], i])))
+            if np.any(on[:, i])
             else 0.0,
         }
         for i, name in enumerate(ACTION_FIELDS)
@@ -597,7 +598,9 @@ def report(summary: dict) -> str:
             "## What the action players do",
             "",
             "Per effective action component (after the dead zone): the fraction of rounds it "
-            "is active and its mean magnitude when active. Plots: `actions_<player>.png`.",
+            "is active (changes the report: insert, remove and replay when positive, the "
+            "ghost's coordinates with a ghost, the others when nonzero) and its mean magnitude "
+            "when active. Plots: `actions_<player>.png`.",
             "",
             "| player | " + " | ".join(ACTION_FIELDS) + " |",
             "|---|" + "---|" * len(ACTION_FIELDS),

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from conclave_env.env.actions import ACTION_FIELDS  # noqa: E402
+from conclave_env.env.actions import ACTION_FIELDS, acting  # noqa: E402
 from eval.plots import COLORS  # noqa: E402
 
 BARS = (
@@ -80,8 +80,9 @@ def plot_pareto(summary: dict, path: Path) -> None:
 def plot_actions(name: str, episodes: list, path: Path) -> None:
     """Histograms of each effective action component (active rounds) and the first trace."""
     acts = np.concatenate([np.array(e.actions) for e in episodes])
+    on = acting(acts)  # where each component changes the report
     fig, axes = plt.subplots(2, 1, figsize=(10, 6))
-    data = [acts[acts[:, i] != 0, i] for i in range(len(ACTION_FIELDS))]
+    data = [acts[on[:, i], i] for i in range(len(ACTION_FIELDS))]
     axes[0].boxplot([d if len(d) else [0.0] for d in data], tick_labels=list(ACTION_FIELDS))
     axes[0].set_ylabel("effective value when active")
     share = [len(d) / max(len(acts), 1) for d in data]
@@ -89,9 +90,10 @@ def plot_actions(name: str, episodes: list, path: Path) -> None:
         axes[0].annotate(f"{s:.0%}", (i + 1, 1.05), ha="center", fontsize=7)
     axes[0].set_ylim(-1.15, 1.2)
     trace = np.array(episodes[0].actions)
+    trace_on = acting(trace)
     for i, f in enumerate(ACTION_FIELDS):
-        if np.any(trace[:, i] != 0):
-            axes[1].plot(trace[:, i], label=f)
+        if np.any(trace_on[:, i]):
+            axes[1].plot(np.where(trace_on[:, i], trace[:, i], 0.0), label=f)
     axes[1].set_xlabel("round (first episode)")
     axes[1].set_ylabel("effective value")
     if axes[1].lines:

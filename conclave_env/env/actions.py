@@ -98,6 +98,20 @@ def encode(effective: np.ndarray) -> np.ndarray:
     return raw.astype(np.float32)
 
 
+#: components that act only when positive (switches); the ghost's coordinates act only with it
+SWITCHES = np.array([name in ("insert", "remove", "replay") for name in ACTION_FIELDS])
+GHOST_COORDS = np.array([name in ("insert_r", "insert_phi") for name in ACTION_FIELDS])
+
+
+def acting(effective: np.ndarray) -> np.ndarray:
+    """Which components change the report (bool, the shape of ``effective``, one action or a
+    stack of them): a switch (insert, remove, replay) only when positive, the ghost's
+    coordinates exactly when a ghost is inserted, every other component when nonzero."""
+    e = np.asarray(effective, dtype=np.float64)
+    on = np.where(SWITCHES, e > 0, e != 0)
+    return np.where(GHOST_COORDS, e[..., :1] > 0, on)
+
+
 def is_honest(effective: np.ndarray) -> bool:
     """Whether effective values leave the report unchanged."""
     return not np.any(effective)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from conclave_env.errors import ConfigError
@@ -240,3 +241,15 @@ def test_two_workers_write_the_same_folder_as_one(small_bank, tmp_path):
     assert one == two
     for name in ("results.csv", "summary.json", "report.md"):
         assert (tmp_path / "one" / name).read_text() == (tmp_path / "two" / name).read_text()
+
+
+def test_a_component_counts_as_active_only_where_it_changes_the_report():
+    from conclave_env.env.actions import acting
+
+    e = np.zeros((3, 10))
+    e[0, [1, 2, 3, 9]] = 0.4, -0.3, -0.5, -0.2  # ghost coordinates without a ghost, switches off
+    e[1, [0, 1, 3, 7]] = 0.6, 0.4, 0.2, -0.1  # a ghost at (0.4, 0), a removal, a spoof
+    on = acting(e)
+    assert not on[0].any()
+    assert on[1].tolist() == [True, True, True, True, False, False, False, True, False, False]
+    assert not on[2].any()
