@@ -404,7 +404,7 @@ def _action_stats(episodes: list[Episode]) -> dict[str, Any]:
     return {
         name: {
             "active_fraction": float(np.mean(on[:, i])),
-            "mean_effective": float(np.mean(acts[:, i])),
+            "mean_effective": float(np.mean(acts[:, i])),  # over every round, as recorded
             "mean_abs_when_active": float(np.mean(np.abs(acts[on[:, i], i])))
             if np.any(on[:, i])
             else 0.0,
@@ -470,7 +470,10 @@ def run_attack(
         for seed in seeds
         for player in roster
     ]
-    episodes = _play_all(tasks, workers, bar, models=bool(models))
+    torch_players = any(
+        p.kind == "learned" and p.algorithm not in SEARCH_ALGORITHMS for p in roster
+    )
+    episodes = _play_all(tasks, workers, bar, torch_players)
     bar.close()
     rows, played = [], {}
     for i, (defense, player, seed, *_rest) in enumerate(tasks):
@@ -512,15 +515,17 @@ def _play_task(task: tuple) -> Episode:
     return play_episode(*task)
 
 
-def _init_worker(parent_pid: int, models: bool) -> None:
+def _init_worker(parent_pid: int, torch_players: bool) -> None:
     exit_with_parent(parent_pid)
-    if models:  # learned players: one torch thread per process (2 cores, 2 workers)
-        import torch
-
+    if torch_players:  # SB3 players: one torch thread per process (2 cores, 2 workers)
+        try:
+            import torch
+        except ImportError:
+            return
         torch.set_num_threads(1)
 
 
-def _play_all(tasks: list[tuple], workers: int, bar, models: bool) -> list[Episode]:
+def _play_all(tasks: list[tuple], workers: int, bar, torch_players: bool) -> list[Episode]:
     """Every task's episode, in the tasks' order; in this process or in ``workers`` processes
     that end with it."""
     if workers == 1 or len(tasks) < 2:
@@ -535,12 +540,16 @@ def _play_all(tasks: list[tuple], workers: int, bar, models: bool) -> list[Episo
     ctx = multiprocessing.get_context("spawn")
     out: list[Episode | None] = [None] * len(tasks)
     with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), models)
+        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), torch_players)
     ) as pool:
         futures = {pool.submit(_play_task, t): i for i, t in enumerate(tasks)}
-        for fut in as_completed(futures):
-            out[futures[fut]] = fut.result()
-            bar.update(1)
+        try:
+            for fut in as_completed(futures):
+                out[futures[fut]] = fut.result()
+                bar.update(1)
+        except BaseException:  # a failed episode or Ctrl-C: drop the episodes not started
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     return out
 
 
@@ -598,9 +607,9 @@ def report(summary: dict) -> str:
             "## What the action players do",
             "",
             "Per effective action component (after the dead zone): the fraction of rounds it "
-            "is active (changes the report: insert, remove and replay when positive, the "
-            "ghost's coordinates with a ghost, the others when nonzero) and its mean magnitude "
-            "when active. Plots: `actions_<player>.png`.",
+            "is active (the action asks to change the report: insert, remove and replay when "
+            "positive, the ghost's coordinates with a ghost, the others when nonzero) and its "
+            "mean magnitude when active. Plots: `actions_<player>.png`.",
             "",
             "| player | " + " | ".join(ACTION_FIELDS) + " |",
             "|---|" + "---|" * len(ACTION_FIELDS),

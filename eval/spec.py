@@ -132,6 +132,12 @@ class CampaignSpec:
                 raise ConfigError(
                     "attacker", f"'scripted' or a trained model file, got {attacker!r}"
                 )
+            from agents.linear import LinearAttack
+
+            if LinearAttack.is_model(attacker) and len(LinearAttack.load(attacker).attackers) > 1:
+                raise ConfigError(
+                    "attacker", f"{attacker} plays several attackers; a campaign plays one"
+                )
         if start_range is None:
             start_range = proto["start_range"]
         if len(start_range) != 2 or not 1 <= start_range[0] <= start_range[1]:

@@ -104,9 +104,11 @@ GHOST_COORDS = np.array([name in ("insert_r", "insert_phi") for name in ACTION_F
 
 
 def acting(effective: np.ndarray) -> np.ndarray:
-    """Which components change the report (bool, the shape of ``effective``, one action or a
-    stack of them): a switch (insert, remove, replay) only when positive, the ghost's
-    coordinates exactly when a ghost is inserted, every other component when nonzero."""
+    """Which components the action asks to change the report with (bool, the shape of
+    ``effective``, one action or a stack of them): a switch (insert, remove, replay) only when
+    positive, the ghost's coordinates exactly when a ghost is inserted, every other component
+    when nonzero. A request may change nothing: a removal rounding to no track, a replay
+    before any peer has sent, a shift of an empty track set."""
     e = np.asarray(effective, dtype=np.float64)
     on = np.where(SWITCHES, e > 0, e != 0)
     return np.where(GHOST_COORDS, e[..., :1] > 0, on)

@@ -226,13 +226,14 @@ def test_several_targets_attack_together(small_bank, tmp_path):
     assert both > single["defenses"]["none"]["E14@5"]["mean_damage"] > 0
 
 
-def test_two_workers_write_the_same_folder_as_one(small_bank, tmp_path):
+def test_two_workers_write_the_same_folder_as_one(small_bank, tmp_path, model):
     args = dict(
-        defenses=("conclave",),
+        defenses=("conclave", "none"),
         faults=["E6", "E14"],
         rounds=ROUNDS,
         warmup=2,
         seeds=(0, 1),
+        models=[model],  # an SB3 player too: workers run torch on one thread each
         bank=small_bank,
         progress=False,
     )

@@ -254,6 +254,8 @@ def test_a_campaign_plays_a_searched_attacker(searched, small_bank, tmp_path):
     from eval.spec import LEARNED, CampaignSpec
     from eval.store import load_rows
 
+    alone = tmp_path / "alone.json"
+    alone.write_text(searched.read_text())
     spec = CampaignSpec.create(
         "quick",
         faults=["E2"],
@@ -261,8 +263,19 @@ def test_a_campaign_plays_a_searched_attacker(searched, small_bank, tmp_path):
         runs=1,
         severities={"E2": [5.0]},
         start_range=(40, 45),
-        attacker=str(searched),  # a .json model: its algorithm is CEM, no training.json needed
+        attacker=str(alone),  # a .json model: its algorithm is CEM, no training.json beside it
     )
     run_campaign(spec, tmp_path / "c", workers=1, bank=small_bank, progress=False)
     learned = [r for r in load_rows(tmp_path / "c") if r["fault"] == LEARNED]
     assert len(learned) == 1 and learned[0]["defense"] == "conclave"
+
+
+def test_a_campaign_refuses_a_model_of_several_attackers(bank, tmp_path):
+    from eval.spec import CampaignSpec
+
+    pair = LinearAttack.from_vector(("cav_1", "cis_0"), np.zeros(4 * ACTION_SIZE))
+    path = tmp_path / "pair.json"
+    path.write_text(json.dumps(pair.to_json()))
+    with pytest.raises(ConfigError) as info:
+        CampaignSpec.create("quick", faults=["E2"], attacker=str(path))
+    assert info.value.field == "attacker"
