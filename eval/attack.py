@@ -54,7 +54,7 @@ from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, acting, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write_text
-from conclave_env.workers import exit_with_parent
+from conclave_env.workers import WorkerPool
 
 DEFENSES = ("conclave", "trupercept", "none")
 DEFAULT_ROUNDS = 40
@@ -473,7 +473,8 @@ def run_attack(
     torch_players = any(
         p.kind == "learned" and p.algorithm not in SEARCH_ALGORITHMS for p in roster
     )
-    episodes = _play_all(tasks, workers, bar, torch_players)
+    with WorkerPool(workers, _one_torch_thread if torch_players else None) as pool:
+        episodes = pool.map(_play_task, tasks, on_result=lambda: bar.update(1))
     bar.close()
     rows, played = [], {}
     for i, (defense, player, seed, *_rest) in enumerate(tasks):
@@ -515,42 +516,13 @@ def _play_task(task: tuple) -> Episode:
     return play_episode(*task)
 
 
-def _init_worker(parent_pid: int, torch_players: bool) -> None:
-    exit_with_parent(parent_pid)
-    if torch_players:  # SB3 players: one torch thread per process (2 cores, 2 workers)
-        try:
-            import torch
-        except ImportError:
-            return
-        torch.set_num_threads(1)
-
-
-def _play_all(tasks: list[tuple], workers: int, bar, torch_players: bool) -> list[Episode]:
-    """Every task's episode, in the tasks' order; in this process or in ``workers`` processes
-    that end with it."""
-    if workers == 1 or len(tasks) < 2:
-        out = []
-        for t in tasks:
-            out.append(_play_task(t))
-            bar.update(1)
-        return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    ctx = multiprocessing.get_context("spawn")
-    out: list[Episode | None] = [None] * len(tasks)
-    with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), torch_players)
-    ) as pool:
-        futures = {pool.submit(_play_task, t): i for i, t in enumerate(tasks)}
-        try:
-            for fut in as_completed(futures):
-                out[futures[fut]] = fut.result()
-                bar.update(1)
-        except BaseException:  # a failed episode or Ctrl-C: drop the episodes not started
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-    return out
+def _one_torch_thread() -> None:
+    """Worker initializer with SB3 players: one torch thread per process (2 cores, 2 workers)."""
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.set_num_threads(1)
 
 
 def _csv(rows: list[dict]) -> str:

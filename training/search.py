@@ -47,15 +47,15 @@ from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write
-from conclave_env.workers import exit_with_parent
+from conclave_env.workers import WorkerPool
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
-    EpisodeTally,
     check_target,
     int_at_least,
     make_colluding_game,
     parse_attackers,
 )
+from training.evaluation import play_colluding
 from training.files import (
     BEST_MODEL_FILE,
     CONFIG_JSON,
@@ -107,51 +107,13 @@ def play_candidate(task: tuple) -> dict[str, Any]:
     defense, attackers, vector, seed, bank, max_rounds, env_items = task
     game = _game(defense, tuple(attackers), bank, max_rounds, tuple(env_items))
     attack = LinearAttack.from_vector(attackers, vector)
-    policies = {a: attack.policy(a) for a in attackers}
-    obs, _ = game.reset(seed=int(seed))
-    totals = dict.fromkeys(attackers, 0.0)
-    tallies = {a: EpisodeTally() for a in attackers}
-    while game.agents:
-        obs, rewards, _, _, infos = game.step({a: policies[a](obs[a]) for a in game.agents})
-        for a in rewards:
-            totals[a] += float(rewards[a])
-            tallies[a].add(infos[a])
+    stats = play_colluding(game, {a: attack.policy(a) for a in attackers}, 1, int(seed))
     return {
-        "return": float(np.mean(list(totals.values()))),
-        "rounds": max(t.rounds for t in tallies.values()),
-        "caught": any(t.caught for t in tallies.values()),
-        "damage_before_detection": float(
-            np.mean([t.damage_before_caught for t in tallies.values()])
-        ),
+        "return": stats["mean_reward"],  # per attacker: their joint damage minus own penalty
+        "rounds": stats["rounds"] // len(attackers),  # the game's rounds (pooled per attacker)
+        "caught": stats["caught_fraction"] > 0,
+        "damage_before_detection": stats["damage_before_detection"],
     }
-
-
-class _Pool:
-    """``map`` in this process (1 worker) or in a process pool that keeps its games."""
-
-    def __init__(self, workers: int) -> None:
-        self._pool = None
-        if workers > 1:
-            import multiprocessing as mp
-            import os
-            from concurrent.futures import ProcessPoolExecutor
-
-            # workers end with the search, even when it is killed (no orphans left computing)
-            self._pool = ProcessPoolExecutor(
-                workers,
-                mp_context=mp.get_context("spawn"),
-                initializer=exit_with_parent,
-                initargs=(os.getpid(),),
-            )
-
-    def map(self, fn, tasks: list) -> list:
-        if self._pool is None:
-            return [fn(t) for t in tasks]
-        return list(self._pool.map(fn, tasks))
-
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
 
 
 # ------------------------------------------------------------------------------ the search
@@ -233,7 +195,8 @@ def search_attacker(
 
     bar = tqdm(total=iterations, desc="CEM", unit="iteration", disable=not progress)
     board = _board(out, tensorboard)
-    pool = _Pool(workers)
+    # workers end with the search, even when it is killed, and keep their games between maps
+    pool = WorkerPool(workers)
     try:
         for it in range(iterations):
             cands = mean + std * rng.standard_normal((population, dim))
