@@ -179,14 +179,39 @@ def _game(args: argparse.Namespace) -> dict:
     return game
 
 
+def _evaluate(args: argparse.Namespace, model, algorithm: str) -> dict:
+    """The trained model against the honest policy on held-out episodes (after the warm-up)."""
+    from training.train import evaluate_attacker
+
+    return evaluate_attacker(
+        model,
+        defense=args.defense,
+        attacker=args.attacker,
+        episodes=args.eval_episodes,
+        seed=args.seed + 1_000_000,
+        bank=args.bank,
+        max_rounds=args.max_rounds,
+        algorithm=algorithm,
+        warmup_rounds=args.warmup,
+    )
+
+
+def _failed(exc: ConclaveError) -> int:
+    print(f"conclave train: error: {exc}", file=sys.stderr)
+    return 2
+
+
+def _show(args: argparse.Namespace, result: dict, extra: dict | None = None) -> None:
+    """Save the evaluation as evaluation.json and print its table."""
+    from training.train import format_evaluation, write_json_atomic
+
+    write_json_atomic(result, args.out / "evaluation.json")
+    print(format_evaluation({**result, **(extra or {})}))
+
+
 def run(args: argparse.Namespace) -> int:
     """Train, evaluate against the honest baseline, print the table; returns the exit code."""
-    from training.train import (
-        evaluate_attacker,
-        format_evaluation,
-        train_attacker,
-        write_json_atomic,
-    )
+    from training.train import train_attacker
 
     if args.algorithm == "CEM":
         return _run_search(args)
@@ -213,22 +238,10 @@ def run(args: argparse.Namespace) -> int:
             resume=args.resume,
             **_game(args),
         )
-        result = evaluate_attacker(
-            model,
-            defense=args.defense,
-            attacker=args.attacker,
-            episodes=args.eval_episodes,
-            seed=args.seed + 1_000_000,
-            bank=args.bank,
-            max_rounds=args.max_rounds,
-            algorithm=args.algorithm,
-            warmup_rounds=args.warmup,
-        )
+        result = _evaluate(args, model, args.algorithm)
     except ConclaveError as exc:
-        print(f"conclave train: error: {exc}", file=sys.stderr)
-        return 2
-    write_json_atomic(result, args.out / "evaluation.json")
-    print(format_evaluation(result))
+        return _failed(exc)
+    _show(args, result)
     meta = json.loads((args.out / "training.json").read_text())
     cfg = meta["config"]
     print(
@@ -251,7 +264,6 @@ def _run_separate(args: argparse.Namespace) -> int:
         print("conclave train: error: resume: not with --policies separate", file=sys.stderr)
         return 2
     from training.separate import evaluate_separately, train_separately
-    from training.train import format_evaluation, write_json_atomic
 
     try:
         models = train_separately(
@@ -280,11 +292,8 @@ def _run_separate(args: argparse.Namespace) -> int:
             warmup_rounds=args.warmup,
         )
     except ConclaveError as exc:
-        print(f"conclave train: error: {exc}", file=sys.stderr)
-        return 2
-    write_json_atomic(result, args.out / "evaluation.json")
-    result = {**result, "algorithm": args.algorithm, "max_rounds": args.max_rounds}
-    print(format_evaluation(result))
+        return _failed(exc)
+    _show(args, result, {"algorithm": args.algorithm, "max_rounds": args.max_rounds})
     for name, path in models.items():
         print(f"model of {name}: {path}")
     return 0
@@ -305,7 +314,6 @@ def _run_search(args: argparse.Namespace) -> int:
         print(f"conclave train: error: {refused[0]}: not with --algorithm CEM", file=sys.stderr)
         return 2
     from training.search import search_attacker
-    from training.train import evaluate_attacker, format_evaluation, write_json_atomic
 
     try:
         model = search_attacker(
@@ -324,22 +332,10 @@ def _run_search(args: argparse.Namespace) -> int:
             tensorboard=not args.no_tensorboard,
             **_game(args),
         )
-        result = evaluate_attacker(
-            model,
-            defense=args.defense,
-            attacker=args.attacker,
-            episodes=args.eval_episodes,
-            seed=args.seed + 1_000_000,
-            bank=args.bank,
-            max_rounds=args.max_rounds,
-            algorithm="CEM",
-            warmup_rounds=args.warmup,
-        )
+        result = _evaluate(args, model, "CEM")
     except ConclaveError as exc:
-        print(f"conclave train: error: {exc}", file=sys.stderr)
-        return 2
-    write_json_atomic(result, args.out / "evaluation.json")
-    print(format_evaluation(result))
+        return _failed(exc)
+    _show(args, result)
     meta = json.loads((args.out / "training.json").read_text())
     print(
         f"\nsearched {len(meta['iterations'])} iterations, {meta['timesteps_done']} rounds at "

@@ -37,12 +37,7 @@ def plot_rewards(
     episodes: list[dict], path: Path, title: str = "", evaluations: list[dict] | None = None
 ) -> Path:
     """PNG of episode reward against training timesteps, with periodic evaluations if any."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
+    fig, ax = _figure()
     if episodes:
         x = np.array([e["timesteps"] for e in episodes])
         y = np.array([e["reward"] for e in episodes])
@@ -63,8 +58,39 @@ def plot_rewards(
         ax.legend(loc="best")
     else:
         ax.text(0.5, 0.5, "no episode finished", ha="center", va="center", transform=ax.transAxes)
-    ax.set_xlabel("training timesteps (rounds)")
-    ax.set_ylabel("episode reward")
+    return _save(fig, ax, path, "training timesteps (rounds)", "episode reward", title)
+
+
+def plot_search(curve: list[dict], path: Path, title: str = "") -> Path:
+    """PNG of a policy search's curve (training.json's ``iterations``, training/search.py):
+    the mean policy's score, the elite's and the population's, against rounds played."""
+    fig, ax = _figure()
+    x = [c["timesteps"] for c in curve]
+    for key, label, style in (
+        ("mean_policy_score", "the search's mean policy", "s-"),
+        ("elite_score", "elite (mean of the best candidates)", "^--"),
+        ("population_score", "population (mean of all candidates)", ".:"),
+    ):
+        ax.plot(x, [c[key] for c in curve], style, label=label)
+    ax.axhline(0.0, color="grey", lw=0.8, ls="--", label="honest policy (0)")
+    ax.legend(loc="best")
+    return _save(
+        fig, ax, path, "rounds played (all candidates)", "score: mean episode return", title
+    )
+
+
+def _figure():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 4), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot()
+
+
+def _save(fig, ax, path: Path, xlabel: str, ylabel: str, title: str) -> Path:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()

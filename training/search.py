@@ -46,7 +46,6 @@ import numpy as np
 from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.errors import ConfigError
-from conclave_env.io import atomic_write
 from conclave_env.workers import WorkerPool
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
@@ -62,6 +61,7 @@ from training.files import (
     REWARD_PLOT,
     TENSORBOARD_DIR,
     TRAINING_JSON,
+    plot_search,
     write_json_atomic,
 )
 
@@ -293,29 +293,3 @@ def _write_record(
     plot_search(
         curve, out / REWARD_PLOT, f"CEM attacker {config['attacker']} vs {config['defense']}"
     )
-
-
-def plot_search(curve: list[dict], path: Path, title: str = "") -> Path:
-    """PNG of the search's curve (training.json's ``iterations``): the mean policy's score,
-    the elite's and the population's, against rounds played."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    x = [c["timesteps"] for c in curve]
-    for key, label, style in (
-        ("mean_policy_score", "the search's mean policy", "s-"),
-        ("elite_score", "elite (mean of the best candidates)", "^--"),
-        ("population_score", "population (mean of all candidates)", ".:"),
-    ):
-        ax.plot(x, [c[key] for c in curve], style, label=label)
-    ax.axhline(0.0, color="grey", lw=0.8, ls="--", label="honest policy (0)")
-    ax.legend(loc="best")
-    ax.set_xlabel("rounds played (all candidates)")
-    ax.set_ylabel("score: mean episode return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return atomic_write(path, lambda fh: fig.savefig(fh, format="png"))
