@@ -104,7 +104,7 @@ def _step(env, trace: Trace, zeros: dict, policies: dict | None = None, start: f
         actions = dict(zeros)
         for agent, policy in policies.items():
             actions[agent] = policy(obs[agent])
-    _, _, _, _, infos = env.step(actions)
+    _, _, _, infos = env.advance(actions)  # observations only where a policy reads them
     trace.record(infos)
     trace.record_no_trust(env)
 

@@ -53,7 +53,7 @@ def simulate(
     sq_err, matched, ghosts, missed, vehicles = 0.0, 0, 0, 0, 0
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in names}
     for _ in tqdm(range(rounds), desc="simulating", unit="round", disable=not progress):
-        _, _, _, _, infos = env.step(zeros)
+        _, _, _, infos = env.advance(zeros)  # no observation is read
         record = env.unwrapped.last_round
         sensing = record.sensing
         d = sensing.detections

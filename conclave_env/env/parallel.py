@@ -165,6 +165,8 @@ class ConclaveParallelEnv(ParallelEnv):
             dtype=np.float32,
         )
         self._observations: dict[str, np.ndarray] = {}
+        #: the inputs of the observations not built yet (``advance`` defers them)
+        self._observation_args: tuple | None = None
         self._pending: RoundSensing | None = None  # sensed and observed, judged at next step
         self._record: RoundRecord | None = None  # the last judged round
         #: the game round at which the episode is truncated (warm-up rounds included)
@@ -199,9 +201,10 @@ class ConclaveParallelEnv(ParallelEnv):
         In ``possible_agents`` order, each the vector ``step()``/``reset()`` returned last (see
         conclave_env/env/observation.py); no ground truth. Shape ``state_space.shape``.
         """
-        if not self._observations:
+        obs = self._current_observations()
+        if not obs:
             raise RuntimeError("state() before reset(): call reset() first")
-        return np.concatenate([self._observations[a] for a in self.possible_agents])
+        return np.concatenate([obs[a] for a in self.possible_agents])
 
     # ------------------------------------------------------------------ setup
     def _check_faults(self, faults) -> list[Fault]:
@@ -269,22 +272,14 @@ class ConclaveParallelEnv(ParallelEnv):
         self._pending = self._sense_round()
         self._attackers: set[str] = set()  # agents that sent a non-honest action this episode
         self._reward_info = {a: no_reward_info() for a in self.possible_agents}
-        obs = build_observations(
-            self.config.agent_names,
-            self._pending.reports,
-            None,
-            0.0,
-            self.config.observed_tracks,
-            agent_index=self.agent_index,
-        )
-        self._observations = obs
+        self._defer_observations(self._pending.reports, None, 0.0, None)
         for _ in range(self.warmup_rounds):  # every participant honest, nothing rewarded
-            obs, _, _, _, _ = self.step({})
+            self.advance({})  # nobody observes a warm-up round: its observations are not built
         self._reward_info = {a: no_reward_info() for a in self.possible_agents}
         infos = self._infos()
         if self.render_mode == "human":
             self.render()
-        return obs, infos
+        return self._current_observations(), infos
 
     def _sense_round(self) -> RoundSensing:
         table = self._scene.advance(self.config.frames_per_round)
@@ -305,6 +300,16 @@ class ConclaveParallelEnv(ParallelEnv):
 
     def step(self, actions: dict):
         """Apply each agent's report action, run the defense on the round, then sense the next."""
+        rewards, terminations, truncations, infos = self.advance(actions)
+        return self._current_observations(), rewards, terminations, truncations, infos
+
+    def advance(self, actions: dict):
+        """``step`` without its observations: (rewards, terminations, truncations, infos).
+
+        For callers that read no observation of some rounds (campaigns, warm-ups): the round is
+        the same, and ``observe()`` builds the observations ``step`` would have returned, from
+        the same inputs, when asked.
+        """
         if not self.agents:
             raise EpisodeError("step() after the episode ended: call reset()")
         unknown = set(actions) - set(self.agents)
@@ -364,16 +369,9 @@ class ConclaveParallelEnv(ParallelEnv):
         if not truncated:
             self._pending = self._sense_round()
             obs_reports = self._pending.reports
-        obs = build_observations(
-            self.config.agent_names,
-            obs_reports,
-            verdict,
-            (self.round - self.warmup_rounds) / self.max_rounds,
-            self.config.observed_tracks,
-            actions=checked,
-            agent_index=self.agent_index,
+        self._defer_observations(
+            obs_reports, verdict, (self.round - self.warmup_rounds) / self.max_rounds, checked
         )
-        self._observations = obs
         ended = self.end_on_caught and any(caught[a] for a in self._attackers if a in caught)
         terminations = {a: ended for a in self.agents}
         truncations = {a: truncated and not ended for a in self.agents}
@@ -381,7 +379,29 @@ class ConclaveParallelEnv(ParallelEnv):
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, terminations, truncations, infos
+        return rewards, terminations, truncations, infos
+
+    def _defer_observations(self, reports, verdict, progress: float, actions) -> None:
+        """Keep what the observations of this round are built from (``_current_observations``)."""
+        self._observation_args = (reports, verdict, progress, actions)
+        self._observations = {}
+
+    def _current_observations(self) -> dict[str, np.ndarray]:
+        """The observations of the last reset or step, built at the first call."""
+        args = self._observation_args
+        if args is not None:
+            reports, verdict, progress, actions = args
+            self._observations = build_observations(
+                self.config.agent_names,
+                reports,
+                verdict,
+                progress,
+                self.config.observed_tracks,
+                actions=actions,
+                agent_index=self.agent_index,
+            )
+            self._observation_args = None
+        return self._observations
 
     def _infos(self) -> dict[str, dict]:
         """Every live agent's infos: the same keys at reset and at every step (docs/environment.md).
@@ -464,8 +484,8 @@ class ConclaveParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ extras
     def observe(self) -> dict[str, np.ndarray]:
-        """The observations the last reset or step returned."""
-        return dict(self._observations)
+        """The observations the last reset or step returned (or, after ``advance``, would have)."""
+        return dict(self._current_observations())
 
     def set_faults(self, faults: list[Fault] | tuple[Fault, ...]) -> None:
         """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up).

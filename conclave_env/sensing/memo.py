@@ -40,20 +40,45 @@ def window_digest(window: Any) -> bytes:
     return h.digest()
 
 
+#: how ``freeze_all`` walks a type: field names (a dataclass), _DICT, _SEQUENCE or () (a leaf)
+_WALK: dict[type, Any] = {}
+_DICT, _SEQUENCE = "dict", "sequence"
+
+
+def _walk_of(kind: type) -> Any:
+    if is_dataclass(kind):
+        return tuple(f.name for f in fields(kind))
+    if issubclass(kind, dict):
+        return _DICT
+    if issubclass(kind, list | tuple):
+        return _SEQUENCE
+    return ()
+
+
 def freeze_all(obj: Any) -> None:
     """Make every numpy array reachable through dataclasses, dicts and tuples read-only (the
-    recursive form of ``conclave_env.defense.history.freeze``, which takes arrays)."""
-    if isinstance(obj, np.ndarray):
-        obj.flags.writeable = False
-    elif is_dataclass(obj) and not isinstance(obj, type):
-        for f in fields(obj):
-            freeze_all(getattr(obj, f.name))
-    elif isinstance(obj, dict):
-        for v in obj.values():
-            freeze_all(v)
-    elif isinstance(obj, list | tuple):
-        for v in obj:
-            freeze_all(v)
+    recursive form of ``conclave_env.defense.history.freeze``, which takes arrays).
+
+    A stack, not recursion, and each type's fields looked up once: it runs on every round a
+    memo stores."""
+    stack = [obj]
+    pop, push, extend = stack.pop, stack.append, stack.extend
+    while stack:
+        o = pop()
+        if isinstance(o, np.ndarray):
+            o.flags.writeable = False
+            continue
+        kind = type(o)
+        walk = _WALK.get(kind)
+        if walk is None:
+            walk = _WALK[kind] = _walk_of(kind)
+        if walk is _DICT:
+            extend(o.values())
+        elif walk is _SEQUENCE:
+            extend(o)
+        else:
+            for name in walk:
+                push(getattr(o, name))
 
 
 class SensingMemo:

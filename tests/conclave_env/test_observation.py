@@ -114,3 +114,40 @@ def test_vectorized_observations_equal_agent_by_agent(n_tracks, n_fused, missing
         for name in NAMES:
             assert got[name].dtype == np.float32
             assert got[name].tobytes() == want[name].tobytes(), name
+
+
+def test_advance_is_step_with_observations_built_when_asked():
+    """``advance`` plays the same round as ``step``; ``observe()`` after it gives the very
+    observations ``step`` returned, and warm-up rounds (built by nobody) change nothing."""
+    import conclave_env
+
+    def play(use_advance):
+        env = conclave_env.parallel_env(defense="conclave", max_rounds=8, warmup_rounds=2)
+        obs, _ = env.reset(seed=3)
+        out = [obs]
+        rng = np.random.default_rng(0)
+        for r in range(6):
+            acts = {"cav_1": rng.uniform(-1, 1, ACTION_SIZE).astype(np.float32)} if r % 2 else {}
+            if use_advance:
+                rewards, terms, truncs, infos = env.advance(acts)
+                if r != 2:  # one round nobody observes
+                    out.append(env.observe())
+            else:
+                obs, rewards, terms, truncs, infos = env.step(acts)
+                if r != 2:
+                    out.append(obs)
+            out.append((rewards, terms, truncs, infos["cav_1"]["trust"]))
+        out.append(env.state())
+        return out
+
+    stepped, advanced = play(False), play(True)
+    assert len(stepped) == len(advanced)
+    for a, b in zip(stepped, advanced, strict=True):
+        if isinstance(a, dict):
+            assert a.keys() == b.keys()
+            for k in a:
+                assert a[k].tobytes() == b[k].tobytes()
+        elif isinstance(a, np.ndarray):
+            assert a.tobytes() == b.tobytes()
+        else:
+            assert a == b
