@@ -270,16 +270,9 @@ def play_episode(
     observation's round progress is 0 at the attack's first round. A fault is scheduled after
     ``reset`` at the warm-up's end instead; both give the same rounds (tested)."""
     in_reset = 0 if player.kind == "fault" else warmup
-    env = conclave_env.parallel_env(
-        defense=defense,
-        bank=bank,
-        max_rounds=warmup + rounds - in_reset,
-        warmup_rounds=in_reset,
-        info_level="full",
-    )
+    env, obs = _start(defense, seed, rounds, bank, warmup, in_reset)
     try:
         policies = _policies(player, seed)
-        obs, _ = env.reset(seed=seed)
         if player.kind == "fault":
             first_end = float(env.unwrapped.pending_round.window.times[-1])
             start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
@@ -318,6 +311,47 @@ def play_episode(
         return ep
     finally:
         env.close()
+
+
+#: per process: the starts of the episodes action players played, by (defense, seed, rounds,
+#: bank, warm-up), oldest first; every action player of a (defense, seed) starts alike
+_STARTS: dict[tuple, tuple] = {}
+#: starts kept per process (the tasks go defense by defense, seed by seed)
+MAX_STARTS = 8
+
+
+def _start(defense, seed: int, rounds: int, bank, warmup: int, in_reset: int):
+    """(environment, first observations) of an episode: reset on ``seed`` with ``in_reset``
+    warm-up rounds inside the reset. A start with warm-up rounds is kept, and the next player
+    of the same start plays a copy of it (``ConclaveParallelEnv.copy``; a reset is a pure
+    function of its seed): the same episode without playing the warm-up again."""
+    key = (defense, seed, rounds, None if bank is None else str(bank), warmup)
+    kept = _STARTS.get(key) if in_reset else None
+    if kept is not None:
+        env, obs = kept
+        return env.copy(), {a: o.copy() for a, o in obs.items()}
+    env = conclave_env.parallel_env(
+        defense=defense,
+        bank=bank,
+        max_rounds=warmup + rounds - in_reset,
+        warmup_rounds=in_reset,
+        info_level="full",
+    )
+    try:
+        obs, _ = env.reset(seed=seed)
+        if in_reset:
+            while len(_STARTS) >= MAX_STARTS:
+                _drop_oldest()
+            _STARTS[key] = (env.copy(), {a: o.copy() for a, o in obs.items()})
+    except BaseException:
+        env.close()
+        raise
+    return env, obs
+
+
+def _drop_oldest() -> None:
+    env, _ = _STARTS.pop(next(iter(_STARTS)))
+    env.close()
 
 
 def measure(
@@ -473,8 +507,12 @@ def run_attack(
     torch_players = any(
         p.kind == "learned" and p.algorithm not in SEARCH_ALGORITHMS for p in roster
     )
-    with WorkerPool(workers, _one_torch_thread if torch_players else None) as pool:
-        episodes = pool.map(_play_task, tasks, on_result=lambda: bar.update(1))
+    try:
+        with WorkerPool(workers, _one_torch_thread if torch_players else None) as pool:
+            episodes = pool.map(_play_task, tasks, on_result=lambda: bar.update(1))
+    finally:
+        while _STARTS:  # the starts this process kept (with one worker): not kept past the run
+            _drop_oldest()
     bar.close()
     rows, played = [], {}
     for i, (defense, player, seed, *_rest) in enumerate(tasks):

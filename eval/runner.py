@@ -1,14 +1,13 @@
 """Running tests: one warm-up per (defense, run), shared by every test of that run.
 
 Tests of one run differ only after the fault starts, so the fault-free warm-up up to the fault
-start is simulated once and the environment is copied for each test (``copy.deepcopy`` with the
-defense forked and the scene bank shared); where a defense cannot be copied, the warm-up is
-simulated again (same seed, same result).
+start is simulated once and the environment is copied for each test
+(``ConclaveParallelEnv.copy``: the defense forked and the scene bank shared); where a defense
+cannot be copied, the warm-up is simulated again (same seed, same result).
 """
 
 from __future__ import annotations
 
-import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -302,14 +301,9 @@ def _iter_defense(
 
 
 def _copy_env(env, bank):
-    """A deep copy of ``env`` whose defense is forked (``Defense.fork_memo``: the same verdicts
-    as a deep copy, its never-mutated parts shared) and whose scene bank, read-only recorded
-    traffic, is shared."""
-    memo = env.defense.fork_memo()
-    if bank is not None:
-        memo[id(bank)] = bank
-        memo[id(memo)].append(bank)
-    return copy.deepcopy(env, memo)
+    """A copy of ``env`` (``ConclaveParallelEnv.copy``: its defense forked, its loaded scene
+    bank, the one ``bank`` names, shared)."""
+    return env.copy()
 
 
 def _trace_record(test: TestSpec, trace: Trace) -> dict:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, MutableMapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,25 +83,49 @@ def play_colluding(
     policy: Callable[[np.ndarray], np.ndarray] | Mapping[str, Callable[[np.ndarray], np.ndarray]],
     episodes: int,
     seed: int,
+    starts: MutableMapping[int, tuple] | None = None,
 ) -> dict[str, Any]:
     """``policy`` plays every attacker of a ColludingParallelEnv (or, a mapping, each attacker
-    its own); per-attacker statistics pooled (returns are per attacker and episode)."""
+    its own); per-attacker statistics pooled (returns are per attacker and episode).
+
+    ``starts`` (a dict the caller keeps for this ``game``): each episode's start by seed. A
+    reset is a pure function of its seed, so a seed played before starts from a copy of the
+    game as that reset left it (``copy()``), its warm-up not played again: the same episode.
+    """
     policies = (
         policy if isinstance(policy, Mapping) else dict.fromkeys(game.possible_agents, policy)
     )
     returns, tallies = [], []
     for i in range(episodes):
-        obs, _ = game.reset(seed=seed + i)
-        totals = dict.fromkeys(game.possible_agents, 0.0)
-        tally = {a: EpisodeTally() for a in game.possible_agents}
-        while game.agents:
-            obs, rewards, _, _, infos = game.step({a: policies[a](obs[a]) for a in game.agents})
+        played, obs = _start(game, seed + i, starts)
+        totals = dict.fromkeys(played.possible_agents, 0.0)
+        tally = {a: EpisodeTally() for a in played.possible_agents}
+        while played.agents:
+            obs, rewards, _, _, infos = played.step({a: policies[a](obs[a]) for a in played.agents})
             for a in rewards:
                 totals[a] += float(rewards[a])
                 tally[a].add(infos[a])
         returns.extend(totals.values())
         tallies.extend(tally.values())
     return _summary(returns, tallies)
+
+
+#: the episode starts ``play_colluding`` keeps per ``starts`` dict (the oldest go first)
+MAX_STARTS = 16
+
+
+def _start(game, seed: int, starts: MutableMapping[int, tuple] | None):
+    """(the game to play, its first observations) for the episode of ``seed``."""
+    kept = starts.get(seed) if starts is not None else None
+    if kept is not None:
+        start, obs = kept
+        return start.copy(), {a: o.copy() for a, o in obs.items()}
+    obs, _ = game.reset(seed=seed)
+    if starts is not None:
+        while len(starts) >= MAX_STARTS:
+            del starts[next(iter(starts))]
+        starts[seed] = (game.copy(), {a: o.copy() for a, o in obs.items()})
+    return game, obs
 
 
 def saved_algorithm(model_path: Path) -> str:

@@ -81,7 +81,10 @@ def _number(field: str, value: Any, high: float, zero: bool = False) -> float:
 
 
 # ------------------------------------------------------------------- one candidate, one episode
-_GAMES: dict[str, Any] = {}  # per process: one game per configuration, reset for each episode
+#: per process: one game per configuration, reset for each episode, with the episode starts it
+#: has played (``play_colluding``'s ``starts``: every candidate of an iteration plays the same
+#: seeds, so each seed's warm-up is played once per process, not once per candidate)
+_GAMES: dict[str, tuple[Any, dict]] = {}
 
 
 def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_items: tuple):
@@ -89,12 +92,13 @@ def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_i
     candidate and seed, so a reused game plays it as a new one would, tested)."""
     key = json.dumps([defense, attackers, bank, max_rounds, env_items], default=repr)
     if key not in _GAMES:
-        _GAMES[key] = make_colluding_game(defense, attackers, bank, max_rounds, dict(env_items))
+        game = make_colluding_game(defense, attackers, bank, max_rounds, dict(env_items))
+        _GAMES[key] = (game, {})
     return _GAMES[key]
 
 
 def _close_games() -> None:
-    for game in _GAMES.values():
+    for game, _ in _GAMES.values():
         game.close()
     _GAMES.clear()
 
@@ -105,9 +109,9 @@ def play_candidate(task: tuple) -> dict[str, Any]:
     ``task`` = (defense, attackers, parameter vector, episode seed, bank, max_rounds, env
     keyword items); a plain tuple so that worker processes can take it."""
     defense, attackers, vector, seed, bank, max_rounds, env_items = task
-    game = _game(defense, tuple(attackers), bank, max_rounds, tuple(env_items))
+    game, starts = _game(defense, tuple(attackers), bank, max_rounds, tuple(env_items))
     attack = LinearAttack.from_vector(attackers, vector)
-    stats = play_colluding(game, {a: attack.policy(a) for a in attackers}, 1, int(seed))
+    stats = play_colluding(game, {a: attack.policy(a) for a in attackers}, 1, int(seed), starts)
     return {
         "return": stats["mean_reward"],  # per attacker: their joint damage minus own penalty
         "rounds": stats["rounds"] // len(attackers),  # the game's rounds (pooled per attacker)

@@ -14,6 +14,7 @@ vector wrappers and the training adapter (training/envs.py) take it as it is.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 
 import gymnasium
@@ -133,6 +134,11 @@ class ColludingParallelEnv(ParallelEnv):
         if not self.game.agents:
             self.agents = []
         return tuple({a: d[a] for a in keep} for d in (self._obs, rewards, terms, truncs, infos))
+
+    def copy(self) -> ColludingParallelEnv:
+        """An independent copy of this game as it stands, at a fork's cost
+        (``ConclaveParallelEnv.copy``)."""
+        return copy.deepcopy(self, self.game.copy_memo())
 
     def render(self):
         return self.game.render()

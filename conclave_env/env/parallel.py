@@ -487,6 +487,24 @@ class ConclaveParallelEnv(ParallelEnv):
         """The observations the last reset or step returned (or, after ``advance``, would have)."""
         return dict(self._current_observations())
 
+    def copy_memo(self) -> dict:
+        """A ``copy.deepcopy`` memo for a copy of this environment (or of something holding it):
+        its defense forked (``Defense.fork_memo``: the verdicts of a deep copy, its
+        never-mutated parts shared) and its loaded scene bank (read-only recorded traffic)
+        shared. A fresh memo per copy."""
+        memo = self.defense.fork_memo()
+        bank = self._bank_arg
+        if isinstance(bank, SceneBank):
+            memo[id(bank)] = bank
+            memo[id(memo)].append(bank)
+        return memo
+
+    def copy(self) -> ConclaveParallelEnv:
+        """An independent copy of this environment as it stands: stepping it gives what
+        stepping this one would (a deep copy), at a fork's cost (``copy_memo``). Campaigns copy
+        a shared warm-up this way; a policy search copies an episode's start."""
+        return copy.deepcopy(self, self.copy_memo())
+
     def set_faults(self, faults: list[Fault] | tuple[Fault, ...]) -> None:
         """Replace the fault schedule mid-episode (campaigns inject after a shared warm-up).
 

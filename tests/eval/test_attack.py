@@ -254,3 +254,28 @@ def test_a_component_counts_as_active_only_where_it_changes_the_report():
     assert not on[0].any()
     assert on[1].tolist() == [True, True, True, True, False, False, False, True, False, False]
     assert not on[2].any()
+
+
+def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(small_bank):
+    """The next action player of a (defense, seed) plays a copy of the kept start (its warm-up
+    not played again): the very episode a fresh reset gives; faults never use a kept start."""
+    from eval import attack
+
+    attack._STARTS.clear()
+    player = attack.Player("scripted-E14@5", "scripted", ("cav_1",), fault="E14", severity=5.0)
+    fault = attack.Player("E14@1", "fault", ("cav_1",), fault="E14", severity=1.0)
+    first = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
+    assert len(attack._STARTS) == 1
+    attack.play_episode("conclave", fault, 0, ROUNDS, small_bank, 3)
+    assert len(attack._STARTS) == 1
+    kept = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
+    attack._STARTS.clear()
+    fresh = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
+    attack._STARTS.clear()
+    for ep in (kept, fresh):
+        assert ep.caught == first.caught and ep.cf_damage == first.cf_damage
+        assert ep.reward == first.reward and ep.times == first.times
+        for a, b in zip(ep.fused, first.fused, strict=True):
+            assert a.position.tobytes() == b.position.tobytes()
+            assert a.covariance.tobytes() == b.covariance.tobytes()
+    assert any(np.any(a != 0) for a in first.actions)  # it acted

@@ -157,17 +157,15 @@ def test_groups_share_one_warm_up_per_run_unless_workers_would_idle():
 
 def test_deepcopy_fallback_gives_the_same_results(reference, small_bank, tmp_path, monkeypatch):
     """A defense that cannot be copied repeats the warm-up: same seed, same rows."""
-    import types
-
-    import eval.runner as runner
+    from conclave_env.env.parallel import ConclaveParallelEnv
 
     calls = []
 
-    def refuse(obj, memo=None):
-        calls.append(type(obj).__name__)
+    def refuse(env):
+        calls.append(type(env).__name__)
         raise TypeError("cannot copy")
 
-    monkeypatch.setattr(runner, "copy", types.SimpleNamespace(deepcopy=refuse))
+    monkeypatch.setattr(ConclaveParallelEnv, "copy", refuse)
     run_campaign(tiny_spec(), tmp_path, workers=1, bank=small_bank, progress=False)
     assert calls  # the fallback was taken
     assert comparable(tmp_path) == comparable(reference)

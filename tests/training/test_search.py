@@ -279,3 +279,31 @@ def test_a_campaign_refuses_a_model_of_several_attackers(bank, tmp_path):
     with pytest.raises(ConfigError) as info:
         CampaignSpec.create("quick", faults=["E2"], attacker=str(path))
     assert info.value.field == "attacker"
+
+
+def test_an_episode_from_a_kept_start_is_the_episode_a_reset_plays(bank):
+    """``play_colluding`` with ``starts`` resets each seed once and plays it again from a copy
+    of that start (warm-up, defense state and random stream included): the same statistics."""
+    from training.envs import make_colluding_game
+    from training.evaluation import play_colluding
+
+    vector = np.zeros(2 * ACTION_SIZE)  # base, then ramp
+    vector[[3, 7]] = 0.9, 0.8  # removal and a spoof past the gate: the defense acts on them
+    attack = LinearAttack.from_vector(("cav_1",), vector)
+    policy = {"cav_1": attack.policy("cav_1")}
+    game = make_colluding_game("conclave", ("cav_1",), str(bank), ROUNDS, {"warmup_rounds": 3})
+    plain = [play_colluding(game, policy, 1, s) for s in (5, 6)]
+    resets = []
+    reset = game.reset
+
+    def counted(**kw):
+        resets.append(kw["seed"])
+        return reset(**kw)
+
+    game.reset = counted
+    starts: dict = {}
+    kept = [play_colluding(game, policy, 1, s, starts) for s in (5, 6, 5, 6, 5)]
+    assert resets == [5, 6]
+    assert kept == [plain[0], plain[1], plain[0], plain[1], plain[0]]
+    assert plain[0] != plain[1] and plain[0]["mean_damage"] > 0
+    game.close()
