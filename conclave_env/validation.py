@@ -28,7 +28,7 @@ import numpy as np
 
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo
-from conclave_env.report import SensingReport
+from conclave_env.report import SensingReport, SharedRounds
 
 DEFAULT_SIGMA_M = (0.05, 5.0)  # (smallest, largest) std when no sensor is registered
 
@@ -86,6 +86,10 @@ def _cov_problem(cov: np.ndarray, lo: float, hi: float) -> str | None:
     return None
 
 
+#: verdicts on read-only reports, by the reports' identity and the validator's limits
+_CHECKED = SharedRounds()
+
+
 class ReportValidator:
     """Checks reports against the registered participants' sensors and the scene's extent."""
 
@@ -101,23 +105,33 @@ class ReportValidator:
             lo, hi = sensor_sigma_range(p)
             self._var[p.name] = ((lo / f) ** 2, (hi * f) ** 2)
         self._center = np.asarray(self.limits.center, float)
+        #: everything a verdict depends on besides the reports (``_CHECKED``'s context)
+        self._signature = (self.limits, tuple(sorted(self._var.items())))
 
     def problems(self, reports: dict[str, SensingReport]) -> dict[str, str]:
         """``{name: problem}`` for the reports that fail; one vectorized pass over all of them
         when every report is well-formed (the common case), else report by report."""
+        items = tuple(reports.items())
+        # read-only reports (a shared sensing memo's) another copy of the episode validated
+        # under the same limits: the same answer
+        key = _CHECKED.key(items, self._signature)
+        hit = _CHECKED.get(key, items)
+        if hit is not None:
+            return dict(hit)
         # hostile magnitudes overflow the checks' sums and products to inf or NaN: that is
         # the answer (the report is refused), not a warning (an error under ``-W error``)
         with np.errstate(all="ignore"):
             try:
-                if self._all_fine(reports):
-                    return {}
+                fine = self._all_fine(reports)
             except (TypeError, ValueError, AttributeError, IndexError):
-                pass
+                fine = False
             out = {}
-            for name, rep in reports.items():
-                why = self.problem(rep)
-                if why is not None:
-                    out[name] = why
+            if not fine:
+                for name, rep in items:
+                    why = self.problem(rep)
+                    if why is not None:
+                        out[name] = why
+        _CHECKED.put(key, items, dict(out))
         return out
 
     def _all_fine(self, reports: dict[str, SensingReport]) -> bool:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from conclave_env.defense.base import ParticipantInfo
-from conclave_env.report import SensingReport, TrackSet
+from conclave_env.report import SensingReport, SharedRounds, TrackSet
 
 #: Box of a vehicle known only from its pose (length, width), metres.
 DEFAULT_SIZE = (4.5, 1.8)
@@ -46,6 +46,8 @@ class Measurements:
 #: no-trust shadow). The (frozen) report objects are held and compared too, so a dict changed
 #: after it was read is not mistaken for the one that was.
 _LAST: list = [None]
+#: flattenings of read-only reports, by the reports' identity (``SharedRounds``)
+_SHARED = SharedRounds()
 #: registries found equal (by identity pair, the objects kept alive): compared once
 _EQUAL: dict[tuple[int, int], tuple] = {}
 
@@ -82,9 +84,17 @@ def build_measurements(
         and _same_registry(last[2], participants)
     ):
         return last[3]
-    out = _build(reports, participants)
-    for a in vars(out).values():
-        a.flags.writeable = False
+    # read-only reports (a shared sensing memo's): another copy of the episode may have
+    # flattened these very objects already (the same test under the other defense)
+    key = _SHARED.key(items)
+    hit = _SHARED.get(key, items)
+    if hit is not None and _same_registry(hit[0], participants):
+        out = hit[1]
+    else:
+        out = _build(reports, participants)
+        for a in vars(out).values():
+            a.flags.writeable = False
+        _SHARED.put(key, items, (participants, out))
     _LAST[0] = (reports, items, participants, out)
     return out
 

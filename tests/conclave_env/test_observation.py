@@ -116,13 +116,15 @@ def test_vectorized_observations_equal_agent_by_agent(n_tracks, n_fused, missing
             assert got[name].tobytes() == want[name].tobytes(), name
 
 
-def test_advance_is_step_with_observations_built_when_asked():
+def test_advance_is_step_with_observations_built_when_asked(small_bank):
     """``advance`` plays the same round as ``step``; ``observe()`` after it gives the very
     observations ``step`` returned, and warm-up rounds (built by nobody) change nothing."""
     import conclave_env
 
     def play(use_advance):
-        env = conclave_env.parallel_env(defense="conclave", max_rounds=8, warmup_rounds=2)
+        env = conclave_env.parallel_env(
+            defense="conclave", max_rounds=8, warmup_rounds=2, bank=small_bank
+        )
         obs, _ = env.reset(seed=3)
         out = [obs]
         rng = np.random.default_rng(0)
