@@ -108,6 +108,14 @@ def plot_all(rows: list[dict], summary: dict, played: dict, out: Path) -> None:
     for key, label, fname in BARS:
         plot_bars(summary, key, label, out / fname)
     plot_pareto(summary, out / "pareto.png")
+    drawn = set()
     for name, episodes in played.items():
         if episodes:
-            plot_actions(name, episodes, out / f"actions_{name}.png")
+            path = out / f"actions_{name}.png"
+            plot_actions(name, episodes, path)
+            drawn.add(path.name)
+    # a report written into an older one's folder: the older players' action plots go, so
+    # every plot in the folder is of this run
+    for old in out.glob("actions_*.png"):
+        if old.name not in drawn:
+            old.unlink(missing_ok=True)

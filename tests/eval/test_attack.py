@@ -51,6 +51,9 @@ def model(small_bank, tmp_path_factory):
 
 def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, model):
     out = tmp_path / "attack"
+    out.mkdir()
+    stale = out / "actions_a-player-of-an-older-report.png"
+    stale.write_bytes(b"an older report's plot")
     summary = run_attack(
         out,
         defenses=("conclave", "none"),
@@ -71,6 +74,7 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
     learned = sorted(p for p in players_ if p.startswith("learned-"))
     assert len(learned) == 2 and learned[1] == f"{learned[0]}-sampled"
     assert all((out / f"actions_{n}.png").is_file() for n in learned)
+    assert not stale.exists()  # every plot in the folder is of this run
     for d in ("conclave", "none"):
         honest = summary["defenses"][d]["honest"]
         assert honest["mean_damage"] == 0.0 and honest["caught_fraction"] == 0.0
