@@ -52,6 +52,7 @@ from agents.linear import LinearAttack
 from agents.scripted import SCRIPTED, make_scripted
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE, acting, gate
 from conclave_env.env.outcome import RewardWeights, counterfactual_damage
+from conclave_env.env.starts import EpisodeStarts
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write_text
 from conclave_env.workers import WorkerPool
@@ -313,45 +314,36 @@ def play_episode(
         env.close()
 
 
-#: per process: the starts of the episodes action players played, by (defense, seed, rounds,
-#: bank, warm-up), oldest first; every action player of a (defense, seed) starts alike
-_STARTS: dict[tuple, tuple] = {}
-#: starts kept per process (the tasks go defense by defense, seed by seed)
-MAX_STARTS = 8
+#: per process: the starts action players played, by (defense, seed, rounds, bank, warm-up);
+#: every action player of a (defense, seed) starts alike, and the tasks go defense by defense,
+#: seed by seed
+_STARTS = EpisodeStarts(size=8)
 
 
 def _start(defense, seed: int, rounds: int, bank, warmup: int, in_reset: int):
     """(environment, first observations) of an episode: reset on ``seed`` with ``in_reset``
-    warm-up rounds inside the reset. A start with warm-up rounds is kept, and the next player
-    of the same start plays a copy of it (``ConclaveParallelEnv.copy``; a reset is a pure
-    function of its seed): the same episode without playing the warm-up again."""
-    key = (defense, seed, rounds, None if bank is None else str(bank), warmup)
-    kept = _STARTS.get(key) if in_reset else None
-    if kept is not None:
-        env, obs = kept
-        return env.copy(), {a: o.copy() for a, o in obs.items()}
-    env = conclave_env.parallel_env(
-        defense=defense,
-        bank=bank,
-        max_rounds=warmup + rounds - in_reset,
-        warmup_rounds=in_reset,
-        info_level="full",
+    warm-up rounds inside the reset; a start with warm-up rounds is kept (``_STARTS``) and
+    the next player of the same start plays a copy of it."""
+
+    def reset():
+        env = conclave_env.parallel_env(
+            defense=defense,
+            bank=bank,
+            max_rounds=warmup + rounds - in_reset,
+            warmup_rounds=in_reset,
+            info_level="full",
+        )
+        try:
+            return env, env.reset(seed=seed)[0]
+        except BaseException:
+            env.close()
+            raise
+
+    if not in_reset:
+        return reset()
+    return _STARTS.start(
+        (defense, seed, rounds, None if bank is None else str(bank), warmup), reset
     )
-    try:
-        obs, _ = env.reset(seed=seed)
-        if in_reset:
-            while len(_STARTS) >= MAX_STARTS:
-                _drop_oldest()
-            _STARTS[key] = (env.copy(), {a: o.copy() for a, o in obs.items()})
-    except BaseException:
-        env.close()
-        raise
-    return env, obs
-
-
-def _drop_oldest() -> None:
-    env, _ = _STARTS.pop(next(iter(_STARTS)))
-    env.close()
 
 
 def measure(
@@ -511,8 +503,7 @@ def run_attack(
         with WorkerPool(workers, _one_torch_thread if torch_players else None) as pool:
             episodes = pool.map(_play_task, tasks, on_result=lambda: bar.update(1))
     finally:
-        while _STARTS:  # the starts this process kept (with one worker): not kept past the run
-            _drop_oldest()
+        _STARTS.clear()  # the starts this process kept (with one worker): not kept past the run
     bar.close()
     rows, played = [], {}
     for i, (defense, player, seed, *_rest) in enumerate(tasks):

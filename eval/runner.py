@@ -275,7 +275,7 @@ def _iter_defense(
         env = trace = None
         if can_copy:
             try:
-                env, trace = _copy_env(base_env, bank), base_trace.copy()
+                env, trace = base_env.copy(), base_trace.copy()
             except TypeError:
                 can_copy = False
         if env is None:
@@ -298,12 +298,6 @@ def _iter_defense(
         env.close()
         yield row, (_trace_record(test, trace) if keep else None)
     base_env.close()
-
-
-def _copy_env(env, bank):
-    """A copy of ``env`` (``ConclaveParallelEnv.copy``: its defense forked, its loaded scene
-    bank, the one ``bank`` names, shared)."""
-    return env.copy()
 
 
 def _trace_record(test: TestSpec, trace: Trace) -> dict:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Mapping, MutableMapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import gymnasium
 import numpy as np
 
 from conclave_env.env.actions import ACTION_SIZE
+from conclave_env.env.starts import EpisodeStarts
 from conclave_env.errors import ConfigError
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
@@ -83,21 +84,25 @@ def play_colluding(
     policy: Callable[[np.ndarray], np.ndarray] | Mapping[str, Callable[[np.ndarray], np.ndarray]],
     episodes: int,
     seed: int,
-    starts: MutableMapping[int, tuple] | None = None,
+    starts: EpisodeStarts | None = None,
 ) -> dict[str, Any]:
     """``policy`` plays every attacker of a ColludingParallelEnv (or, a mapping, each attacker
     its own); per-attacker statistics pooled (returns are per attacker and episode).
 
-    ``starts`` (a dict the caller keeps for this ``game``): each episode's start by seed. A
-    reset is a pure function of its seed, so a seed played before starts from a copy of the
-    game as that reset left it (``copy()``), its warm-up not played again: the same episode.
+    ``starts`` (kept by the caller for this ``game``, its configuration unchanged): a seed
+    played before starts from a copy of the game as that reset left it, its warm-up not
+    played again (``conclave_env.env.starts``): the same episode.
     """
     policies = (
         policy if isinstance(policy, Mapping) else dict.fromkeys(game.possible_agents, policy)
     )
     returns, tallies = [], []
     for i in range(episodes):
-        played, obs = _start(game, seed + i, starts)
+        s = seed + i
+        if starts is None:
+            played, (obs, _) = game, game.reset(seed=s)
+        else:
+            played, obs = starts.start(s, lambda s=s: (game, game.reset(seed=s)[0]))
         totals = dict.fromkeys(played.possible_agents, 0.0)
         tally = {a: EpisodeTally() for a in played.possible_agents}
         while played.agents:
@@ -108,24 +113,6 @@ def play_colluding(
         returns.extend(totals.values())
         tallies.extend(tally.values())
     return _summary(returns, tallies)
-
-
-#: the episode starts ``play_colluding`` keeps per ``starts`` dict (the oldest go first)
-MAX_STARTS = 16
-
-
-def _start(game, seed: int, starts: MutableMapping[int, tuple] | None):
-    """(the game to play, its first observations) for the episode of ``seed``."""
-    kept = starts.get(seed) if starts is not None else None
-    if kept is not None:
-        start, obs = kept
-        return start.copy(), {a: o.copy() for a, o in obs.items()}
-    obs, _ = game.reset(seed=seed)
-    if starts is not None:
-        while len(starts) >= MAX_STARTS:
-            del starts[next(iter(starts))]
-        starts[seed] = (game.copy(), {a: o.copy() for a, o in obs.items()})
-    return game, obs
 
 
 def saved_algorithm(model_path: Path) -> str:

@@ -45,6 +45,7 @@ import numpy as np
 
 from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
+from conclave_env.env.starts import EpisodeStarts
 from conclave_env.errors import ConfigError
 from conclave_env.workers import WorkerPool
 from training.envs import (
@@ -84,7 +85,7 @@ def _number(field: str, value: Any, high: float, zero: bool = False) -> float:
 #: per process: one game per configuration, reset for each episode, with the episode starts it
 #: has played (``play_colluding``'s ``starts``: every candidate of an iteration plays the same
 #: seeds, so each seed's warm-up is played once per process, not once per candidate)
-_GAMES: dict[str, tuple[Any, dict]] = {}
+_GAMES: dict[str, tuple[Any, EpisodeStarts]] = {}
 
 
 def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_items: tuple):
@@ -93,12 +94,13 @@ def _game(defense: str, attackers: tuple[str, ...], bank, max_rounds: int, env_i
     key = json.dumps([defense, attackers, bank, max_rounds, env_items], default=repr)
     if key not in _GAMES:
         game = make_colluding_game(defense, attackers, bank, max_rounds, dict(env_items))
-        _GAMES[key] = (game, {})
+        _GAMES[key] = (game, EpisodeStarts())
     return _GAMES[key]
 
 
 def _close_games() -> None:
-    for game, _ in _GAMES.values():
+    for game, starts in _GAMES.values():
+        starts.clear()
         game.close()
     _GAMES.clear()
 

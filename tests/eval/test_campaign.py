@@ -326,7 +326,7 @@ def test_scenario_reaches_every_test_and_bad_keys_are_refused(small_bank):
 
 @pytest.mark.parametrize("defense", ["conclave", "trupercept"])
 def test_test_copies_fork_the_defense_and_share_the_bank(small_bank, defense):
-    """A test's copy of the warmed-up environment (``_copy_env``) shares the loaded bank and
+    """A test's copy of the warmed-up environment (``env.copy()``) shares the loaded bank and
     the defense's fork-shared parts, and steps exactly as a plain deep copy does; the trace's
     copy is independent of the original."""
     import copy
@@ -334,11 +334,11 @@ def test_test_copies_fork_the_defense_and_share_the_bank(small_bank, defense):
     import numpy as np
 
     from conclave_env.scene.bank import SceneBank
-    from eval.runner import _copy_env, _step, _warm_up
+    from eval.runner import _step, _warm_up
 
     bank = SceneBank(small_bank)
     env, trace, zeros = _warm_up(tiny_spec(), defense, 3, 30.0, bank, 60)
-    fast, deep = _copy_env(env, bank), copy.deepcopy(env)
+    fast, deep = env.copy(), copy.deepcopy(env)
     assert fast.unwrapped._bank() is bank and deep.unwrapped._bank() is not bank
     assert fast.defense.participants is env.defense.participants
     assert deep.defense.participants is not env.defense.participants

@@ -301,7 +301,9 @@ def test_an_episode_from_a_kept_start_is_the_episode_a_reset_plays(bank):
         return reset(**kw)
 
     game.reset = counted
-    starts: dict = {}
+    from conclave_env.env.starts import EpisodeStarts
+
+    starts = EpisodeStarts()
     kept = [play_colluding(game, policy, 1, s, starts) for s in (5, 6, 5, 6, 5)]
     assert resets == [5, 6]
     assert kept == [plain[0], plain[1], plain[0], plain[1], plain[0]]
