@@ -100,3 +100,35 @@ def test_two_defenses_sharing_a_memo_give_the_rounds_each_gives_alone(small_bank
         for d, env in envs.items():
             shared[d].append(env.advance({})[3]["cav_1"]["trust"])
     assert shared == alone and memo.hits > 0
+
+
+def test_an_insiders_hostile_reports_under_a_shared_memo_change_no_other_copy(small_bank):
+    """cav_1 sends random signed reports (removals, ghosts, shifts, spoofs, replays) in the
+    copies sharing a SensingMemo: each copy's verdicts are those it gives alone, so nothing
+    an insider sends is read from, or written into, what the copies share."""
+    rng = np.random.default_rng(7)
+    actions = [rng.uniform(-1, 1, 10).astype(np.float32) for _ in range(10)]
+
+    def play(defense, memo):
+        env = conclave_env.parallel_env(
+            defense=defense, max_rounds=12, info_level="full", bank=small_bank
+        )
+        env.share_sensing(memo)
+        env.reset(seed=5)
+        return env
+
+    def trace(env, act):
+        infos = env.advance({"cav_1": act})[3]
+        return [(infos[a]["trust"], infos[a]["status"]) for a in sorted(infos)]
+
+    alone = {}
+    for d in ("conclave", "trupercept"):
+        env = play(d, None)
+        alone[d] = [trace(env, a) for a in actions]
+    memo = SensingMemo()
+    envs = {d: play(d, memo) for d in ("conclave", "trupercept")}
+    shared = {d: [] for d in envs}
+    for a in actions:
+        for d, env in envs.items():
+            shared[d].append(trace(env, a))
+    assert shared == alone and memo.hits > 0
