@@ -138,6 +138,10 @@ class ComposedDefense(Defense):
             shared += (p.limits, p.channel_config, p.validator, p.setup_transcript)
             # the decoder: a cache of a pure function of the bytes, cleared at each round
             shared += (p.last_transcript, p.decoder)
+            # the last round's link table: a pure function of its signature, read, never
+            # mutated (linkauth.py ``link_table``); a round replaces it
+            if p.link_table_cache is not None:
+                shared += (p.link_table_cache,)
         return shared
 
     def judge(self, round_input: RoundInput) -> Verdict:

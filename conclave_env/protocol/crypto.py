@@ -83,12 +83,15 @@ class KeyHolder:
     a plain deep copy gets a ``dict`` copy of them, which is the same thing, only without walking
     every entry; a fork (``SHARE_KEYS``) shares the very dicts, so what one copy verified or
     derived, every copy of the episode reads (the counterfactual round re-checks the unchanged
-    messages of the real one). Everything else is copied (or pickled) as usual.
+    messages of the real one). ``_FORK_SHARED`` names caches of pure functions whose values hold
+    key material (link MACs): a fork shares the very dicts too, a plain deep copy copies them
+    deeply, so that it holds its own keys. Everything else is copied (or pickled) as usual.
     """
 
     _KEYS: ClassVar[tuple[str, ...]] = ()
     _KEY_MAPS: ClassVar[tuple[str, ...]] = ()
     _SHALLOW: ClassVar[tuple[str, ...]] = ()
+    _FORK_SHARED: ClassVar[tuple[str, ...]] = ()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -114,7 +117,11 @@ class KeyHolder:
         new = memo[id(self)] = object.__new__(type(self))
         if memo.get(SHARE_KEYS):
             state = self.__dict__.copy()
-            kept = {a: state.pop(a) for a in self._KEYS + self._SHALLOW if a in state}
+            kept = {
+                a: state.pop(a)
+                for a in self._KEYS + self._SHALLOW + self._FORK_SHARED
+                if a in state
+            }
             kept.update({a: dict(state.pop(a)) for a in self._KEY_MAPS if a in state})
             state = copy.deepcopy(state, memo)
             state.update(kept)
@@ -233,9 +240,13 @@ def open_from(
 
 
 class LinkKeys(KeyHolder):
-    """Pairwise MAC keys from static X25519 (keys bound to identities by RSU-signed tokens)."""
+    """Pairwise MAC keys from static X25519 (keys bound to identities by RSU-signed tokens).
+
+    Both maps are caches of pure functions of their keys; forks share them (a ``LinkMac`` is
+    immutable: its state is only ever copied)."""
 
     _SHALLOW = ("_cache",)
+    _FORK_SHARED = ("_macs",)
 
     def __init__(self) -> None:
         self._cache: dict[tuple[bytes, bytes, str, str], bytes | None] = {}

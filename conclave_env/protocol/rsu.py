@@ -82,6 +82,7 @@ class RoadsideUnit(KeyHolder):
     name = "rsu_0"
     _KEYS = ("kx_key",)
     _KEY_MAPS = ("round_keys", "_pending_keys")
+    _SHALLOW = ("_expected_memo",)  # a pure function of its keys (``_expected``)
 
     def __init__(
         self, stakeholder_pubs: dict[str, bytes], rng: np.random.Generator, verifier: Verifier

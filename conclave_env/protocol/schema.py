@@ -29,10 +29,10 @@ class FrozenValue:
     Fields of any other type (a hostile participant's) are deep-copied as usual."""
 
     def _immutable(self) -> bool:
-        return all(
-            type(v) in _ATOMS or (isinstance(v, FrozenValue) and v._immutable())
-            for v in vars(self).values()
-        )
+        for v in self.__dict__.values():  # a plain loop: forks call this for every token
+            if type(v) not in _ATOMS and not (isinstance(v, FrozenValue) and v._immutable()):
+                return False
+        return True
 
     def __deepcopy__(self, memo: dict) -> Any:
         if self._immutable():
