@@ -268,14 +268,18 @@ def play_episode(
 
     A player acting through actions meets the game a policy trained with ``--warmup`` (or
     without) meets: the env plays the warm-up inside ``reset`` (``warmup_rounds``), so the
-    observation's round progress is 0 at the attack's first round. A fault is scheduled after
-    ``reset`` at the warm-up's end instead; both give the same rounds (tested)."""
-    in_reset = 0 if player.kind == "fault" else warmup
-    env, obs = _start(defense, seed, rounds, bank, warmup, in_reset)
+    observation's round progress is 0 at the attack's first round. A fault is scheduled at
+    the warm-up's end of an episode reset without one, whose warm-up rounds are stepped
+    honestly; both give the same rounds (tested)."""
+    is_fault = player.kind == "fault"
+    if is_fault:
+        env, obs = _fault_start(defense, seed, rounds, bank, warmup)
+    else:
+        env, obs = _start(defense, seed, rounds, bank, warmup, warmup)
     try:
         policies = _policies(player, seed)
-        if player.kind == "fault":
-            first_end = float(env.unwrapped.pending_round.window.times[-1])
+        if is_fault:
+            first_end = env.unwrapped.first_round_end
             start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
             env.unwrapped.set_faults(
                 [attacks.make(player.fault, player.targets, player.severity, start=start)]
@@ -314,9 +318,9 @@ def play_episode(
         env.close()
 
 
-#: per process: the starts action players played, by (defense, seed, rounds, bank, warm-up);
-#: every action player of a (defense, seed) starts alike, and the tasks go defense by defense,
-#: seed by seed
+#: per process: the starts players played, by (defense, seed, rounds, bank, warm-up) and
+#: whether a fault's (``_fault_start``); every action player of a (defense, seed) starts
+#: alike, every fault player too, and the tasks go defense by defense, seed by seed
 _STARTS = EpisodeStarts(size=8)
 
 
@@ -344,6 +348,35 @@ def _start(defense, seed: int, rounds: int, bank, warmup: int, in_reset: int):
     return _STARTS.start(
         (defense, seed, rounds, None if bank is None else str(bank), warmup), reset
     )
+
+
+def _fault_start(defense, seed: int, rounds: int, bank, warmup: int):
+    """(environment, last observations) of a fault player's episode up to the last round its
+    fault cannot reach: reset without a warm-up inside, then ``warmup - 1`` honest rounds.
+
+    The fault starts half a round before the warm-up's end (``play_episode``): it acts on no
+    round stepped here and on nothing sensed for them (the last one senses round
+    ``warmup - 1``, which ends half a round before the fault starts), and it draws nothing
+    while it cannot act (``Fault.active``; sensing takes only started faults). So every fault
+    player of a (defense, seed) continues a copy of one kept start, and plays the rounds it
+    plays when scheduled right after the reset (tested for E1-E14).
+    """
+
+    def reset():
+        env, obs = _start(defense, seed, rounds, bank, warmup, 0)
+        try:
+            zeros = np.zeros(ACTION_SIZE, np.float32)
+            for _ in range(warmup - 1):
+                obs = env.step({a: zeros for a in env.agents})[0]
+        except BaseException:
+            env.close()
+            raise
+        return env, obs
+
+    if not warmup:
+        return reset()
+    key = (defense, seed, rounds, None if bank is None else str(bank), warmup, "fault")
+    return _STARTS.start(key, reset)
 
 
 def measure(

@@ -270,6 +270,9 @@ class ConclaveParallelEnv(ParallelEnv):
         self._sensing = SensingPipeline(self.config, scene.geometry.center)
         self._record = None
         self._pending = self._sense_round()
+        #: when round 0's last frame was taken (the scene's clock, s): faults scheduled relative
+        #: to the episode's start read it (``first_round_end``)
+        self._first_round_end = float(self._pending.window.times[-1])
         self._attackers: set[str] = set()  # agents that sent a non-honest action this episode
         self._reward_info = {a: no_reward_info() for a in self.possible_agents}
         self._defer_observations(self._pending.reports, None, 0.0, None)
@@ -518,6 +521,15 @@ class ConclaveParallelEnv(ParallelEnv):
     def last_round(self) -> RoundRecord | None:
         """The public record of the last judged round; None after reset() until the first step."""
         return self._record
+
+    @property
+    def first_round_end(self) -> float:
+        """The time of round 0's last frame on the scene's clock (s), also after a warm-up
+        played inside ``reset``: fault starts relative to the episode's start are taken from it
+        (round r's last frame is taken about ``r * config.round_s`` later)."""
+        if getattr(self, "_first_round_end", None) is None:
+            raise EpisodeError("first_round_end before the first reset()")
+        return self._first_round_end
 
     @property
     def pending_round(self) -> RoundSensing | None:

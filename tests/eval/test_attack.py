@@ -262,7 +262,7 @@ def test_a_component_counts_as_active_only_where_it_changes_the_report():
 
 def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(small_bank):
     """The next action player of a (defense, seed) plays a copy of the kept start (its warm-up
-    not played again): the very episode a fresh reset gives; faults never use a kept start."""
+    not played again): the very episode a fresh reset gives; a fault player keeps its own."""
     from eval import attack
 
     attack._STARTS.clear()
@@ -271,7 +271,7 @@ def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(smal
     first = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
     assert len(attack._STARTS) == 1
     attack.play_episode("conclave", fault, 0, ROUNDS, small_bank, 3)
-    assert len(attack._STARTS) == 1
+    assert len(attack._STARTS) == 2  # a fault's start is not an action player's
     kept = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
     attack._STARTS.clear()
     fresh = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
@@ -283,3 +283,65 @@ def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(smal
             assert a.position.tobytes() == b.position.tobytes()
             assert a.covariance.tobytes() == b.covariance.tobytes()
     assert any(np.any(a != 0) for a in first.actions)  # it acted
+
+
+@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_reset(
+    small_bank, defense
+):
+    """Every fault E1-E14, played from the kept start of its (defense, seed) (reset, then the
+    warm-up's first rounds honest), gives the very rounds of the fault scheduled right after a
+    fresh reset with the whole warm-up stepped honestly (how fault players played before)."""
+    import attacks
+    import conclave_env
+    from eval import attack
+
+    warmup = 3
+
+    def reference(fid: str, severity: float) -> attack.Episode:
+        env = conclave_env.parallel_env(
+            defense=defense, bank=small_bank, max_rounds=warmup + ROUNDS, info_level="full"
+        )
+        env.reset(seed=0)
+        first_end = float(env.unwrapped.pending_round.window.times[-1])
+        start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
+        env.unwrapped.set_faults([attacks.make(fid, ("cav_1",), severity, start=start)])
+        zeros = np.zeros(10, np.float32)
+        ep = attack.Episode()
+        for r in range(warmup + ROUNDS):
+            _, _, _, _, infos = env.step({a: zeros for a in env.agents})
+            if r >= warmup:
+                ep.fused.append(env.unwrapped.last_round.fused)
+                ep.times.append(float(env.unwrapped.last_round.time))
+                ep.caught.append(infos["cav_1"]["flagged"] or infos["cav_1"]["status"] != "trusted")
+        env.close()
+        return ep
+
+    attack._STARTS.clear()
+    played = []
+    try:
+        for entry in attacks.catalogue():
+            severity = max(entry.steps)
+            player = attack.Player(entry.fault_id, "fault", ("cav_1",), entry.fault_id, severity)
+            ep = attack.play_episode(defense, player, 0, ROUNDS, small_bank, warmup)
+            assert len(attack._STARTS) == 1  # every fault player continues one kept start
+            ref = reference(entry.fault_id, severity)
+            assert ep.times == ref.times and ep.caught == ref.caught, entry.fault_id
+            for a, b in zip(ep.fused, ref.fused, strict=True):
+                assert a.position.tobytes() == b.position.tobytes(), entry.fault_id
+                assert a.covariance.tobytes() == b.covariance.tobytes(), entry.fault_id
+            played.append(ep)
+        honest_player = attack.Player("honest", "honest", ("cav_1",))
+        honest = attack.play_episode(defense, honest_player, 0, ROUNDS, small_bank, warmup)
+    finally:
+        attack._STARTS.clear()
+    # the faults acted: most change the picture or are caught
+    differs = sum(
+        ep.caught != honest.caught
+        or any(
+            a.position.tobytes() != b.position.tobytes()
+            for a, b in zip(ep.fused, honest.fused, strict=True)
+        )
+        for ep in played
+    )
+    assert differs >= 10
