@@ -351,15 +351,17 @@ def _start(defense, seed: int, rounds: int, bank, warmup: int, in_reset: int):
 
 
 def _fault_start(defense, seed: int, rounds: int, bank, warmup: int):
-    """(environment, last observations) of a fault player's episode up to the last round its
-    fault cannot reach: reset without a warm-up inside, then ``warmup - 1`` honest rounds.
+    """(environment, last observations) of a fault player's episode before its last warm-up
+    round: reset without a warm-up inside, then the first ``warmup - 1`` rounds honest.
 
-    The fault starts half a round before the warm-up's end (``play_episode``): it acts on no
-    round stepped here and on nothing sensed for them (the last one senses round
-    ``warmup - 1``, which ends half a round before the fault starts), and it draws nothing
-    while it cannot act (``Fault.active``; sensing takes only started faults). So every fault
-    player of a (defense, seed) continues a copy of one kept start, and plays the rounds it
-    plays when scheduled right after the reset (tested for E1-E14).
+    The fault starts half a round after the warm-up's last frame (``play_episode``), inside
+    the first attacked round. It acts on no round stepped here nor on anything sensed for them
+    (the last senses round ``warmup - 1``, which ends a half round before the fault starts),
+    and it draws nothing while it cannot act (``Fault.active``; sensing takes only started
+    faults). The player sets its fault before stepping round ``warmup - 1`` itself, since the
+    end of that step senses the first attacked round. So every fault player of a (defense,
+    seed) continues a copy of one kept start and plays the rounds it plays when its fault is
+    set right after the reset (tested for E1-E14).
     """
 
     def reset():

@@ -121,6 +121,12 @@ class ConclaveProtocol:
                 f"{MIN_ROSTER} for t = 1); pass t=0 to run without fault tolerance",
             )
         self.validator = ReportValidator(tuple(participants), self.limits)
+        # the caches of pure functions are keyed by keys, and every episode has new ones: it
+        # starts with empty caches, or a long-lived environment would keep every past
+        # episode's entries (about 60 KB an episode); copies of one episode share theirs
+        self.verifier = Verifier()
+        self.checker = SensingChecker(self.verifier)
+        self.link_keys = LinkKeys()
         #: the fault bound for the whole episode, fixed by the roster
         self.roster_t = BoscoConfig.make(len(names), self.t).t if names else 0
         self.rng = rng

@@ -129,14 +129,21 @@ def test_a_fork_shares_the_protocols_pure_caches_so_the_twin_reverifies_only_wha
     for ri in inputs[:20]:
         d.run_round(ri)
     fork, deep = d.fork(), copy.deepcopy(d)
-    for holder in ("verifier", "checker", "link_keys"):
-        for name in type(getattr(d.protocol, holder))._SHALLOW:
+    for holder in ("verifier", "checker", "link_keys", "rsu"):
+        kind = type(getattr(d.protocol, holder))
+        for name in kind._SHALLOW + kind._FORK_SHARED:
             assert getattr(getattr(fork.protocol, holder), name) is getattr(
                 getattr(d.protocol, holder), name
             )
             assert getattr(getattr(deep.protocol, holder), name) is not getattr(
                 getattr(d.protocol, holder), name
             )
+    assert "_macs" in type(d.protocol.link_keys)._FORK_SHARED
+    assert "_expected_memo" in type(d.protocol.rsu)._SHALLOW
+    # the last round's link table (read, never mutated) is shared too; a deep copy owns its own
+    assert fork.protocol.link_table_cache is d.protocol.link_table_cache is not None
+    assert deep.protocol.link_table_cache is not d.protocol.link_table_cache
+    assert deep.protocol.link_table_cache[0] == d.protocol.link_table_cache[0]
     assert _verdict(d.run_round(inputs[20])) == verdicts[20]
     calls = fork.protocol.verifier.calls
     assert _verdict(fork.run_round(inputs[20])) == verdicts[20]
@@ -151,3 +158,26 @@ def test_a_fork_shares_the_protocols_pure_caches_so_the_twin_reverifies_only_wha
     calls = twin.protocol.verifier.calls
     assert _verdict(twin.run_round(changed)) == _verdict(deep.run_round(changed))
     assert twin.protocol.verifier.calls - calls < deep.protocol.verifier.calls - calls
+
+
+def test_a_long_lived_protocol_keeps_no_past_episodes_cache_entries(small_bank):
+    """The protocol's caches of pure functions are keyed by the episode's keys: each reset
+    starts them empty, so an environment reset for thousands of training episodes does not
+    grow by every past episode's entries (about 60 KB an episode before)."""
+    env = conclave_env.parallel_env(bank=small_bank, defense="conclave", max_rounds=2)
+
+    def sizes() -> tuple:
+        p = env.unwrapped.defense.protocol
+        caches = [p.link_keys._macs, p.link_keys._cache, p.verifier._keys, p.verifier._results]
+        caches += [getattr(p.checker, n) for n in type(p.checker)._SHALLOW]
+        return tuple(len(c) for c in caches)
+
+    seen = []
+    for ep in range(4):
+        env.reset(seed=ep)
+        while env.agents:
+            env.step({})
+        seen.append(sizes())
+    env.close()
+    assert all(n > 0 for n in seen[0][:3])
+    assert seen[1:] == seen[:1] * 3
