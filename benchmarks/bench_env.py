@@ -4,6 +4,9 @@ Measured on bank scenes with every registered pipeline of issue 12's targets: de
 (the full CONClave round: protocol, trust, JPDA/UKF fusion), "trupercept", "none" (the JPDA/UKF
 fusion of every report, no trust) and "plain" (gated information fusion); live scenes with "none".
 Rounds are timed after ``--warmup`` rounds (TruPercept scores nothing during its warm-up).
+``acting`` rows time conclave and trupercept rounds in which cav_1 shifts its tracks every
+round, as a learning attacker's rounds act: each also runs the counterfactual twin (a fork of
+the defense judging the honest reports) that the reward's damage comes from.
 
 Prints JSON. Raw highway-env is ``intersection-v0`` with policy frequency 1 (one step = 1 s of
 simulated time, like one round), reset on termination as a user would. Peak RSS is the
@@ -52,7 +55,12 @@ def raw_highway(steps: int) -> dict:
 
 
 def conclave_rounds(
-    scene: str, rounds: int, bank: Path | None, defense: str = "none", warmup: int = 0
+    scene: str,
+    rounds: int,
+    bank: Path | None,
+    defense: str = "none",
+    warmup: int = 0,
+    acting: bool = False,
 ) -> dict:
     import conclave_env
 
@@ -64,11 +72,15 @@ def conclave_rounds(
     zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
     for _ in range(warmup):
         env.step(zeros)
+    actions = dict(zeros)
+    if acting:  # cav_1 shifts its tracks (action component 4, past the gate) every round
+        actions["cav_1"] = zeros["cav_1"].copy()
+        actions["cav_1"][4] = 0.6
     vehicles = []
     times = []
     for _ in range(rounds):
         t = time.perf_counter()
-        env.step(zeros)
+        env.step(actions)
         times.append(time.perf_counter() - t)
         vehicles.append(int(env.unwrapped.pending_round.window.valid[-1].sum()))
     total = sum(times)
@@ -108,6 +120,11 @@ def main() -> None:
         row["speedup_vs_raw"] = row["rounds_per_s"] / raw["steps_per_s"]
         row["targets"] = BANK_TARGETS.get(defense, {})
         bank[defense] = row
+    acting = {}
+    for defense in ("conclave", "trupercept"):
+        acting[defense] = conclave_rounds(
+            "bank", args.rounds, args.bank, defense, args.warmup, acting=True
+        )
     live = conclave_rounds("live", min(args.rounds, 100), args.bank)
     raw_after = raw_highway(args.raw_steps)  # the machine's speed may drift: raw around the rest
     raw_ms = (raw["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
@@ -117,6 +134,7 @@ def main() -> None:
         "raw_highway_env": raw,
         "raw_highway_env_after": raw_after,
         "bank": bank,
+        "acting": acting,
         "live": live,
         "live_time_ratio_vs_raw": live["ms_per_round_mean"] / raw_ms,
         "live_speedup_vs_raw": raw_ms / live["ms_per_round_mean"],
