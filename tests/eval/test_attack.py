@@ -285,18 +285,31 @@ def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(smal
     assert any(np.any(a != 0) for a in first.actions)  # it acted
 
 
-@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+_SOME = ("E1", "E5", "E10", "E13", "E14")
+
+
+@pytest.mark.parametrize(
+    ("defense", "warmup", "targets", "faults"),
+    [
+        ("conclave", 3, ("cav_1",), None),
+        ("trupercept", 3, ("cav_1",), None),
+        ("conclave", 1, ("cav_1", "cis_0"), _SOME),
+        ("trupercept", 2, ("cav_0", "cav_2"), _SOME),
+    ],
+)
 def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_reset(
-    small_bank, defense
+    small_bank, defense, warmup, targets, faults
 ):
-    """Every fault E1-E14, played from the kept start of its (defense, seed) (reset, then the
-    warm-up's first rounds honest), gives the very rounds of the fault scheduled right after a
-    fresh reset with the whole warm-up stepped honestly (how fault players played before)."""
+    """Every fault E1-E14 (None: all), played from the kept start of its (defense, seed)
+    (reset, then the warm-up's first rounds honest), gives the very rounds of the fault
+    scheduled right after a fresh reset with the whole warm-up stepped honestly (how fault
+    players played before); also with the shortest warm-ups and two targets."""
     import attacks
     import conclave_env
     from eval import attack
 
-    warmup = 3
+    def caught_of(infos) -> bool:
+        return any(infos[t]["flagged"] or infos[t]["status"] != "trusted" for t in targets)
 
     def reference(fid: str, severity: float) -> attack.Episode:
         env = conclave_env.parallel_env(
@@ -305,7 +318,7 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
         env.reset(seed=0)
         first_end = float(env.unwrapped.pending_round.window.times[-1])
         start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
-        env.unwrapped.set_faults([attacks.make(fid, ("cav_1",), severity, start=start)])
+        env.unwrapped.set_faults([attacks.make(fid, targets, severity, start=start)])
         zeros = np.zeros(10, np.float32)
         ep = attack.Episode()
         for r in range(warmup + ROUNDS):
@@ -313,16 +326,17 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
             if r >= warmup:
                 ep.fused.append(env.unwrapped.last_round.fused)
                 ep.times.append(float(env.unwrapped.last_round.time))
-                ep.caught.append(infos["cav_1"]["flagged"] or infos["cav_1"]["status"] != "trusted")
+                ep.caught.append(caught_of(infos))
         env.close()
         return ep
 
+    entries = [e for e in attacks.catalogue() if faults is None or e.fault_id in faults]
     attack._STARTS.clear()
     played = []
     try:
-        for entry in attacks.catalogue():
+        for entry in entries:
             severity = max(entry.steps)
-            player = attack.Player(entry.fault_id, "fault", ("cav_1",), entry.fault_id, severity)
+            player = attack.Player(entry.fault_id, "fault", targets, entry.fault_id, severity)
             ep = attack.play_episode(defense, player, 0, ROUNDS, small_bank, warmup)
             assert len(attack._STARTS) == 1  # every fault player continues one kept start
             ref = reference(entry.fault_id, severity)
@@ -331,7 +345,7 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
                 assert a.position.tobytes() == b.position.tobytes(), entry.fault_id
                 assert a.covariance.tobytes() == b.covariance.tobytes(), entry.fault_id
             played.append(ep)
-        honest_player = attack.Player("honest", "honest", ("cav_1",))
+        honest_player = attack.Player("honest", "honest", targets)
         honest = attack.play_episode(defense, honest_player, 0, ROUNDS, small_bank, warmup)
     finally:
         attack._STARTS.clear()
@@ -344,4 +358,4 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
         )
         for ep in played
     )
-    assert differs >= 10
+    assert differs >= (10 if faults is None else 3)
