@@ -192,7 +192,11 @@ class Defense(ABC):
         """
         shared = self._fork_shared()
         memo: dict[int, Any] = {id(o): o for o in shared}
-        memo[id(memo)] = list(shared)  # deepcopy's keep-alive list
+        memo[id(memo)] = keep = list(shared)  # deepcopy's keep-alive list
+        for original, copied in self._fork_copies():  # copied already, more cheaply
+            if id(original) not in memo:  # what is shared stays shared
+                memo[id(original)] = copied
+                keep.append(original)
         memo[SHARE_KEYS] = True  # immutable key objects are shared, not rebuilt
         return memo
 
@@ -200,6 +204,11 @@ class Defense(ABC):
         """Objects ``fork`` shares: ones no ``run_round`` mutates (here the wire's memory, which
         is replaced each round, never mutated). Subclasses add theirs."""
         return (self._wire_sent,)
+
+    def _fork_copies(self) -> list[tuple[Any, Any]]:
+        """(original, copy) pairs ``fork`` takes as the deep copies of those originals: mutable
+        containers of immutable values, copied flat (none here). Subclasses add theirs."""
+        return []
 
     def run_round(self, round_input: RoundInput) -> Verdict:
         """One round: the wire (where transmit faults act), then ``judge``."""

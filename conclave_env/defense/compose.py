@@ -125,6 +125,13 @@ class ComposedDefense(Defense):
         self._memo.outcomes[key] = out
         return out
 
+    def _fork_copies(self) -> list:
+        """The protocol's containers of immutable tokens and keys (``flat_copies``)."""
+        p = self.protocol
+        if isinstance(p, ConclaveProtocol):
+            return p.flat_copies()
+        return []
+
     def _fork_shared(self) -> tuple:
         """The registry, the validator, the trust stage's constant parts and the protocol's
         records that rounds replace but never mutate (its transcripts, limits, configuration),

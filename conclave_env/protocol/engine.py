@@ -20,6 +20,7 @@ from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
 from conclave_env.protocol.hooks import TransmitHooks
 from conclave_env.protocol.messages import CachedDecoder, RoundToken
 from conclave_env.protocol.rsu import Member, RoadsideUnit
+from conclave_env.protocol.schema import immutable
 from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage
@@ -156,6 +157,38 @@ class ConclaveProtocol:
             for name in self.members:
                 self._renew(name, e, when, 0, (), self.setup_transcript)
         self._ready = True
+
+    def flat_copies(self) -> list[tuple[dict | set, dict | set]]:
+        """(container, copy) pairs of this state's dicts and sets whose keys, values and
+        items are all immutable (every peer's tokens, each member's archive and attested round
+        keys, the RSU's registries, nonces and attestations, the revocation list): a flat copy
+        of such a container is its deep copy, without walking every entry. One holding anything
+        else (a hostile participant's token of other types) is left out, to be deep-copied as
+        usual; so are the caches that key holders share or rebuild themselves.
+        ``Defense.fork`` seeds its memo with them."""
+        if not self._ready:
+            return []
+        found: list = list(self.peer_tokens.values())
+        for holder in (self, self.rsu, *self.members.values()):
+            own = getattr(holder, "_SHALLOW", ()) + getattr(holder, "_FORK_SHARED", ())
+            own += getattr(holder, "_KEY_MAPS", ())
+            for name, value in vars(holder).items():
+                if name in own or type(value) not in (dict, set):
+                    continue
+                found.append(value)
+                if type(value) is dict:  # one level of nesting (the RSU's attestations)
+                    found += [v for v in value.values() if type(v) is dict]
+        out, seen = [], set()
+        for c in found:
+            if id(c) in seen:
+                continue
+            seen.add(id(c))
+            if type(c) is set:
+                if all(immutable(v) for v in c):
+                    out.append((c, set(c)))
+            elif all(immutable(k) and immutable(v) for k, v in c.items()):
+                out.append((c, dict(c)))
+        return out
 
     def epoch(self, time: float) -> int:
         """The round-signature epoch at simulated ``time``."""

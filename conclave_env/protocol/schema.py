@@ -22,6 +22,12 @@ Value = bytes | None  # a report digest, or None: "nothing received from that se
 _ATOMS = frozenset((bytes, str, int, float, bool, type(None)))
 
 
+def immutable(value: object) -> bool:
+    """Whether ``value`` is its own deep copy: an atom (bytes, str, a number, None) or a
+    FrozenValue of such fields."""
+    return type(value) in _ATOMS or (isinstance(value, FrozenValue) and value._immutable())
+
+
 # --- authentication material --------------------------------------------------------------
 class FrozenValue:
     """Mixin of a frozen dataclass of immutable fields: a deep copy is the object itself (as

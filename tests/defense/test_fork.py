@@ -181,3 +181,32 @@ def test_a_long_lived_protocol_keeps_no_past_episodes_cache_entries(small_bank):
     env.close()
     assert all(n > 0 for n in seen[0][:3])
     assert seen[1:] == seen[:1] * 3
+
+
+def test_a_fork_copies_the_protocols_token_dicts_flat_and_owns_them(recorded):
+    """``ConclaveProtocol.flat_copies``: dicts and sets of immutable tokens, keys and names are
+    copied flat by a fork, so the fork owns them (writing to one leaves the other unchanged);
+    a dict holding anything mutable is deep-copied as before."""
+    start, inputs, _ = recorded["conclave"]
+    d = copy.deepcopy(start)
+    for ri in inputs[:6]:
+        d.run_round(ri)
+    p = d.protocol
+    flat = {id(c) for c, _ in p.flat_copies()}
+    assert all(id(t) in flat for t in p.peer_tokens.values())
+    assert id(p.rsu._nonces) in flat and id(p.revoked) in flat
+    assert id(p.rsu._expected_memo) not in flat  # a shared cache stays shared
+    name = next(iter(p.members))
+    hostile = {"x": [1, 2]}  # not immutable: left to the deep copy
+    p.members[name].archive[99] = hostile
+    fork = d.fork()
+    fp = fork.protocol
+    for q, toks in p.peer_tokens.items():
+        assert fp.peer_tokens[q] == toks and fp.peer_tokens[q] is not toks
+    assert fp.rsu._nonces == p.rsu._nonces and fp.rsu._nonces is not p.rsu._nonces
+    assert fp.rsu.revoked is fp.revoked is not p.revoked  # one copy for both references
+    assert fp.members[name].archive[99] == hostile
+    assert fp.members[name].archive[99] is not hostile
+    fp.peer_tokens[name].clear()
+    fp.rsu._nonces.add(b"fork only")
+    assert p.peer_tokens[name] and b"fork only" not in p.rsu._nonces
