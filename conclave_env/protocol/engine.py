@@ -100,14 +100,21 @@ class ConclaveProtocol:
         self.t = t
         self.lifetime = float(token_lifetime_s)
         self.channel_config = channel_config or ChannelConfig()
-        self.verifier = Verifier()
-        self.checker = SensingChecker(self.verifier)
+        self._new_caches()
         self.decoder = CachedDecoder()
-        self.link_keys = LinkKeys()
         #: (key signature, table) of the last round's link table (linkauth.py, link_table)
         self.link_table_cache: tuple | None = None
         self.channel_cache: Channel | None = None  # the last round's (round.py)
         self._ready = False
+
+    def _new_caches(self) -> None:
+        """Empty caches of pure functions (verification, sensing checks, link keys). They are
+        keyed by keys, and every episode has new ones: each reset starts them empty, or a
+        long-lived environment would keep every past episode's entries (about 60 KB an
+        episode). Copies of one episode share theirs (``Defense.fork``)."""
+        self.verifier = Verifier()
+        self.checker = SensingChecker(self.verifier)
+        self.link_keys = LinkKeys()
 
     # --- episode setup -------------------------------------------------------------------
     def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:
@@ -122,12 +129,7 @@ class ConclaveProtocol:
                 f"{MIN_ROSTER} for t = 1); pass t=0 to run without fault tolerance",
             )
         self.validator = ReportValidator(tuple(participants), self.limits)
-        # the caches of pure functions are keyed by keys, and every episode has new ones: it
-        # starts with empty caches, or a long-lived environment would keep every past
-        # episode's entries (about 60 KB an episode); copies of one episode share theirs
-        self.verifier = Verifier()
-        self.checker = SensingChecker(self.verifier)
-        self.link_keys = LinkKeys()
+        self._new_caches()
         #: the fault bound for the whole episode, fixed by the roster
         self.roster_t = BoscoConfig.make(len(names), self.t).t if names else 0
         self.rng = rng
