@@ -78,27 +78,36 @@ def test_flattening_is_shared_across_dicts_of_the_same_read_only_reports(small_b
         assert np.array_equal(getattr(third, field), getattr(first, field), equal_nan=True)
 
 
-def test_two_defenses_sharing_a_memo_give_the_rounds_each_gives_alone(small_bank):
-    """A campaign unit's copies (a SensingMemo shared by both defenses) against each alone."""
+def _alone_and_shared(bank, seed: int, rounds: int, step) -> tuple[dict, dict, SensingMemo]:
+    """``step(env, i)`` of round i under conclave and trupercept: each alone, then both
+    interleaved with one SensingMemo, as a campaign unit plays its copies of a test."""
 
     def play(defense, memo):
         env = conclave_env.parallel_env(
-            defense=defense, max_rounds=12, info_level="full", bank=small_bank
+            defense=defense, max_rounds=rounds + 2, info_level="full", bank=bank
         )
         env.share_sensing(memo)
-        env.reset(seed=4)
+        env.reset(seed=seed)
         return env
 
     alone = {}
     for d in ("conclave", "trupercept"):
         env = play(d, None)
-        alone[d] = [env.advance({})[3]["cav_1"]["trust"] for _ in range(10)]
+        alone[d] = [step(env, i) for i in range(rounds)]
     memo = SensingMemo()
     envs = {d: play(d, memo) for d in ("conclave", "trupercept")}
     shared = {d: [] for d in envs}
-    for _ in range(10):
+    for i in range(rounds):
         for d, env in envs.items():
-            shared[d].append(env.advance({})[3]["cav_1"]["trust"])
+            shared[d].append(step(env, i))
+    return alone, shared, memo
+
+
+def test_two_defenses_sharing_a_memo_give_the_rounds_each_gives_alone(small_bank):
+    """A campaign unit's copies (a SensingMemo shared by both defenses) against each alone."""
+    alone, shared, memo = _alone_and_shared(
+        small_bank, 4, 10, lambda env, i: env.advance({})[3]["cav_1"]["trust"]
+    )
     assert shared == alone and memo.hits > 0
 
 
@@ -109,26 +118,9 @@ def test_an_insiders_hostile_reports_under_a_shared_memo_change_no_other_copy(sm
     rng = np.random.default_rng(7)
     actions = [rng.uniform(-1, 1, 10).astype(np.float32) for _ in range(10)]
 
-    def play(defense, memo):
-        env = conclave_env.parallel_env(
-            defense=defense, max_rounds=12, info_level="full", bank=small_bank
-        )
-        env.share_sensing(memo)
-        env.reset(seed=5)
-        return env
-
-    def trace(env, act):
-        infos = env.advance({"cav_1": act})[3]
+    def trace(env, i):
+        infos = env.advance({"cav_1": actions[i]})[3]
         return [(infos[a]["trust"], infos[a]["status"]) for a in sorted(infos)]
 
-    alone = {}
-    for d in ("conclave", "trupercept"):
-        env = play(d, None)
-        alone[d] = [trace(env, a) for a in actions]
-    memo = SensingMemo()
-    envs = {d: play(d, memo) for d in ("conclave", "trupercept")}
-    shared = {d: [] for d in envs}
-    for a in actions:
-        for d, env in envs.items():
-            shared[d].append(trace(env, a))
+    alone, shared, memo = _alone_and_shared(small_bank, 5, len(actions), trace)
     assert shared == alone and memo.hits > 0
