@@ -82,10 +82,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--envs", type=positive_int, default=1, help="parallel environments, default 1")
     p.add_argument(
         "--vec",
-        choices=("dummy", "subproc"),
+        choices=("dummy", "subproc", "batched"),
         default=None,
-        help="run environments in this process (dummy) or in worker processes "
-        "(subproc); default: subproc when --envs > 1",
+        help="run environments in this process (dummy: SB3's DummyVecEnv; batched: one "
+        "gymnasium vector env sharing one scene bank, the same episodes) or in worker "
+        "processes (subproc); default: subproc when --envs > 1",
     )
     p.add_argument("--seed", type=non_negative_int, default=0, help="training seed, default 0")
     p.add_argument(
@@ -218,6 +219,11 @@ def run(args: argparse.Namespace) -> int:
     if args.policies == "separate":
         return _run_separate(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
+    print(
+        f"{args.algorithm} on {args.envs} env(s) ({vec}); torch: {args.torch_threads} thread(s) "
+        "per process (--torch-threads)",
+        flush=True,
+    )
     try:
         model = train_attacker(
             defense=args.defense,

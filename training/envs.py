@@ -317,6 +317,126 @@ def collusion_vec_env(games: Sequence[Callable[[], Any]]):
     return CollusionVecEnv(games)
 
 
+def _unbatch(infos: dict, i: int) -> dict:
+    """Game ``i``'s info dict from Gymnasium's batched infos (dict of arrays, ``_key`` masks).
+
+    A numeric entry comes back as a Python scalar (Gymnasium stacked it into a numpy array of
+    one dtype); any other entry is the game's own object.
+    """
+    out: dict = {}
+    for key, value in infos.items():
+        if key.startswith("_"):
+            continue
+        mask = infos.get(f"_{key}")
+        if mask is not None and not mask[i]:
+            continue
+        if isinstance(value, dict):
+            out[key] = _unbatch(value, i)
+        elif isinstance(value, np.ndarray) and value.dtype != object:
+            out[key] = value[i].item()
+        else:
+            out[key] = value[i]
+    return out
+
+
+def gymnasium_vec_env(vector_env: Any):
+    """An SB3 VecEnv over a Gymnasium vector env that autoresets in the same step.
+
+    For ``AttackerVectorEnv`` (``gymnasium.make_vec("conclave_env:Attacker-v0", ...,
+    autoreset_mode="SameStep")``) and Gymnasium's SyncVectorEnv; ``conclave train --vec
+    batched``. SB3's conventions: ``seed(s)`` seeds game ``i`` with ``s + i`` at the next
+    reset; a finished game's info is its last step's, with ``terminal_observation`` and
+    ``TimeLimit.truncated``, and its reset info goes to ``reset_infos``; rewards are float32.
+    So PPO on it plays what it plays on a DummyVecEnv of the same games (tested). The games
+    must be reachable as ``vector_env.envs`` (in this process) for ``env_method`` and the
+    attribute calls.
+    """
+    from gymnasium.vector import AutoresetMode
+    from stable_baselines3.common.env_util import is_wrapped
+
+    VecEnv = _vec_env_base()
+    mode = vector_env.metadata.get("autoreset_mode")
+    if mode is not None and AutoresetMode(mode) != AutoresetMode.SAME_STEP:
+        raise ConfigError(
+            "vector_env", f"must autoreset in the same step ('SameStep'), not {mode!r}"
+        )
+    if not hasattr(vector_env, "envs"):
+        raise ConfigError("vector_env", "its games must run in this process (.envs)")
+
+    class GymnasiumVecEnv(VecEnv):
+        """SB3's VecEnv API over a Gymnasium vector env (``gymnasium_vec_env``)."""
+
+        def __init__(self, vec: Any) -> None:
+            self.vector_env = vec
+            self.envs = vec.envs
+            super().__init__(vec.num_envs, vec.single_observation_space, vec.single_action_space)
+            self._actions = None
+
+        def reset(self):
+            options = self._options if any(self._options) else None
+            if options is not None and len({repr(o) for o in options}) > 1:
+                raise ConfigError("options", "one reset option dict for every game")
+            obs, infos = self.vector_env.reset(
+                seed=list(self._seeds), options=None if options is None else options[0]
+            )
+            self.reset_infos = [_unbatch(infos, i) for i in range(self.num_envs)]
+            self._reset_seeds()
+            self._reset_options()
+            return obs
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = np.asarray(actions)
+
+        def step_wait(self):
+            obs, rewards, terms, truncs, infos = self.vector_env.step(self._actions)
+            dones = terms | truncs
+            final_obs = infos.get("final_obs")
+            final_info = infos.get("final_info", {})
+            out: list[dict] = []
+            for i in range(self.num_envs):
+                if dones[i]:
+                    info = _unbatch(final_info, i)
+                    info["terminal_observation"] = final_obs[i]
+                    self.reset_infos[i] = _unbatch(
+                        {k: v for k, v in infos.items() if "final_" not in k}, i
+                    )
+                else:
+                    info = _unbatch(infos, i)
+                info["TimeLimit.truncated"] = bool(truncs[i] and not terms[i])
+                out.append(info)
+            return obs, rewards.astype(np.float32), dones.astype(bool), out
+
+        def close(self) -> None:
+            self.vector_env.close()
+
+        def _targets(self, indices) -> list:
+            if indices is None:
+                indices = range(self.num_envs)
+            elif isinstance(indices, int):
+                indices = [indices]
+            return [self.envs[i] for i in indices]
+
+        def get_attr(self, attr_name: str, indices=None) -> list:
+            return [env.get_wrapper_attr(attr_name) for env in self._targets(indices)]
+
+        def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+            for env in self._targets(indices):
+                env.set_wrapper_attr(attr_name, value)
+
+        def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+            return [
+                env.get_wrapper_attr(method_name)(*args, **kwargs) for env in self._targets(indices)
+            ]
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [is_wrapped(env, wrapper_class) for env in self._targets(indices)]
+
+        def get_images(self) -> list:
+            return [env.render() for env in self.envs]
+
+    return GymnasiumVecEnv(vector_env)
+
+
 def supersuit_vec_env(game_factory: Callable[[], Any], n_games: int = 1):
     """SuperSuit's route to SB3: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``.
 

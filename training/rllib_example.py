@@ -16,6 +16,9 @@ import argparse
 import json
 from pathlib import Path
 
+from conclave_env.argtypes import positive_int
+from training.threads import DEFAULT_TORCH_THREADS, torch_threads_set
+
 ENV_NAME = "conclave_colluding"
 
 
@@ -67,39 +70,50 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runners", type=int, default=0, help="remote env runners (0: in-process)")
     p.add_argument("--batch", type=int, default=200, help="train batch size (env steps)")
     p.add_argument("--out", type=Path, default=Path("runs/rllib"))
+    p.add_argument(
+        "--torch-threads",
+        type=positive_int,
+        default=DEFAULT_TORCH_THREADS,
+        help="torch threads in this process (the local learner), default 1 (training.threads)",
+    )
     args = p.parse_args(argv)
 
     import ray
     from ray.tune.registry import register_env
 
     ray.init(address=args.address, include_dashboard=False, num_cpus=None)
-    try:
-        register_env(ENV_NAME, make_game)
-        env_config = {
-            "attackers": args.attackers,
-            "defense": args.defense,
-            "max_rounds": args.max_rounds,
-            "bank": None if args.bank is None else str(Path(args.bank).resolve()),
-        }
-        algo = build_config(env_config, args.runners, args.batch).build_algo()
-        history = []
-        for i in range(args.iterations):
-            result = algo.train()
-            runners = result.get("env_runners", {})
-            row = {
-                "iteration": i + 1,
-                "env_steps": result.get("num_env_steps_sampled_lifetime"),
-                "episode_return_mean": runners.get("episode_return_mean"),
+    # Ray gives its workers OMP_NUM_THREADS from their CPU share (1 by default); the local
+    # learner runs here, on torch's default of a thread per core unless set (3-4x slower on 2
+    # cores: docs/training.md)
+    with torch_threads_set(args.torch_threads) as threads:
+        print(f"torch: {threads} thread(s) in this process")
+        try:
+            register_env(ENV_NAME, make_game)
+            env_config = {
+                "attackers": args.attackers,
+                "defense": args.defense,
+                "max_rounds": args.max_rounds,
+                "bank": None if args.bank is None else str(Path(args.bank).resolve()),
             }
-            history.append(row)
-            print(json.dumps(row))
-        args.out.mkdir(parents=True, exist_ok=True)
-        checkpoint = algo.save_to_path(str(args.out.resolve() / "checkpoint"))
-        (args.out / "history.json").write_text(json.dumps(history, indent=2) + "\n")
-        print(f"checkpoint: {checkpoint}")
-        algo.stop()
-    finally:
-        ray.shutdown()
+            algo = build_config(env_config, args.runners, args.batch).build_algo()
+            history = []
+            for i in range(args.iterations):
+                result = algo.train()
+                runners = result.get("env_runners", {})
+                row = {
+                    "iteration": i + 1,
+                    "env_steps": result.get("num_env_steps_sampled_lifetime"),
+                    "episode_return_mean": runners.get("episode_return_mean"),
+                }
+                history.append(row)
+                print(json.dumps(row))
+            args.out.mkdir(parents=True, exist_ok=True)
+            checkpoint = algo.save_to_path(str(args.out.resolve() / "checkpoint"))
+            (args.out / "history.json").write_text(json.dumps(history, indent=2) + "\n")
+            print(f"checkpoint: {checkpoint}")
+            algo.stop()
+        finally:
+            ray.shutdown()
     return 0
 
 

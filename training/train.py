@@ -30,9 +30,11 @@ from training.curriculum import Curriculum, curriculum_callback, parse_curriculu
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     ENV_ID,
+    AttackStats,
     check_algorithm,
     check_target,
     collusion_vec_env,
+    gymnasium_vec_env,
     int_at_least,
     make_attacker_env,
     make_colluding_game,
@@ -57,8 +59,9 @@ from training.files import (
     save_model_atomic,
     write_json_atomic,
 )
+from training.threads import DEFAULT_TORCH_THREADS, torch_threads_set
 
-VEC_KINDS = ("dummy", "subproc")
+VEC_KINDS = ("dummy", "subproc", "batched")
 DEFAULT_TIMESTEPS = 20_000
 INITIAL_LOG_STD = -1.5
 EVAL_SEED_OFFSET = 10_000_000  # periodic evaluations: fixed episodes, apart from training's
@@ -164,6 +167,10 @@ def _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec
             make_attacker_env, defense, attackers[0], bank, max_rounds, dict(env_kwargs)
         )
         factory().close()  # the real env validates the rest (bank length, faults) here
+        if vec == "batched":
+            return _batched_vec_env(
+                defense, attackers[0], bank, max_rounds, env_kwargs, n_envs, seed
+            )
         return make_vec_env(
             factory,
             n_envs=n_envs,
@@ -174,6 +181,33 @@ def _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec
         make_colluding_game, defense, attackers, bank, max_rounds, dict(env_kwargs)
     )
     vec_env = VecMonitor(collusion_vec_env([factory] * n_envs))
+    vec_env.seed(seed)
+    return vec_env
+
+
+def _batched_vec_env(defense, attacker, bank, max_rounds, env_kwargs, n_envs, seed):
+    """``n_envs`` games in one AttackerVectorEnv (one shared scene bank) behind SB3's VecEnv
+    API: each game wrapped as ``make_vec_env`` wraps ``make_attacker_env``'s (AttackStats,
+    then Monitor), so training plays what ``vec="dummy"`` plays."""
+    from stable_baselines3.common.monitor import Monitor
+
+    from conclave_env.env.vector import AttackerVectorEnv
+
+    kwargs = {"info_level": "full", **dict(env_kwargs)}  # the tallies read the rich infos
+    if bank is not None:
+        kwargs["bank"] = bank
+    vector = AttackerVectorEnv(
+        n_envs,
+        attacker=attacker,
+        autoreset_mode="SameStep",
+        wrappers=(AttackStats, Monitor),
+        defense=defense,
+        max_rounds=max_rounds,
+        **kwargs,
+    )
+    for i, env in enumerate(vector.envs):  # as make_vec_env seeds each env's action space
+        env.action_space.seed(seed + i)
+    vec_env = gymnasium_vec_env(vector)
     vec_env.seed(seed)
     return vec_env
 
@@ -195,7 +229,7 @@ def train_attacker(
     eval_every: int | None = None,
     eval_episodes: int = 2,
     tensorboard: bool = True,
-    torch_threads: int = 1,
+    torch_threads: int = DEFAULT_TORCH_THREADS,
     resume: bool = False,
     curriculum: str | Curriculum | None = None,
     curriculum_timesteps: int | None = None,
@@ -208,8 +242,10 @@ def train_attacker(
     (training/envs.py, CollusionVecEnv; ``n_envs`` games run in this process, ``vec`` is
     ignored). ``timesteps`` counts VecEnv steps over all slots (an algorithm may finish its
     last rollout past it; ``timesteps_done`` in training.json says how many ran). With one
-    attacker, ``n_envs`` environments run in this process (``vec="dummy"``) or in worker
-    processes (``vec="subproc"``; call from under ``if __name__ == "__main__":``). Game ``i``'s
+    attacker, ``n_envs`` environments run in this process (``vec="dummy"``: SB3's DummyVecEnv;
+    ``vec="batched"``: one ``AttackerVectorEnv``, Gymnasium's vector API, sharing one scene
+    bank, the same episodes as "dummy") or in worker processes (``vec="subproc"``; call from
+    under ``if __name__ == "__main__":``). Game ``i``'s
     first episode is seeded ``seed + i`` and later episodes continue its stream; the
     algorithm is seeded with ``seed``: the same arguments give the same model.
     ``algo_kwargs`` go to the SB3 algorithm (see ``default_algo_kwargs``);
@@ -262,111 +298,112 @@ def train_attacker(
     slots = n_envs * len(attackers)
     algo_kwargs = default_algo_kwargs(algorithm, timesteps, slots, algo_kwargs)
     sb3 = _import_sb3()
-    import torch
-
-    torch.set_num_threads(torch_threads)
-    out = Path(out)
-    vec_env = _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed)
-    try:
-        tb = str(out / TENSORBOARD_DIR) if tensorboard and _tensorboard_available() else None
-        previous = _previous_run(out) if resume else None
+    with torch_threads_set(torch_threads):  # this process's torch threads, restored after
+        out = Path(out)
+        vec_env = _build_vec_env(
+            defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed
+        )
         try:
-            if previous is not None:
-                model = getattr(sb3, algorithm).load(
-                    out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
-                )
-            else:
-                model = getattr(sb3, algorithm)(
-                    "MlpPolicy",
-                    vec_env,
-                    seed=seed,
-                    device="cpu",
-                    verbose=0,
-                    tensorboard_log=tb,
-                    **algo_kwargs,
-                )
-        except TypeError as exc:
-            raise ConfigError("algo_kwargs", f"not accepted by {algorithm}: {exc}") from None
-        out.mkdir(parents=True, exist_ok=True)
-        record = {
-            "config": {
-                "env_id": ENV_ID if len(attackers) == 1 else "ColludingParallelEnv",
-                "defense": defense if isinstance(defense, str) else repr(defense),
-                "attacker": ",".join(attackers),
-                "attackers": list(attackers),
-                "policy": "shared",
-                "algorithm": algorithm,
-                "timesteps": timesteps,
-                "n_envs": n_envs,
-                "vec_slots": slots,
-                "vec": vec if len(attackers) == 1 else "collusion",
-                "seed": seed,
-                "bank": None if bank is None else str(Path(bank).resolve()),
-                "max_rounds": max_rounds,
-                "checkpoint_every": checkpoint_every,
-                "eval_every": eval_every,
-                "eval_episodes": eval_episodes,
-                "torch_threads": torch_threads,
-                "tensorboard": tb is not None,
-                "algo_kwargs": algo_kwargs,
-                "env_kwargs": dict(env_kwargs),
-                "curriculum": None if curriculum is None else curriculum.spec(),
-                "versions": _versions(sb3),
-            },
-            "status": "running",
-            "episodes": [],
-            "evaluations": [],
-            "checkpoints": [],
-        }
-        if previous is not None:  # the curve goes on from the saved run
-            for key in ("episodes", "evaluations", "checkpoints", "curriculum_steps"):
-                record[key] = list(previous.get(key, []))
-            record["config"]["timesteps"] += previous["config"]["timesteps"]
-        evaluate = None
-        if eval_every:
+            tb = str(out / TENSORBOARD_DIR) if tensorboard and _tensorboard_available() else None
+            previous = _previous_run(out) if resume else None
+            try:
+                if previous is not None:
+                    model = getattr(sb3, algorithm).load(
+                        out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
+                    )
+                else:
+                    model = getattr(sb3, algorithm)(
+                        "MlpPolicy",
+                        vec_env,
+                        seed=seed,
+                        device="cpu",
+                        verbose=0,
+                        tensorboard_log=tb,
+                        **algo_kwargs,
+                    )
+            except TypeError as exc:
+                raise ConfigError("algo_kwargs", f"not accepted by {algorithm}: {exc}") from None
+            out.mkdir(parents=True, exist_ok=True)
+            record = {
+                "config": {
+                    "env_id": ENV_ID if len(attackers) == 1 else "ColludingParallelEnv",
+                    "defense": defense if isinstance(defense, str) else repr(defense),
+                    "attacker": ",".join(attackers),
+                    "attackers": list(attackers),
+                    "policy": "shared",
+                    "algorithm": algorithm,
+                    "timesteps": timesteps,
+                    "n_envs": n_envs,
+                    "vec_slots": slots,
+                    "vec": vec if len(attackers) == 1 else "collusion",
+                    "seed": seed,
+                    "bank": None if bank is None else str(Path(bank).resolve()),
+                    "max_rounds": max_rounds,
+                    "checkpoint_every": checkpoint_every,
+                    "eval_every": eval_every,
+                    "eval_episodes": eval_episodes,
+                    "torch_threads": torch_threads,
+                    "tensorboard": tb is not None,
+                    "algo_kwargs": algo_kwargs,
+                    "env_kwargs": dict(env_kwargs),
+                    "curriculum": None if curriculum is None else curriculum.spec(),
+                    "versions": _versions(sb3),
+                },
+                "status": "running",
+                "episodes": [],
+                "evaluations": [],
+                "checkpoints": [],
+            }
+            if previous is not None:  # the curve goes on from the saved run
+                for key in ("episodes", "evaluations", "checkpoints", "curriculum_steps"):
+                    record[key] = list(previous.get(key, []))
+                record["config"]["timesteps"] += previous["config"]["timesteps"]
+            evaluate = None
+            if eval_every:
 
-            def evaluate(m) -> float:
-                policy = functools.partial(_predict, m)
-                stats = run_evaluation(
-                    policy,
-                    defense,
-                    attackers,
-                    eval_episodes,
-                    seed + EVAL_SEED_OFFSET,
-                    bank,
-                    max_rounds,
-                    env_kwargs,
-                    with_honest=False,
-                )
-                return stats["learned"]["mean_reward"]
+                def evaluate(m) -> float:
+                    policy = functools.partial(_predict, m)
+                    stats = run_evaluation(
+                        policy,
+                        defense,
+                        attackers,
+                        eval_episodes,
+                        seed + EVAL_SEED_OFFSET,
+                        bank,
+                        max_rounds,
+                        env_kwargs,
+                        with_honest=False,
+                    )
+                    return stats["learned"]["mean_reward"]
 
-        callback = recorder(out, record, checkpoint_every, progress, evaluate, eval_every)
-        callbacks = callback
-        if curriculum is not None:
-            from stable_baselines3.common.callbacks import CallbackList
+            callback = recorder(out, record, checkpoint_every, progress, evaluate, eval_every)
+            callbacks = callback
+            if curriculum is not None:
+                from stable_baselines3.common.callbacks import CallbackList
 
-            total = curriculum_timesteps or record["config"]["timesteps"]
-            record["config"]["curriculum_timesteps"] = total
-            callbacks = CallbackList([curriculum_callback(curriculum, total, record), callback])
-        model.learn(
-            total_timesteps=timesteps,
-            callback=callbacks,
-            progress_bar=False,
-            tb_log_name="run",
-            reset_num_timesteps=previous is None,
-        )
-        path = save_model_atomic(model, out / MODEL_FILE)
-        record["model"] = MODEL_FILE
-        callback.write(status="done")
-        plot_rewards(
-            record["episodes"],
-            out / REWARD_PLOT,
-            title=f"{algorithm} attacker {','.join(attackers)} vs {record['config']['defense']}",
-            evaluations=record["evaluations"],
-        )
-    finally:
-        vec_env.close()
-    return path
+                total = curriculum_timesteps or record["config"]["timesteps"]
+                record["config"]["curriculum_timesteps"] = total
+                callbacks = CallbackList([curriculum_callback(curriculum, total, record), callback])
+            model.learn(
+                total_timesteps=timesteps,
+                callback=callbacks,
+                progress_bar=False,
+                tb_log_name="run",
+                reset_num_timesteps=previous is None,
+            )
+            path = save_model_atomic(model, out / MODEL_FILE)
+            record["model"] = MODEL_FILE
+            callback.write(status="done")
+            plot_rewards(
+                record["episodes"],
+                out / REWARD_PLOT,
+                title=f"{algorithm} attacker {','.join(attackers)} vs "
+                f"{record['config']['defense']}",
+                evaluations=record["evaluations"],
+            )
+        finally:
+            vec_env.close()
+        return path
 
 
 def _previous_run(out: Path) -> dict | None:

@@ -12,11 +12,13 @@ copy of the recorded scene bank shared by every game (each environment built on 
 the bank again). The games themselves are not fused into one array program: a round's work is
 a few hundred small arrays (6 participants, about a dozen vehicles) and the protocol's
 cryptography, so stacking them across games does not pay; run several processes (SB3's
-SubprocVecEnv, ``conclave train --vec subproc``) to use several cores.
+SubprocVecEnv, ``conclave train --vec subproc``) to use several cores. stable-baselines3 trains
+on this class through ``training.envs.gymnasium_vec_env`` (``conclave train --vec batched``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import fields
 from functools import partial
 from pathlib import Path
@@ -42,10 +44,13 @@ def _shared_bank(kwargs: dict[str, Any]) -> SceneBank | None:
     return SceneBank.default(BankSpec.for_config(config))
 
 
-def _game(attacker: str, kwargs: dict[str, Any]):
+def _game(attacker: str, kwargs: dict[str, Any], wrappers: tuple[Callable, ...] = ()):
     from conclave_env.env.attacker import AttackerEnv
 
-    return AttackerEnv(attacker=attacker, **kwargs)
+    env = AttackerEnv(attacker=attacker, **kwargs)
+    for wrap in wrappers:  # innermost first, as gymnasium.make_vec applies its ``wrappers``
+        env = wrap(env)
+    return env
 
 
 class AttackerVectorEnv(SyncVectorEnv):
@@ -53,9 +58,12 @@ class AttackerVectorEnv(SyncVectorEnv):
 
     Arguments: ``num_envs``; ``attacker`` (the learned participant, as for AttackerEnv);
     ``autoreset_mode`` ("NextStep", the Gymnasium default, or "SameStep"); ``copy`` (return
-    copies of the batched observations, Gymnasium's default); every other keyword goes to each
-    game (``defense``, ``bank``, ``faults``, ``max_rounds``, ScenarioConfig fields...). A
-    Defense object is deep-copied per game: it holds state.
+    copies of the batched observations, Gymnasium's default); ``wrappers`` (callables applied
+    to each game in order, innermost first, as ``gymnasium.make_vec``'s ``wrappers`` in sync
+    mode: make_vec itself refuses them with a ``vector_entry_point``, so build this class to
+    use them); every other keyword goes to each game (``defense``, ``bank``, ``faults``,
+    ``max_rounds``, ScenarioConfig fields...). A Defense object is deep-copied per game: it
+    holds state.
     """
 
     def __init__(
@@ -64,6 +72,7 @@ class AttackerVectorEnv(SyncVectorEnv):
         attacker: str = "cav_1",
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         copy: bool = True,
+        wrappers: Sequence[Callable] = (),
         **kwargs: Any,
     ) -> None:
         import copy as _copy
@@ -79,7 +88,7 @@ class AttackerVectorEnv(SyncVectorEnv):
             game_kwargs = dict(kwargs)
             if isinstance(game_kwargs.get("defense"), Defense):
                 game_kwargs["defense"] = _copy.deepcopy(game_kwargs["defense"])
-            factories.append(partial(_game, attacker, game_kwargs))
+            factories.append(partial(_game, attacker, game_kwargs, tuple(wrappers)))
         try:
             mode = AutoresetMode(autoreset_mode)
         except ValueError:

@@ -69,7 +69,14 @@ def _first_episode_actions(model_path, bank, seed=3):
 
 @pytest.fixture(scope="module")
 def trained(bank, tmp_path_factory):
-    return _train(bank, tmp_path_factory.mktemp("run-a"))
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)  # a caller's own setting: training runs on 1, then restores it
+    try:
+        path = _train(bank, tmp_path_factory.mktemp("run-a"))
+        assert torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)
+    return path
 
 
 def test_tiny_run_saves_a_loadable_model(trained, bank):
@@ -85,7 +92,7 @@ def test_tiny_run_saves_a_loadable_model(trained, bank):
     )
     assert meta["checkpoints"] and all((out / c["path"]).is_file() for c in meta["checkpoints"])
     assert json.loads((out / CONFIG_JSON).read_text()) == meta["config"]
-    assert meta["config"]["torch_threads"] == 1 and torch.get_num_threads() == 1
+    assert meta["config"]["torch_threads"] == 1
     assert list((out / TENSORBOARD_DIR).rglob("events.out.tfevents.*"))
     assert not list(out.rglob("*.tmp"))  # atomic writes leave no temporaries
     actions = _first_episode_actions(trained, bank)
