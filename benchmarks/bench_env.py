@@ -117,7 +117,6 @@ def main() -> None:
     bank = {}
     for defense in [d.strip() for d in args.defenses.split(",") if d.strip()]:
         row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup)
-        row["speedup_vs_raw"] = row["rounds_per_s"] / raw["steps_per_s"]
         row["targets"] = BANK_TARGETS.get(defense, {})
         bank[defense] = row
     acting = {}
@@ -128,11 +127,15 @@ def main() -> None:
     live = conclave_rounds("live", min(args.rounds, 100), args.bank)
     raw_after = raw_highway(args.raw_steps)  # the machine's speed may drift: raw around the rest
     raw_ms = (raw["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
+    raw_steps_per_s = 1000 / raw_ms  # every ratio below: to raw timed before and after the rest
+    for row in (*bank.values(), *acting.values()):
+        row["speedup_vs_raw"] = row["rounds_per_s"] / raw_steps_per_s
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     out = {
         "load_average_1min": round(os.getloadavg()[0], 2),
         "raw_highway_env": raw,
         "raw_highway_env_after": raw_after,
+        "raw_steps_per_s_mean": raw_steps_per_s,
         "bank": bank,
         "acting": acting,
         "live": live,

@@ -3,8 +3,12 @@ two colluding attackers (cav_1 + cis_0, one shared policy), against a defense.
 
 Prints one JSON object per configuration. ``steps_per_s`` counts VecEnv steps (agent steps:
 a colluding game round is 2 of them) from training start, updates included, worker start-up
-excluded; ``rounds_per_s`` counts game rounds. One torch thread per process. The machine's
-load average is printed with each run: on a shared machine, compare runs of similar load.
+excluded; ``rounds_per_s`` counts game rounds; ``speedup_vs_raw`` is ``steps_per_s`` over raw
+highway-env's steps/s (bench_env.py's ``raw_highway``), timed just before and just after the
+configuration in the same process. ``vec`` "batched" is one AttackerVectorEnv in this process
+(``conclave train --vec batched``), "subproc" one worker process per environment. One torch
+thread per process. The machine's load average is printed with each run: on a shared
+machine, compare runs of similar load.
 
     python benchmarks/bench_train.py [--timesteps 1024] [--defense conclave] [--bank DIR]
 """
@@ -20,10 +24,14 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_env import raw_highway  # noqa: E402
 
 CONFIGS = [
     ("PPO", 1, "cav_1", "dummy"),
     ("PPO", 2, "cav_1", "subproc"),
+    ("PPO", 2, "cav_1", "batched"),
     ("PPO", 1, "cav_1,cis_0", "dummy"),
     ("PPO", 2, "cav_1,cis_0", "dummy"),
     ("SAC", 1, "cav_1", "dummy"),
@@ -42,12 +50,17 @@ def main() -> None:
     p.add_argument("--bank", default=None)
     p.add_argument("--max-rounds", type=int, default=100)
     p.add_argument("--only", default=None, help="e.g. PPO or SAC")
+    p.add_argument("--vec", default=None, help="only this vec kind (dummy, subproc, batched)")
+    p.add_argument("--raw-steps", type=int, default=100, help="raw highway-env steps per timing")
     args = p.parse_args()
     for algorithm, n_envs, attackers, vec in CONFIGS:
         if args.only and algorithm != args.only:
             continue
+        if args.vec and vec != args.vec:
+            continue
         with tempfile.TemporaryDirectory() as out:
             load = os.getloadavg()[0]
+            raw_before = raw_highway(args.raw_steps)["ms_per_sim_s"]
             t0 = time.perf_counter()
             algo = {"n_steps": 256} if algorithm == "PPO" else {"learning_starts": 100}
             model = train_attacker(
@@ -65,6 +78,8 @@ def main() -> None:
                 tensorboard=False,
                 algo_kwargs=algo,
             )
+            wall = time.perf_counter() - t0
+            raw_ms = (raw_before + raw_highway(args.raw_steps)["ms_per_sim_s"]) / 2
             meta = json.loads((Path(model).parent / "training.json").read_text())
             k = len(attackers.split(","))
             print(
@@ -78,7 +93,9 @@ def main() -> None:
                         "timesteps": meta["timesteps_done"],
                         "steps_per_s": meta["steps_per_s"],
                         "rounds_per_s": round(meta["steps_per_s"] / k, 2),
-                        "wall_s_total": round(time.perf_counter() - t0, 1),
+                        "raw_steps_per_s": round(1000 / raw_ms, 2),
+                        "speedup_vs_raw": round(meta["steps_per_s"] * raw_ms / 1000, 2),
+                        "wall_s_total": round(wall, 1),
                         "load_avg_1min_start": round(load, 2),
                         "load_avg_1min_end": round(os.getloadavg()[0], 2),
                     }
