@@ -179,7 +179,8 @@ class Verifier(KeyHolder):
     """Ed25519 verification, cached by (public key, domain, digest, signature).
 
     Verification is a pure function of its inputs, so each distinct signed message is verified
-    once per simulation no matter how many receivers check it.
+    once per episode (the protocol builds a fresh cache at each reset; forks and copies of the
+    episode share it) no matter how many receivers check it.
     """
 
     _KEY_MAPS = ("_keys",)
