@@ -1,0 +1,120 @@
+"""The paper campaign's wall time, against raw highway-env timed before and after it, and its
+results against the committed ones.
+
+Runs ``conclave eval --protocol paper --defenses conclave,trupercept --workers 2`` (issue 12's
+target: at most 5 minutes on the 2-core machine, the same detection results) as a user would,
+in a child process, into a temporary folder. Prints one JSON object: the campaign's wall and
+CPU seconds, the largest worker's peak RSS (``ru_maxrss`` of the waited-for children: the
+largest of them), raw highway-env's steps/s before and after (bench_env.py's ``raw_highway``)
+and the campaign's wall time in raw highway-env steps (``wall_s * raw steps/s``: what the
+machine's speed of the moment cancels out of), and the comparison of its ``results.csv`` with
+``--compare`` (for the whole paper protocol, by default ``docs/results/paper/results.csv``):
+rows equal, cells differing, every column but ``wall_s``.
+
+    python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_env import raw_highway  # noqa: E402
+
+IGNORED = {"wall_s"}  # the only column that differs between identical runs
+
+
+def compare(ours: Path, committed: Path) -> dict:
+    """Rows of ``ours`` equal to ``committed`` (by test id and defense), cells differing."""
+
+    def rows(path: Path) -> dict:
+        with path.open(newline="") as f:
+            return {(r["test_id"], r["defense"]): r for r in csv.DictReader(f)}
+
+    a, b = rows(ours), rows(committed)
+    differing = 0
+    equal = 0
+    for key, row in a.items():
+        other = b.get(key)
+        if other is None:
+            continue
+        diff = sum(1 for c in row if c not in IGNORED and row[c] != other.get(c))
+        differing += diff
+        equal += diff == 0
+    return {
+        "rows": len(a),
+        "rows_committed": len(b),
+        "rows_in_both": len(a.keys() & b.keys()),
+        "rows_equal": equal,
+        "cells_differing": differing,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--protocol", default="paper")
+    p.add_argument("--defenses", default="conclave,trupercept")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--runs", type=int, default=None, help="runs per severity (default: protocol's)")
+    p.add_argument("--faults", default=None, help="fault ids (default: all)")
+    p.add_argument("--raw-steps", type=int, default=200)
+    p.add_argument(
+        "--compare", type=Path, default=None, help="results.csv to compare (paper: the committed)"
+    )
+    args = p.parse_args()
+    if args.compare is None and args.protocol == "paper" and not (args.runs or args.faults):
+        args.compare = ROOT / "docs/results/paper/results.csv"
+    raw_before = raw_highway(args.raw_steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "campaign"
+        cmd = [sys.executable, "-c", "from conclave_cli import main; raise SystemExit(main())"]
+        cmd += ["eval", "--protocol", args.protocol, "--defenses", args.defenses]
+        cmd += ["--workers", str(args.workers), "--out", str(out)]
+        if args.runs is not None:
+            cmd += ["--runs", str(args.runs)]
+        if args.faults is not None:
+            cmd += ["--faults", args.faults]
+        load = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if done.returncode != 0:
+            sys.exit(f"conclave eval failed ({done.returncode}):\n{done.stderr[-2000:]}")
+        result = None if args.compare is None else compare(out / "results.csv", args.compare)
+    raw_after = raw_highway(args.raw_steps)
+    raw_ms = (raw_before["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
+    print(
+        json.dumps(
+            {
+                "command": " ".join(["conclave", *cmd[3:]]),
+                "load_average_1min_start": round(load, 2),
+                "wall_s": round(wall, 1),
+                "cpu_s_children": round(usage.ru_utime + usage.ru_stime, 1),
+                "peak_rss_mb_largest_child": round(usage.ru_maxrss / 1024, 1),
+                "raw_highway_env": raw_before,
+                "raw_highway_env_after": raw_after,
+                "raw_steps_per_s_mean": 1000 / raw_ms,
+                "wall_in_raw_steps": round(wall * 1000 / raw_ms),
+                "results": result,
+                "targets": {"wall_s": "<= 300", "rows_equal": "all"},
+            },
+            indent=2,
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
