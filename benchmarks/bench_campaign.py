@@ -2,16 +2,17 @@
 results against the committed ones.
 
 Runs ``conclave eval --protocol paper --defenses conclave,trupercept --workers 2`` (issue 12's
-target: at most 5 minutes on the 2-core machine, the same detection results) as a user would,
-in a child process, into a temporary folder. Prints one JSON object: the campaign's wall and
-CPU seconds, the largest worker's peak RSS (``ru_maxrss`` of the waited-for children: the
-largest of them), raw highway-env's steps/s before and after (bench_env.py's ``raw_highway``)
-and the campaign's wall time in raw highway-env steps (``wall_s * raw steps/s``: what the
-machine's speed of the moment cancels out of), and the comparison of its ``results.csv`` with
-``--compare`` (for the whole paper protocol, by default ``docs/results/paper/results.csv``):
-rows equal, cells differing, every column but ``wall_s``.
+target: at most 5 minutes on the 2-core machine, the same detection results) as a user would, in
+a child process, into a temporary folder. Prints one JSON object: the campaign's wall and CPU
+seconds, the largest process's peak RSS (``ru_maxrss`` of the waited-for children: the largest
+of them, the ``conclave eval`` parent or one of its workers), raw highway-env's steps/s before
+and after (bench_env.py's ``raw_highway``) and the campaign's wall time in raw highway-env steps
+(``wall_s * raw steps/s``: what the machine's speed of the moment cancels out of), and the
+comparison of its ``results.csv`` with ``--compare`` (for the whole paper protocol, by default
+``docs/results/paper/results.csv``): rows equal, cells differing, every column but ``wall_s``.
 
     python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N]
+
 """
 
 from __future__ import annotations
@@ -103,10 +104,10 @@ def main() -> None:
                 "load_average_1min_start": round(load, 2),
                 "wall_s": round(wall, 1),
                 "cpu_s_children": round(usage.ru_utime + usage.ru_stime, 1),
-                "peak_rss_mb_largest_child": round(usage.ru_maxrss / 1024, 1),
+                "peak_rss_mb_largest_process": round(usage.ru_maxrss / 1024, 1),
                 "raw_highway_env": raw_before,
                 "raw_highway_env_after": raw_after,
-                "raw_steps_per_s_mean": 1000 / raw_ms,
+                "raw_steps_per_s_from_mean_ms": 1000 / raw_ms,
                 "wall_in_raw_steps": round(wall * 1000 / raw_ms),
                 "results": result,
                 "targets": {"wall_s": "<= 300", "rows_equal": "all"},

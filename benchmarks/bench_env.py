@@ -135,7 +135,7 @@ def main() -> None:
         "load_average_1min": round(os.getloadavg()[0], 2),
         "raw_highway_env": raw,
         "raw_highway_env_after": raw_after,
-        "raw_steps_per_s_mean": raw_steps_per_s,
+        "raw_steps_per_s_from_mean_ms": raw_steps_per_s,
         "bank": bank,
         "acting": acting,
         "live": live,

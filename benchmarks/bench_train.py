@@ -1,14 +1,15 @@
-"""Training throughput: env steps/s of PPO and SAC, 1 and 2 environments, one attacker and
-two colluding attackers (cav_1 + cis_0, one shared policy), against a defense.
+"""Training throughput: env steps/s of PPO and SAC, 1 and 2 environments, one attacker and two
+colluding attackers (cav_1 + cis_0, one shared policy), against a defense.
 
-Prints one JSON object per configuration. ``steps_per_s`` counts VecEnv steps (agent steps:
-a colluding game round is 2 of them) from training start, updates included, worker start-up
-excluded; ``rounds_per_s`` counts game rounds; ``speedup_vs_raw`` is ``steps_per_s`` over raw
-highway-env's steps/s (bench_env.py's ``raw_highway``), timed just before and just after the
-configuration in the same process. ``vec`` "batched" is one AttackerVectorEnv in this process
-(``conclave train --vec batched``), "subproc" one worker process per environment. One torch
-thread per process. The machine's load average is printed with each run: on a shared
-machine, compare runs of similar load.
+Prints one JSON object per configuration. ``steps_per_s`` counts VecEnv steps (agent steps: a
+colluding game round is 2 of them) from training start, updates included, worker start-up
+excluded; ``rounds_per_s`` counts game rounds; ``speedup_vs_raw`` is ``rounds_per_s`` over raw
+highway-env's steps/s (a raw step is 1 s of traffic, like a round; bench_env.py's
+``raw_highway``; ``raw_steps_per_s`` is 1000 over the mean of its ms per step timed just before
+and just after the configuration, in the same process). ``vec`` "batched" is one
+AttackerVectorEnv in this process (``conclave train --vec batched``), "subproc" one worker
+process per environment. One torch thread per process. The machine's load average is printed
+with each run: on a shared machine, compare runs of similar load.
 
     python benchmarks/bench_train.py [--timesteps 1024] [--defense conclave] [--bank DIR]
 """
@@ -50,13 +51,17 @@ def main() -> None:
     p.add_argument("--bank", default=None)
     p.add_argument("--max-rounds", type=int, default=100)
     p.add_argument("--only", default=None, help="e.g. PPO or SAC")
-    p.add_argument("--vec", default=None, help="only this vec kind (dummy, subproc, batched)")
+    p.add_argument(
+        "--vec",
+        default=None,
+        help="only one attacker's runs of this vec kind (dummy, subproc, batched)",
+    )
     p.add_argument("--raw-steps", type=int, default=100, help="raw highway-env steps per timing")
     args = p.parse_args()
     for algorithm, n_envs, attackers, vec in CONFIGS:
         if args.only and algorithm != args.only:
             continue
-        if args.vec and vec != args.vec:
+        if args.vec and (vec != args.vec or "," in attackers):  # one attacker's vec kinds
             continue
         with tempfile.TemporaryDirectory() as out:
             load = os.getloadavg()[0]
@@ -94,7 +99,7 @@ def main() -> None:
                         "steps_per_s": meta["steps_per_s"],
                         "rounds_per_s": round(meta["steps_per_s"] / k, 2),
                         "raw_steps_per_s": round(1000 / raw_ms, 2),
-                        "speedup_vs_raw": round(meta["steps_per_s"] * raw_ms / 1000, 2),
+                        "speedup_vs_raw": round(meta["steps_per_s"] / k * raw_ms / 1000, 2),
                         "wall_s_total": round(wall, 1),
                         "load_avg_1min_start": round(load, 2),
                         "load_avg_1min_end": round(os.getloadavg()[0], 2),

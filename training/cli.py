@@ -14,6 +14,7 @@ from agents.learned import ALGORITHMS
 from conclave_env.argtypes import non_negative_int, positive_int
 from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConclaveError
+from training.threads import torch_threads_set
 
 HELP = "train a learned attacker against a defense (needs conclave-env[train])"
 DESCRIPTION = (
@@ -212,18 +213,19 @@ def _show(args: argparse.Namespace, result: dict, extra: dict | None = None) -> 
 
 def run(args: argparse.Namespace) -> int:
     """Train, evaluate against the honest baseline, print the table; returns the exit code."""
-    from training.train import train_attacker
-
     if args.algorithm == "CEM":
         return _run_search(args)
     if args.policies == "separate":
         return _run_separate(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")
-    print(
-        f"{args.algorithm} on {args.envs} env(s) ({vec}); torch: {args.torch_threads} thread(s) "
-        "per process (--torch-threads)",
-        flush=True,
-    )
+    with torch_threads_set(args.torch_threads):  # training and its evaluation
+        return _run_sb3(args, vec)
+
+
+def _run_sb3(args: argparse.Namespace, vec: str) -> int:
+    """Train with stable-baselines3, evaluate, print the table."""
+    from training.train import train_attacker
+
     try:
         model = train_attacker(
             defense=args.defense,
@@ -269,6 +271,12 @@ def _run_separate(args: argparse.Namespace) -> int:
     if args.resume:
         print("conclave train: error: resume: not with --policies separate", file=sys.stderr)
         return 2
+    with torch_threads_set(args.torch_threads):  # training and its evaluation
+        return _separate(args)
+
+
+def _separate(args: argparse.Namespace) -> int:
+    """Train the separate policies, evaluate them together, print the table."""
     from training.separate import evaluate_separately, train_separately
 
     try:

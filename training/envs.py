@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import inspect
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -317,15 +318,20 @@ def collusion_vec_env(games: Sequence[Callable[[], Any]]):
     return CollusionVecEnv(games)
 
 
+_FINAL_KEYS = frozenset({"final_obs", "_final_obs", "final_info", "_final_info"})
+
+
 def _unbatch(infos: dict, i: int) -> dict:
     """Game ``i``'s info dict from Gymnasium's batched infos (dict of arrays, ``_key`` masks).
 
-    A numeric entry comes back as a Python scalar (Gymnasium stacked it into a numpy array of
-    one dtype); any other entry is the game's own object.
+    A key's mask is ``_key``: a key starting with "_" is a mask only where the key it masks is
+    there too. An entry stacked in a numeric array (Gymnasium does so when the games agree on
+    its type) comes back as a Python scalar, a row of a stacked array as that row; an entry of
+    an object array is the game's own object.
     """
     out: dict = {}
     for key, value in infos.items():
-        if key.startswith("_"):
+        if key.startswith("_") and key[1:] in infos:
             continue
         mask = infos.get(f"_{key}")
         if mask is not None and not mask[i]:
@@ -333,9 +339,11 @@ def _unbatch(infos: dict, i: int) -> dict:
         if isinstance(value, dict):
             out[key] = _unbatch(value, i)
         elif isinstance(value, np.ndarray) and value.dtype != object:
-            out[key] = value[i].item()
-        else:
+            out[key] = value[i].item() if value.ndim == 1 else value[i].copy()
+        elif isinstance(value, np.ndarray):
             out[key] = value[i]
+        else:
+            out[key] = value
     return out
 
 
@@ -349,7 +357,10 @@ def gymnasium_vec_env(vector_env: Any):
     ``TimeLimit.truncated``, and its reset info goes to ``reset_infos``; rewards are float32.
     So PPO on it plays what it plays on a DummyVecEnv of the same games (tested). The games
     must be reachable as ``vector_env.envs`` (in this process) for ``env_method`` and the
-    attribute calls.
+    attribute calls. Infos come back as each game gave them where the vector env kept them
+    so (AttackerVectorEnv does); from Gymnasium's own stacking, numeric entries come back as
+    Python scalars and stacked arrays as rows. Gymnasium resets all games with one options
+    dict, so per-game ``set_options`` that differ are refused (ConfigError).
     """
     from gymnasium.vector import AutoresetMode
     from stable_baselines3.common.env_util import is_wrapped
@@ -374,14 +385,16 @@ def gymnasium_vec_env(vector_env: Any):
 
         def reset(self):
             options = self._options if any(self._options) else None
+            seeds = list(self._seeds)
+            self._reset_seeds()
+            self._reset_options()  # used once, as DummyVecEnv does, even if refused below
             if options is not None and len({repr(o) for o in options}) > 1:
+                # Gymnasium's vector reset takes one options dict for all its games
                 raise ConfigError("options", "one reset option dict for every game")
             obs, infos = self.vector_env.reset(
-                seed=list(self._seeds), options=None if options is None else options[0]
+                seed=seeds, options=None if options is None else options[0]
             )
             self.reset_infos = [_unbatch(infos, i) for i in range(self.num_envs)]
-            self._reset_seeds()
-            self._reset_options()
             return obs
 
         def step_async(self, actions: np.ndarray) -> None:
@@ -398,7 +411,7 @@ def gymnasium_vec_env(vector_env: Any):
                     info = _unbatch(final_info, i)
                     info["terminal_observation"] = final_obs[i]
                     self.reset_infos[i] = _unbatch(
-                        {k: v for k, v in infos.items() if "final_" not in k}, i
+                        {k: v for k, v in infos.items() if k not in _FINAL_KEYS}, i
                     )
                 else:
                     info = _unbatch(infos, i)
@@ -420,8 +433,8 @@ def gymnasium_vec_env(vector_env: Any):
             return [env.get_wrapper_attr(attr_name) for env in self._targets(indices)]
 
         def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-            for env in self._targets(indices):
-                env.set_wrapper_attr(attr_name, value)
+            for env in self._targets(indices):  # on the outermost wrapper, as DummyVecEnv
+                setattr(env, attr_name, value)
 
         def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
             return [
@@ -432,6 +445,12 @@ def gymnasium_vec_env(vector_env: Any):
             return [is_wrapped(env, wrapper_class) for env in self._targets(indices)]
 
         def get_images(self) -> list:
+            if self.render_mode != "rgb_array":  # as DummyVecEnv: nothing to draw
+                warnings.warn(
+                    f"the render mode is {self.render_mode}, not rgb_array: no images",
+                    stacklevel=2,
+                )
+                return [None for _ in self.envs]
             return [env.render() for env in self.envs]
 
     return GymnasiumVecEnv(vector_env)

@@ -17,8 +17,13 @@ DEFAULT_TORCH_THREADS = 1
 @contextmanager
 def torch_threads_set(threads: int = DEFAULT_TORCH_THREADS) -> Iterator[int]:
     """Run the block with torch using ``threads`` intra-op threads in this process; the count
-    before is restored on leaving, so a caller's own setting survives a training run."""
-    import torch
+    before is restored on leaving, so a caller's own setting survives a training run. Without
+    torch installed there is nothing to set (training then says what to install)."""
+    try:
+        import torch
+    except ImportError:
+        yield int(threads)
+        return
 
     before = torch.get_num_threads()
     torch.set_num_threads(int(threads))

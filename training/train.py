@@ -303,6 +303,13 @@ def train_attacker(
         vec_env = _build_vec_env(
             defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed
         )
+        if progress:
+            how = vec if len(attackers) == 1 else "colluding games in this process"
+            print(
+                f"{algorithm}: {n_envs} env(s) ({how}); torch: {torch_threads} thread(s) in "
+                "this process",
+                flush=True,
+            )
         try:
             tb = str(out / TENSORBOARD_DIR) if tensorboard and _tensorboard_available() else None
             previous = _previous_run(out) if resume else None

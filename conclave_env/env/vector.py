@@ -105,19 +105,27 @@ class AttackerVectorEnv(SyncVectorEnv):
 
         Gymnasium stacks an array-valued info assuming every game gives the same shape; the
         fused tracks differ from game to game, so each game's array is one object entry here.
+        A numeric entry is stacked in an array of its type, as Gymnasium does, while the games
+        agree on the type; where they do not (a float in one game, None or an int in another:
+        an empty picture's ``rmse_m`` is None) the entry becomes an object array holding each
+        game's value as given, never a cast (None would become nan, a float an int).
         """
         for key, value in env_info.items():
             if isinstance(value, dict):
                 batch = self._add_info(vector_infos.get(key, {}), value, env_num)
             else:
                 batch = vector_infos.get(key)
+                numeric = type(value) in (int, float, bool) or isinstance(value, np.number)
                 if batch is None:
-                    numeric = type(value) in (int, float, bool) or isinstance(value, np.number)
                     batch = (
                         np.zeros(self.num_envs, dtype=type(value))
                         if numeric
                         else np.full(self.num_envs, None, dtype=object)
                     )
+                elif batch.dtype != object and not (
+                    numeric and np.dtype(type(value)) == batch.dtype
+                ):
+                    batch = batch.astype(object)  # the games disagree on the type
                 batch[env_num] = value
             mask = vector_infos.get(f"_{key}")
             if mask is None:

@@ -3,6 +3,7 @@ training's torch threads (skipped without stable-baselines3)."""
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 import pytest
 
@@ -52,10 +53,23 @@ def _plain(value):
     return (type(value).__name__, repr(value))
 
 
-def test_batched_plays_what_dummy_plays(small_bank):
+def _mixed(rows) -> bool:
+    """Whether some vector step's games disagree on the type of ``picture.rmse_m`` (None where
+    the picture is empty, a float elsewhere): what Gymnasium's stacking would cast."""
+    for row in rows:
+        kinds = {type(d.get("picture", {}).get("rmse_m", 0.0)) for d in row}
+        if len(kinds) > 1:
+            return True
+    return False
+
+
+@pytest.mark.parametrize(
+    "n_envs, game", [(2, {}), (3, {"end_on_caught": True})], ids=["fixed-ends", "caught-ends"]
+)
+def test_batched_plays_what_dummy_plays(small_bank, n_envs, game):
     steps = 3 * ROUNDS + 1  # three episode ends per game: the autoreset path runs
-    dummy = _build_vec_env("conclave", ["cav_1"], small_bank, ROUNDS, {}, 2, "dummy", 7)
-    batched = _build_vec_env("conclave", ["cav_1"], small_bank, ROUNDS, {}, 2, "batched", 7)
+    dummy = _build_vec_env("conclave", ["cav_1"], small_bank, ROUNDS, game, n_envs, "dummy", 7)
+    batched = _build_vec_env("conclave", ["cav_1"], small_bank, ROUNDS, game, n_envs, "batched", 7)
     assert isinstance(batched.vector_env, AttackerVectorEnv)
     a, ia = _play(dummy, steps)
     b, ib = _play(batched, steps)
@@ -68,7 +82,10 @@ def test_batched_plays_what_dummy_plays(small_bank):
         for d1, d2 in zip(row_a, row_b, strict=True):
             assert _plain(d1) == _plain(d2)
             ends += "terminal_observation" in d1
-    assert ends == 2 * 3  # every game ended three times, each with its terminal observation
+    if not game:
+        assert ends == 2 * 3  # every game ended three times, each with its terminal observation
+    else:  # games caught early end at different steps, and their infos' types differ
+        assert ends > n_envs * 3 and _mixed(ia)
     assert all(
         "attack" in d and "episode" in d for row in ia for d in row if "terminal_observation" in d
     )
@@ -108,3 +125,64 @@ def test_training_runs_on_the_given_threads_and_restores_them(small_bank, tmp_pa
         assert seen == [1]  # training's default: one thread in this process
         assert torch.get_num_threads() == 2  # the caller's setting, restored
     assert torch.get_num_threads() == before
+
+
+class _Toy(gymnasium.Env):
+    """Two-step episodes whose infos hold an array, a "_"-key, a "final_"-key and a None."""
+
+    observation_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    action_space = gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.k = 0
+        return np.zeros(2, np.float32), {"is_final_round": False, "_private": 1}
+
+    def step(self, action):
+        self.k += 1
+        info = {"vec": np.arange(3.0) + self.k, "_private": self.k, "rmse": None}
+        return np.full(2, self.k / 4, np.float32), 0.5, self.k >= 2, False, info
+
+
+def test_the_adapter_over_gymnasiums_own_sync_vector_env():
+    vector = gymnasium.vector.SyncVectorEnv(
+        [_Toy, _Toy], autoreset_mode=gymnasium.vector.AutoresetMode.SAME_STEP
+    )
+    vec = gymnasium_vec_env(vector)
+    vec.seed(0)
+    vec.reset()
+    assert vec.reset_infos == [{"is_final_round": False, "_private": 1}] * 2
+    vec.step_async(np.zeros((2, 1), np.float32))
+    _, rewards, dones, infos = vec.step_wait()
+    assert rewards.dtype == np.float32 and not dones.any()
+    for info in infos:
+        np.testing.assert_array_equal(info["vec"], [1.0, 2.0, 3.0])
+        assert info["_private"] == 1 and info["rmse"] is None
+    vec.step_async(np.zeros((2, 1), np.float32))
+    obs, _, dones, infos = vec.step_wait()
+    assert dones.all() and not obs.any()  # the reset observations
+    for info in infos:
+        np.testing.assert_array_equal(info["terminal_observation"], [0.5, 0.5])
+        assert info["_private"] == 2 and info["TimeLimit.truncated"] is False
+    assert vec.reset_infos == [{"is_final_round": False, "_private": 1}] * 2
+    vec.close()
+
+
+def test_the_cli_evaluates_on_the_threads_it_trained_on(small_bank, tmp_path, monkeypatch):
+    from conclave_cli import main
+    from training import cli
+
+    seen = []
+    evaluate = cli._evaluate
+
+    def spy(args, model, algorithm):
+        seen.append(torch.get_num_threads())
+        return evaluate(args, model, algorithm)
+
+    monkeypatch.setattr(cli, "_evaluate", spy)
+    argv = ["train", "--timesteps", "8", "--max-rounds", "2", "--bank", str(small_bank)]
+    argv += ["--out", str(tmp_path / "run"), "--no-tensorboard", "--no-progress"]
+    argv += ["--eval-episodes", "1", "--torch-threads", "1"]
+    with torch_threads_set(2):
+        assert main(argv) == 0
+    assert seen == [1]
