@@ -6,7 +6,6 @@ from __future__ import annotations
 import copy
 import pickle
 
-import numpy as np
 import pytest
 
 import attacks
@@ -86,15 +85,23 @@ def test_shared_sensing_is_read_only_and_the_memo_survives_copies_not_pickles(sm
 
 
 def test_no_memo_senses_every_round(small_bank, monkeypatch):
+    """Without a memo each episode senses its 5 rounds (reset senses round 0, the last step
+    none); the same two episodes sharing a memo sense them once, the second reads all 5."""
     calls = []
     original = SensingPipeline._run
     monkeypatch.setattr(
         SensingPipeline, "_run", lambda s, *a: (calls.append(1), original(s, *a))[1]
     )
-    _episode(small_bank, "none", (), None, rounds=5)
+    alone = _episode(small_bank, "none", (), None, rounds=5)
     _episode(small_bank, "none", (), None, rounds=5)
     assert len(calls) == 10
-    assert np.isfinite(len(calls))
+    calls.clear()
+    memo = SensingMemo()
+    first = _episode(small_bank, "none", (), memo, rounds=5)
+    assert len(calls) == 5 and memo.misses == 5 and memo.hits == 0
+    second = _episode(small_bank, "none", (), memo, rounds=5)
+    assert len(calls) == 5 and memo.hits == 5  # not one round sensed again
+    assert first == second == alone
 
 
 def test_a_fault_that_cannot_be_serialized_is_sensed_not_shared(small_bank):

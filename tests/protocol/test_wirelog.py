@@ -9,6 +9,8 @@ import types
 
 import pytest
 
+from conclave_env.protocol import agreement, codec, linkauth
+from conclave_env.protocol.schema import BaMessage, EchoMessage, VoteMessage
 from conclave_env.protocol.wirelog import WireLog
 
 
@@ -46,23 +48,87 @@ def test_phase_king_round_keeps_a_fraction_of_its_wire_bytes(scenario):
     assert sc.proto.last_transcript is out.transcript
 
 
-def test_wire_log_reads_as_the_list_of_its_entries(scenario):
+def _record_what_is_sent(monkeypatch):
+    """Record, for every WireLog, the entries its writers hand it, as they produced them: plain
+    entries as given, and a link group's frames as ``sealed_heads`` built them for the air
+    (``heads[j] + tags[j]``, what ``sealed_links`` sends), not as the log rebuilds them.
+
+    Returns ``sent(log)``: (that log's entries in the order written, its link groups' sizes)."""
+    logs: dict[int, tuple[WireLog, list, list]] = {}  # the log held: its id stays its own
+    built: dict[int, list[bytes]] = {}  # id(tags) -> the heads built with them
+
+    def of(log):
+        return logs.setdefault(id(log), (log, [], []))
+
+    def sealed_heads(*args):
+        code, common, heads, tags = linkauth_sealed_heads(*args)
+        built[id(tags)] = heads
+        return code, common, heads, tags
+
+    linkauth_sealed_heads = linkauth.sealed_heads
+    monkeypatch.setattr(linkauth, "sealed_heads", sealed_heads)
+    monkeypatch.setattr(agreement, "sealed_heads", sealed_heads)
+    append, extend, add_links = WireLog.append, WireLog.extend, WireLog.add_links
+
+    # each records what the log took (a frozen log refuses, and nothing is recorded)
+    def rec_append(self, entry):
+        append(self, entry)
+        of(self)[1].append(entry)
+
+    def rec_extend(self, entries):
+        entries = list(entries)
+        extend(self, entries)
+        of(self)[1].extend(entries)
+
+    def rec_add_links(self, rnd, sender, receivers, enc, code, common, tags):
+        add_links(self, rnd, sender, receivers, enc, code, common, tags)
+        if not tags:
+            return  # nothing sent: no entry
+        heads = built.pop(id(tags))
+        assert len(heads) == len(tags) == len(receivers)
+        frames = [h + t for h, t in zip(heads, tags, strict=True)]
+        _, entries, groups = of(self)
+        entries.extend((rnd, sender, q, f) for q, f in zip(receivers, frames, strict=True))
+        groups.append(len(frames))
+
+    monkeypatch.setattr(WireLog, "append", rec_append)
+    monkeypatch.setattr(WireLog, "extend", rec_extend)
+    monkeypatch.setattr(WireLog, "add_links", rec_add_links)
+    return lambda log: of(log)[1:]
+
+
+def test_wire_log_reads_as_the_frames_put_on_the_air(scenario, monkeypatch):
+    """Iteration, indexing, slicing and equality of a round's log give the entries its writers
+    sent, in order, with the bytes the senders built (an independent record of the round, see
+    ``_record_what_is_sent``), link groups included; each link frame decodes to a message from
+    its sender to its receiver that re-encodes (codec.encode, the reference encoder) to it."""
+    sent = _record_what_is_sent(monkeypatch)
     sc = scenario(cavs=8, cises=4)
     sc.step(0)
     log = sc.step(1).transcript
-    entries = list(log)
-    assert len(log) == len(entries) > 1000
-    assert log == entries and entries == log and log == tuple(entries)
-    assert [log[i] for i in range(len(log))] == entries
-    assert log[-1] == entries[-1] and log[-len(log)] == entries[0]
-    assert log[5:900:7] == entries[5:900:7] and log[::-1] == entries[::-1]
-    assert log != entries[:-1] and log != [*entries[:-1], (0, "x", "y", b"")]
+    want, groups = sent(log)
+    assert len(want) > 1000 and len(groups) > 10 and sum(groups) > len(want) / 2
+    assert len(log) == len(want)
+    assert list(log) == want
+    assert log == want and want == log and log == tuple(want)
+    assert [log[i] for i in range(len(log))] == want
+    assert log[-1] == want[-1] and log[-len(log)] == want[0]
+    assert log[5:900:7] == want[5:900:7] and log[::-1] == want[::-1]
+    assert log != want[:-1] and log != [*want[:-1], (0, "x", "y", b"")]
+    links = 0
+    for rnd, sender, receiver, data in log:
+        msg = codec.decode(data)
+        if isinstance(msg, EchoMessage | VoteMessage | BaMessage):
+            assert (rnd, msg.sender, msg.receiver) == (1, sender, receiver)
+            assert codec.encode(msg) == data
+            links += 1
+    assert links == sum(groups)  # no faults: every link frame went out in a link group
     with pytest.raises(IndexError):
         log[len(log)]
     with pytest.raises(TypeError):
-        log.append(entries[0])  # frozen: handed-out logs never change
+        log.append(want[0])  # frozen: handed-out logs never change
     copy = pickle.loads(pickle.dumps(log))
-    assert copy == entries and type(copy) is WireLog
+    assert copy == want and type(copy) is WireLog
 
 
 def test_wire_log_of_plain_and_link_entries():
