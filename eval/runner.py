@@ -151,8 +151,12 @@ def _warm_up(
     shadow = type(getattr(env.defense, "trust", None)) is not NoTrust
     trace = Trace.empty(env.possible_agents, env.config.participants(), shadow, cache)
     round_s = env.config.round_s
-    # rounds ending before the fault start are fault-free for every test of the run
-    while (env.round + 1) * round_s < start:
+    # rounds ending before the fault start are fault-free for every test of the run; stepping
+    # a round senses the next one, so the warm-up stops while the round it has sensed (the
+    # next to be judged) still ends before the start: each test sets its fault in time for
+    # the sensing of the round ending at the start (eval/detection.py), as a fault given to
+    # the environment from the start would act (tests/eval/test_campaign_reference.py)
+    while (env.round + 2) * round_s < start:
         _step(env, trace, zeros)
     return env, trace, zeros
 
