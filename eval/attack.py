@@ -270,7 +270,9 @@ def play_episode(
     without) meets: the env plays the warm-up inside ``reset`` (``warmup_rounds``), so the
     observation's round progress is 0 at the attack's first round. A fault is scheduled at
     the warm-up's end of an episode reset without one, whose warm-up rounds are stepped
-    honestly; both give the same rounds (tested)."""
+    honestly (without a warm-up, the episode is reset again with the fault scheduled, since
+    reset senses round 0); each gives the rounds of the fault given to the environment from
+    the start (tested)."""
     is_fault = player.kind == "fault"
     if is_fault:
         env, obs = _fault_start(defense, seed, rounds, bank, warmup)
@@ -284,6 +286,8 @@ def play_episode(
             env.unwrapped.set_faults(
                 [attacks.make(player.fault, player.targets, player.severity, start=start)]
             )
+            if not warmup:  # the fault acts on round 0, which reset sensed: reset again with it
+                obs = env.reset(seed=seed)[0]
         ep = Episode()
         zeros = np.zeros(ACTION_SIZE, np.float32)
         first = player.targets[0]

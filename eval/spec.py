@@ -140,9 +140,11 @@ class CampaignSpec:
                 )
         if start_range is None:
             start_range = proto["start_range"]
-        if len(start_range) != 2 or not 1 <= start_range[0] <= start_range[1]:
+        # a fault starting at 1 s would act on round 0, which reset senses before a campaign
+        # can set a test's fault on its copy of the warm-up (eval/runner.py _warm_up)
+        if len(start_range) != 2 or not 2 <= start_range[0] <= start_range[1]:
             raise ConfigError(
-                "start_range", f"must be (lo, hi) with 1 <= lo <= hi, got {start_range}"
+                "start_range", f"must be (lo, hi) with 2 <= lo <= hi, got {start_range}"
             )
         scenario = dict(scenario or {})
         for key in scenario:

@@ -55,8 +55,9 @@ def test_copies_read_matching_rounds_and_catch_up_where_they_differ(
     small_bank, monkeypatch, defense
 ):
     """Copies of a warmed-up episode: fault-free, two transmit faults (with CONClave both leave
-    cav_1 out of the agreed reports: the second reads the first's outcomes), a report fault
-    (its first round still matches). Each gives what the same copy gives without a memo."""
+    cav_1 out of the agreed reports: the second reads the first's outcomes), a sensing fault
+    (E2, set after round 25 was sensed: that round still matches, the next ones differ). Each
+    gives what the same copy gives without a memo."""
     plain = _episode(small_bank, defense, None)
     shared = _episode(small_bank, defense, TrustMemo())
     assert plain.defense.history is None and shared.defense.history == ROOT

@@ -295,15 +295,18 @@ _SOME = ("E1", "E5", "E10", "E13", "E14")
         ("trupercept", 3, ("cav_1",), None),
         ("conclave", 1, ("cav_1", "cis_0"), _SOME),
         ("trupercept", 2, ("cav_0", "cav_2"), _SOME),
+        ("conclave", 0, ("cav_1",), None),  # no warm-up: the fault acts on round 0
+        ("trupercept", 0, ("cav_0", "cav_2"), _SOME),
     ],
 )
 def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_reset(
     small_bank, defense, warmup, targets, faults
 ):
     """Every fault E1-E14 (None: all), played from the kept start of its (defense, seed)
-    (reset, then the warm-up's first rounds honest), gives the very rounds of the fault
-    scheduled right after a fresh reset with the whole warm-up stepped honestly (how fault
-    players played before); also with the shortest warm-ups and two targets."""
+    (reset, then the warm-up's first rounds honest), gives the very rounds of the fault given
+    to the environment's constructor, with the whole warm-up stepped honestly; also with the
+    shortest warm-ups (none: the fault acts on round 0, which reset senses) and two
+    targets."""
     import attacks
     import conclave_env
     from eval import attack
@@ -312,13 +315,16 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
         return any(infos[t]["flagged"] or infos[t]["status"] != "trusted" for t in targets)
 
     def reference(fid: str, severity: float) -> attack.Episode:
+        kw = dict(defense=defense, bank=small_bank, max_rounds=warmup + ROUNDS, info_level="full")
+        probe = conclave_env.parallel_env(**kw)
+        probe.reset(seed=0)
+        first_end = float(probe.unwrapped.pending_round.window.times[-1])
+        start = first_end + (warmup - 0.5) * probe.unwrapped.config.round_s
+        probe.close()
         env = conclave_env.parallel_env(
-            defense=defense, bank=small_bank, max_rounds=warmup + ROUNDS, info_level="full"
+            faults=[attacks.make(fid, targets, severity, start=start)], **kw
         )
         env.reset(seed=0)
-        first_end = float(env.unwrapped.pending_round.window.times[-1])
-        start = first_end + (warmup - 0.5) * env.unwrapped.config.round_s
-        env.unwrapped.set_faults([attacks.make(fid, targets, severity, start=start)])
         zeros = np.zeros(10, np.float32)
         ep = attack.Episode()
         for r in range(warmup + ROUNDS):
@@ -338,7 +344,7 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
             severity = max(entry.steps)
             player = attack.Player(entry.fault_id, "fault", targets, entry.fault_id, severity)
             ep = attack.play_episode(defense, player, 0, ROUNDS, small_bank, warmup)
-            assert len(attack._STARTS) == 1  # every fault player continues one kept start
+            assert len(attack._STARTS) == (1 if warmup else 0)  # one kept start, if any
             ref = reference(entry.fault_id, severity)
             assert ep.times == ref.times and ep.caught == ref.caught, entry.fault_id
             for a, b in zip(ep.fused, ref.fused, strict=True):
