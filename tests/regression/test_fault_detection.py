@@ -47,11 +47,12 @@ CONCLAVE = {
 # computed): the faults it catches at the highest severity in the test-bank run. It misses E1,
 # E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), and E14 since it
 # became own-location only (0364a87), unlike the TruPercept of results.csv; re-derive this table
-# once the paper campaign is re-run.
+# once the paper campaign is re-run. E5 at 1.0 is missed in the test-bank run since the
+# campaign's sensing-stage faults act from the round ending at their start (session 22; the
+# paper campaign: 9 of 10 at 1.0, was 10 of 10).
 TRUPERCEPT = {
     "E3": 10.0,
     "E4": 1.0,
-    "E5": 1.0,
     "E13": 1.0,
 }
 SEVERITIES = {"conclave": CONCLAVE, "trupercept": TRUPERCEPT}
