@@ -365,7 +365,7 @@ def _fault_start(defense, seed: int, rounds: int, bank, warmup: int):
     faults). The player sets its fault before stepping round ``warmup - 1`` itself, since the
     end of that step senses the first attacked round. So every fault player of a (defense,
     seed) continues a copy of one kept start and plays the rounds it plays when its fault is
-    set right after the reset (tested for E1-E14).
+    given to the environment from the start (tested for E1-E14).
     """
 
     def reset():
