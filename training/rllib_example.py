@@ -83,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
 
     ray.init(address=args.address, include_dashboard=False, num_cpus=None)
     # Ray gives its workers OMP_NUM_THREADS from their CPU share (1 by default); the local
-    # learner runs here, on torch's default of a thread per core unless set (3-4x slower on 2
-    # cores: docs/training.md)
+    # learner runs here, on torch's default of a thread per core unless set (several times
+    # slower on 2 cores: docs/training.md)
     with torch_threads_set(args.torch_threads) as threads:
         print(f"torch: {threads} thread(s) in this process")
         try:

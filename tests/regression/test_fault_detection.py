@@ -46,10 +46,10 @@ CONCLAVE = {
 # TruPercept as re-implemented for issue 9 (commit 0a25d91, after docs/results/paper was
 # computed): the faults it catches at the highest severity in the test-bank run. It misses E1,
 # E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), and E14 since it
-# became own-location only (0364a87), unlike the TruPercept of results.csv; re-derive this table
-# once the paper campaign is re-run. E5 at 1.0 is missed in the test-bank run since the
-# campaign's sensing-stage faults act from the round ending at their start (session 22; the
-# paper campaign: 9 of 10 at 1.0, was 10 of 10).
+# became own-location only (0364a87), unlike the TruPercept of results.csv; checked against the
+# paper campaign re-run in session 22 (E3, E4, E13 at these severities: 8-10 of 10). E5 at
+# 1.0 is missed in the test-bank run since the campaign's sensing-stage faults act from the
+# round ending at their start (session 22; the paper campaign: 9 of 10 at 1.0, was 10 of 10).
 TRUPERCEPT = {
     "E3": 10.0,
     "E4": 1.0,
