@@ -18,7 +18,6 @@ comparison of its ``results.csv`` with ``--compare`` (for the whole paper protoc
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import resource
@@ -34,15 +33,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_env import raw_highway  # noqa: E402
 
+from eval.store import load_rows  # noqa: E402
+
 IGNORED = {"wall_s"}  # the only column that differs between identical runs
 
 
 def compare(ours: Path, committed: Path) -> dict:
-    """Rows of ``ours`` equal to ``committed`` (by test id and defense), cells differing."""
+    """Rows of ``ours`` equal to ``committed`` (by test id), cells differing; each a campaign
+    folder or its results.csv."""
 
     def rows(path: Path) -> dict:
-        with path.open(newline="") as f:
-            return {(r["test_id"], r["defense"]): r for r in csv.DictReader(f)}
+        folder = path.parent if path.suffix == ".csv" else path
+        return {r["test_id"]: r for r in load_rows(folder)}  # the campaign's own reader
 
     a, b = rows(ours), rows(committed)
     differing = 0
@@ -94,7 +96,7 @@ def main() -> None:
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:
             sys.exit(f"conclave eval failed ({done.returncode}):\n{done.stderr[-2000:]}")
-        result = None if args.compare is None else compare(out / "results.csv", args.compare)
+        result = None if args.compare is None else compare(out, args.compare)
     raw_after = raw_highway(args.raw_steps)
     raw_ms = (raw_before["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
     print(

@@ -160,6 +160,15 @@ class AttackStats(gymnasium.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+def game_kwargs(bank: Any, env_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The keyword arguments of a training game: full infos (the tallies read them), the
+    caller's ``env_kwargs`` over them, and ``bank`` when given."""
+    kwargs = {"info_level": "full", **(env_kwargs or {})}
+    if bank is not None:
+        kwargs["bank"] = bank
+    return kwargs
+
+
 def make_attacker_env(
     defense: Any = "conclave",
     attacker: str = "cav_1",
@@ -177,9 +186,7 @@ def make_attacker_env(
     conclave_env.register_envs()
     if not isinstance(defense, str):
         defense = copy.deepcopy(defense)  # a Defense object holds state: one per environment
-    kwargs = {"info_level": "full", **(env_kwargs or {})}  # the tallies read the rich infos
-    if bank is not None:
-        kwargs["bank"] = bank
+    kwargs = game_kwargs(bank, env_kwargs)
     env = gymnasium.make(
         ENV_ID, defense=defense, attacker=attacker, max_rounds=max_rounds, **kwargs
     )
@@ -197,9 +204,7 @@ def make_colluding_game(
     ``set_reward_weights`` for a curriculum."""
     if not isinstance(defense, str):
         defense = copy.deepcopy(defense)
-    kwargs = {"info_level": "full", **(env_kwargs or {})}  # the tallies read the rich infos
-    if bank is not None:
-        kwargs["bank"] = bank
+    kwargs = game_kwargs(bank, env_kwargs)
     return TrainingColludingGame(
         attackers=list(attackers), defense=defense, max_rounds=max_rounds, **kwargs
     )

@@ -34,6 +34,7 @@ from training.envs import (
     check_algorithm,
     check_target,
     collusion_vec_env,
+    game_kwargs,
     gymnasium_vec_env,
     int_at_least,
     make_attacker_env,
@@ -193,9 +194,6 @@ def _batched_vec_env(defense, attacker, bank, max_rounds, env_kwargs, n_envs, se
 
     from conclave_env.env.vector import AttackerVectorEnv
 
-    kwargs = {"info_level": "full", **dict(env_kwargs)}  # the tallies read the rich infos
-    if bank is not None:
-        kwargs["bank"] = bank
     vector = AttackerVectorEnv(
         n_envs,
         attacker=attacker,
@@ -203,7 +201,7 @@ def _batched_vec_env(defense, attacker, bank, max_rounds, env_kwargs, n_envs, se
         wrappers=(AttackStats, Monitor),
         defense=defense,
         max_rounds=max_rounds,
-        **kwargs,
+        **game_kwargs(bank, env_kwargs),
     )
     for i, env in enumerate(vector.envs):  # as make_vec_env seeds each env's action space
         env.action_space.seed(seed + i)
