@@ -14,11 +14,24 @@ from typing import TYPE_CHECKING
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.linkauth import Sent
 from conclave_env.protocol.messages import RoundToken, SensingMessage, seal
+from conclave_env.protocol.wire import ProtocolError
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner
 
 _ZERO_TOKEN = RoundToken("?", 0, bytes(16), bytes(32), bytes(32), bytes(32), 0.0, bytes(64))
+
+
+def _seal_hooked(rnd: int, sender: str, cred, tok, report, key) -> tuple[bytes, bytes] | None:
+    """(frame, digest) of the sensing message a participant's hooks (a hostile insider's own
+    code) made of its credential and token, signed with its own key; None if no frame can
+    carry it (a field no encoding has: NaN, out of range, the wrong type or length, no
+    credential), in which case nothing is sent and the round sees the message missing."""
+    try:
+        msg = SensingMessage(rnd, sender, cred.public, tok, report, bytes(64))
+        return seal(msg, lambda d: sign(key, b"sensing", d))
+    except (ProtocolError, TypeError, ValueError, AttributeError, OverflowError):
+        return None
 
 
 class SensingPhase:
@@ -35,6 +48,7 @@ class SensingPhase:
         sent = Sent()
         rsu_valid: dict[str, set[bytes]] = {q: set() for q in names}
         tx, rnd, verdict, note = self.tx, self.round, self.sensing_verdict, self.note
+        data = None  # the last frame sealed (a lone participant's, for the RSU)
         for ia, a in enumerate(names):
             m = members[a]
             cred, tok = m.credential, m.token or _ZERO_TOKEN
@@ -43,17 +57,25 @@ class SensingPhase:
                 cred = f.tamper_credential(a, cred, p.minter)
                 tok = f.tamper_token(a, tok, dict(m.archive))
             report = self.reports[a]
-            msg = SensingMessage(rnd, a, cred.public, tok, report, bytes(64))
-            data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
+            if hooks:
+                sealed = _seal_hooked(rnd, a, cred, tok, report, m.sign_key)
+                if sealed is None:  # no frame can carry what the hooks made: nothing is sent
+                    continue
+                data, digest = sealed
+                # receivers parse the frame (no memo entry): they hold what the wire carries,
+                # never the hook's own objects
+            else:
+                msg = SensingMessage(rnd, a, cred.public, tok, report, bytes(64))
+                data, digest = seal(msg, lambda d, k=m.sign_key: sign(k, b"sensing", d))
+                # ``data`` is ``encode`` of ``msg`` with its signature: its parse is that
+                # message (encode/decode round-trip exactly), so the frame is not parsed back
+                self._sensing_memo[id(data)] = (
+                    data,
+                    SensingMessage(rnd, a, msg.credential, tok, report, data[-64:]),
+                    digest,
+                )
             self.by_digest[digest] = report
             self._sealed[id(data)] = (data, digest)  # seal hashed the frame already
-            # ``data`` is ``encode`` of ``msg`` with its signature: its parse is that message
-            # (encode/decode round-trip exactly), so the frame is not parsed back
-            self._sensing_memo[id(data)] = (
-                data,
-                SensingMessage(rnd, a, msg.credential, tok, report, data[-64:]),
-                digest,
-            )
             acc[a][a] = intern(digest)
             row = delays[ia]
             if not hooks:
@@ -114,7 +136,7 @@ class SensingPhase:
                         peer_tokens[q][a] = got[0].token
                         arrive[q].append(row[iq])
         self.witness_missing(sent, names, names, "sensing")
-        if n == 1:  # no peer to send to: the RSU still hears the broadcast
+        if n == 1 and data is not None:  # no peer to send to: the RSU still hears the broadcast
             got, why = verdict(data, names[0], rsu, self.rsu_pubs)
             if why is None:
                 rsu_valid[names[0]].add(got[1])

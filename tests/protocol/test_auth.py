@@ -446,3 +446,63 @@ def test_enrollment_refuses_a_key_that_is_not_bytes_with_a_typed_error(kind):
     with pytest.raises(ConfigError) as exc:
         enroll(bytes(16), kind(pub.sign_pub), pub.kx_pub, sc.proto.mnf, sc.proto.gov)
     assert exc.value.field == "sign_pub"
+
+
+_HOSTILE_TOKENS = {
+    # fields no frame can encode: the insider's message never leaves it
+    "nan issued_at": lambda t: replace(t, issued_at=float("nan")),
+    "epoch out of range": lambda t: replace(t, epoch=2**70),
+    "negative epoch": lambda t: replace(t, epoch=-1),
+    "bool epoch": lambda t: replace(t, epoch=True),
+    "short uuid": lambda t: replace(t, uuid=b"\x01\x02"),
+    "not a token": lambda t: object(),
+    # encodable, but mutable or odd types: the wire carries bytes, receivers parse bytes
+    "bytearray kx_pub": lambda t: replace(t, kx_pub=bytearray(t.kx_pub)),
+    "bytearray signature": lambda t: replace(t, signature=bytearray(t.signature)),
+    "numpy epoch": lambda t: replace(t, epoch=np.int64(t.epoch)),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(_HOSTILE_TOKENS))
+def test_an_insiders_hostile_token_never_raises_and_never_reaches_a_receiver(kind):
+    """A participant's own hooks (an insider holding its keys) hand the sensing phase tokens no
+    frame can carry, or odd types that encode: the round neither raises nor lets the hook's
+    objects in. What cannot be encoded is not sent (the sender is missing: rejected); what
+    encodes is what the wire carries, and receivers hold only parsed bytes."""
+    sc = Scenario(revocation="none")
+    tamper = _HOSTILE_TOKENS[kind]
+
+    @dataclass
+    class Hostile(Fault, TransmitHooks):
+        stage = Stage.TRANSMIT
+
+        def tamper_token(self, agent, token, archive):
+            return tamper(token)
+
+    honest_bytes = kind.startswith(("bytearray", "numpy"))
+    for r in range(3):
+        out = sc.step(r, (Hostile("x", ("cav_2",), 0.0, 0.0),))
+        if honest_bytes:  # the same bytes as the honest token: accepted
+            assert "cav_2" not in out.rejected
+        else:
+            assert "cav_2" in out.rejected
+        for tokens in sc.proto.peer_tokens.values():
+            tok = tokens.get("cav_2")
+            if tok is not None:  # what a receiver keeps is the parse of the frame
+                assert type(tok) is RoundToken and type(tok.epoch) is int
+                assert all(type(v) is bytes for v in (tok.kx_pub, tok.signature, tok.uuid))
+
+
+def test_an_insider_whose_hook_drops_its_credential_is_missing_not_a_crash():
+    sc = Scenario(revocation="none")
+
+    @dataclass
+    class NoCredential(Fault, TransmitHooks):
+        stage = Stage.TRANSMIT
+
+        def tamper_credential(self, agent, credential, minter):
+            return None
+
+    for r in range(2):
+        out = sc.step(r, (NoCredential("x", ("cav_2",), 0.0, 0.0),))
+        assert "cav_2" in out.rejected and len(out.rejected) == 1
