@@ -168,6 +168,7 @@ class ConclaveParallelEnv(ParallelEnv):
         #: the inputs of the observations not built yet (``advance`` defers them)
         self._observation_args: tuple | None = None
         self._pending: RoundSensing | None = None  # sensed and observed, judged at next step
+        self._first_round_end: float | None = None  # set by reset (``first_round_end``)
         self._record: RoundRecord | None = None  # the last judged round
         #: the game round at which the episode is truncated (warm-up rounds included)
         self._last_round = warmup_rounds + max_rounds
@@ -527,7 +528,7 @@ class ConclaveParallelEnv(ParallelEnv):
         """The time of round 0's last frame on the scene's clock (s), also after a warm-up
         played inside ``reset``: fault starts relative to the episode's start are taken from it
         (round r's last frame is taken about ``r * config.round_s`` later)."""
-        if getattr(self, "_first_round_end", None) is None:
+        if self._first_round_end is None:
             raise EpisodeError("first_round_end before the first reset()")
         return self._first_round_end
 
