@@ -1,0 +1,185 @@
+"""Every fenced ``python``, ``bash`` and ``shell`` block of README.md and docs/**/*.md runs.
+
+Each block is one test, named by its page and the line of its opening fence. A block runs as a
+user runs it, so no snippet can drift from the code:
+
+- ``python``: written to a plain script file and run with this interpreter in a subprocess
+  (no ``if __name__ == "__main__":`` guard is assumed);
+- ``bash`` / ``shell``: run by bash in a subprocess with ``set -e``, with ``conclave`` on the
+  PATH as ``python -m conclave_cli`` and this interpreter's folder first on the PATH.
+
+The working folder is a fresh temporary folder holding links to every top-level entry of the
+repository, so a block may read ``examples/...`` or ``docs/...`` as from a clone, and what it
+writes (``results/...``, ``runs/...``) lands in the temporary folder. The blocks use the scene
+bank the pages speak of (``~/.cache/conclave-env``; ``CONCLAVE_DOCS_CACHE`` names another), not
+the test suite's throwaway cache.
+
+The fence's info string carries the stage: ```` ```bash slow ```` or ```` ```python slow ````
+puts a block (a campaign, a training run, an install) in the slow stage (``pytest -m slow``).
+``pip install`` commands run only in the slow stage and only with ``CONCLAVE_DOCS_PIP=1``
+(elsewhere the environment under test is already installed), and a bare ``pytest`` command is
+the suite this test belongs to, which CI runs as its own step. Blocks that are not meant to run
+(output samples, file layouts) are fenced ```` ```text ````; ``toml`` and ``bibtex`` blocks are
+not run either.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+RUN = {"python", "bash", "shell", "sh"}
+FENCE = re.compile(r"^(?P<indent> *)(?P<ticks>`{3,})(?P<info>[^`]*)$")
+FAST_TIMEOUT_S = 120
+SLOW_TIMEOUT_S = 3600
+
+
+@dataclass(frozen=True)
+class Block:
+    """One fenced block: its page, the line of its opening fence, its language, flags and code."""
+
+    page: str
+    line: int
+    language: str
+    flags: frozenset[str]
+    code: str
+
+    @property
+    def id(self) -> str:
+        return f"{self.page}:{self.line}"
+
+
+def pages() -> list[Path]:
+    """README.md and every page under docs/, in a stable order."""
+    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def blocks_of(text: str, page: str) -> list[Block]:
+    """The fenced blocks of a page (any language), with their info strings split into words."""
+    found, lines, i = [], text.splitlines(), 0
+    while i < len(lines):
+        opening = FENCE.match(lines[i])
+        if not opening:
+            i += 1
+            continue
+        ticks, indent = opening["ticks"], len(opening["indent"])
+        words = opening["info"].split()
+        body, j = [], i + 1
+        while j < len(lines) and not re.match(rf"^ *{ticks}\s*$", lines[j]):
+            body.append(lines[j][indent:] if lines[j][:indent].isspace() else lines[j])
+            j += 1
+        language = words[0].lower() if words else ""
+        found.append(Block(page, i + 1, language, frozenset(words[1:]), "\n".join(body) + "\n"))
+        i = j + 1
+    return found
+
+
+def runnable() -> list[Block]:
+    """Every python/bash/shell block of every page."""
+    out = []
+    for path in pages():
+        page = str(path.relative_to(ROOT))
+        out += [b for b in blocks_of(path.read_text(), page) if b.language in RUN]
+    return out
+
+
+def params() -> list:
+    return [
+        pytest.param(b, id=b.id, marks=[pytest.mark.slow] if "slow" in b.flags else [])
+        for b in runnable()
+    ]
+
+
+PIP_INSTALL = re.compile(r"\b(?:python -m )?pip install\b[^&;|\n]*")
+BARE_PYTEST = re.compile(r"(^|&&|;|\|\|)\s*pytest\s*(?=$|&&|;|#)", re.M)
+
+
+def shell_script(code: str, slow: bool) -> str:
+    """The block as it runs here: pip installs only when asked, the suite's own command not."""
+    if not (slow and os.environ.get("CONCLAVE_DOCS_PIP") == "1"):
+        code = PIP_INSTALL.sub("true", code)
+    code = BARE_PYTEST.sub(lambda m: f"{m.group(1)} true ", code)
+    return "set -euo pipefail\n" + code
+
+
+def workspace(folder: Path) -> Path:
+    """A folder that looks like the repository's root to a snippet, but takes what it writes."""
+    for entry in ROOT.iterdir():
+        if entry.name.startswith(".") or entry.name in {"results", "runs"}:
+            continue
+        (folder / entry.name).symlink_to(entry)
+    bin_dir = folder / ".bin"
+    bin_dir.mkdir()
+    shim = bin_dir / "conclave"
+    shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m conclave_cli "$@"\n')
+    shim.chmod(0o755)
+    return bin_dir
+
+
+def environment(bin_dir: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PATH"] = os.pathsep.join([str(bin_dir), str(Path(sys.executable).parent), env["PATH"]])
+    env["CONCLAVE_CACHE"] = os.environ.get(
+        "CONCLAVE_DOCS_CACHE", str(Path.home() / ".cache" / "conclave-env")
+    )
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("MKL_NUM_THREADS", "1")
+    env.pop("PYTEST_CURRENT_TEST", None)
+    return env
+
+
+def test_the_pages_have_blocks_to_run():
+    """The extractor finds the README's loop and quick start (a broken parser finds nothing)."""
+    ids = {(b.page, b.language) for b in runnable()}
+    assert ("README.md", "python") in ids and ("README.md", "bash") in ids
+
+
+def test_the_extractor_reads_fences_info_strings_and_indentation():
+    page = "text\n```bash slow\nconclave eval\n```\n  ```python\n  x = 1\n  ```\n```text\nno\n```\n"
+    found = blocks_of(page, "p.md")
+    assert [(b.line, b.language, sorted(b.flags), b.code) for b in found] == [
+        (2, "bash", ["slow"], "conclave eval\n"),
+        (5, "python", [], "x = 1\n"),
+        (8, "text", [], "no\n"),
+    ]
+
+
+def test_installs_and_the_suite_itself_are_left_to_their_stages():
+    script = shell_script("pip install -e . && conclave eval\npip install -e '.[test]' && pytest\n", False)
+    assert "pip" not in script and "pytest" not in script
+    assert "true && conclave eval" in script
+
+
+@pytest.mark.parametrize("block", params())
+def test_block_runs(block: Block, tmp_path: Path):
+    bin_dir = workspace(tmp_path)
+    slow = "slow" in block.flags
+    if block.language == "python":
+        script = tmp_path / "snippet.py"
+        script.write_text(block.code)
+        command = [sys.executable, str(script)]
+    else:
+        script = tmp_path / "snippet.sh"
+        script.write_text(shell_script(block.code, slow))
+        command = ["bash", str(script)]
+    done = subprocess.run(
+        command,
+        cwd=tmp_path,
+        env=environment(bin_dir),
+        capture_output=True,
+        text=True,
+        timeout=SLOW_TIMEOUT_S if slow else FAST_TIMEOUT_S,
+    )
+    assert done.returncode == 0, (
+        f"{block.id} ({block.language}) exited {done.returncode}\n"
+        f"--- stdout\n{done.stdout[-3000:]}\n--- stderr\n{done.stderr[-3000:]}"
+    )
