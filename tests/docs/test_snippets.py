@@ -20,11 +20,13 @@ puts a block (a campaign, a training run, an install) in the slow stage (``pytes
 (elsewhere the environment under test is already installed), and a bare ``pytest`` command is
 the suite this test belongs to, which CI runs as its own step. Blocks that are not meant to run
 (output samples, file layouts) are fenced ```` ```text ````; ``toml`` and ``bibtex`` blocks are
-not run either.
+not run either. ```` ```python requires=torchrl ```` (comma-separated modules) skips a block
+where an optional package is not installed, naming it.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -90,11 +92,20 @@ def runnable() -> list[Block]:
     return out
 
 
+def missing_modules(block: Block) -> list[str]:
+    """The modules a block's ``requires=`` flag names that this interpreter cannot import."""
+    names = [n for f in block.flags if f.startswith("requires=") for n in f[9:].split(",") if n]
+    return [n for n in names if importlib.util.find_spec(n) is None]
+
+
 def params() -> list:
-    return [
-        pytest.param(b, id=b.id, marks=[pytest.mark.slow] if "slow" in b.flags else [])
-        for b in runnable()
-    ]
+    out = []
+    for b in runnable():
+        marks = [pytest.mark.slow] if "slow" in b.flags else []
+        if missing := missing_modules(b):
+            marks.append(pytest.mark.skip(reason=f"needs {', '.join(missing)}"))
+        out.append(pytest.param(b, id=b.id, marks=marks))
+    return out
 
 
 PIP_INSTALL = re.compile(r"\b(?:python -m )?pip install\b[^&;|\n]*")
@@ -104,7 +115,7 @@ BARE_PYTEST = re.compile(r"(^|&&|;|\|\|)\s*pytest\s*(?=$|&&|;|#)", re.M)
 def shell_script(code: str, slow: bool) -> str:
     """The block as it runs here: pip installs only when asked, the suite's own command not."""
     if not (slow and os.environ.get("CONCLAVE_DOCS_PIP") == "1"):
-        code = PIP_INSTALL.sub("true", code)
+        code = PIP_INSTALL.sub("true ", code)
     code = BARE_PYTEST.sub(lambda m: f"{m.group(1)} true ", code)
     return "set -euo pipefail\n" + code
 
@@ -153,9 +164,15 @@ def test_the_extractor_reads_fences_info_strings_and_indentation():
     ]
 
 
+def test_a_block_names_the_optional_modules_it_needs():
+    block = Block("p.md", 1, "python", frozenset({"requires=json,no_such_module_here"}), "")
+    assert missing_modules(block) == ["no_such_module_here"]
+
+
 def test_installs_and_the_suite_itself_are_left_to_their_stages():
-    script = shell_script("pip install -e . && conclave eval\npip install -e '.[test]' && pytest\n", False)
-    assert "pip" not in script and "pytest" not in script
+    block = "pip install -e . && conclave eval\npip install -e '.[test]' && pytest\n"
+    script = shell_script(block, slow=False)
+    assert "pip install" not in script and "pytest" not in script
     assert "true && conclave eval" in script
 
 
