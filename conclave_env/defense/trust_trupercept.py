@@ -4,7 +4,7 @@ No authentication, no consensus, no existence vote: it trusts the wire and score
 what the other participants that detected the object report. Scores are higher = better.
 
 ``rule="reimplementation"`` (default) is the CONClave authors' re-implementation, read from
-their code (algorithms.md section 3), with the missed-frame bug of that code fixed:
+their public code (eandert/One_Tenth_Scale_Autonomous_Vehicle), with its missed-frame bug fixed:
 
 - *match*: a detection matches an object when it falls in the same global-fusion track
   (``match="track"``; their IoU line is commented out). ``match="iou"`` adds the paper text's

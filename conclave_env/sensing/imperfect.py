@@ -33,7 +33,8 @@ Constants, with their sources or reasoning:
   50 km/h). Reasoning: unsynchronised sensor clocks and driver latency over a shared time base
   are of the order of 10 ms.
 
-[PC] Andert et al., ITSC 2022 (algorithms.md section 1).
+[PC] Andert et al., "Accurate Cooperative Sensor Fusion by Parameterized Covariance Generation
+for Sensing and Localization Pipelines in CAVs", ITSC 2022 (arXiv 2209.03306).
 """
 
 from __future__ import annotations
