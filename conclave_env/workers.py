@@ -4,13 +4,25 @@ A process pool's workers outlive a parent killed with SIGKILL (they are re-paren
 keep computing). ``exit_with_parent`` is a pool initializer: it starts a daemon thread in the
 worker that ends the worker as soon as its parent process is gone. ``WorkerPool`` is the
 ordered ``map`` over such workers that the policy search and attack discovery share.
+
+``run_fresh`` runs jobs in fresh interpreters (``python -c``) instead: multiprocessing's spawn
+re-imports the caller's ``__main__`` in every worker, which re-runs a script without an
+``if __name__ == "__main__":`` guard (and so fails with ``BrokenProcessPool``); a fresh
+interpreter imports only the job's module, so it works the same from a script, a notebook or
+``python -c``. The scene bank records this way on first use.
 """
 
 from __future__ import annotations
 
+import importlib
+import json
 import os
+import subprocess
+import sys
+import tempfile
 import threading
 import time
+from collections.abc import Callable, Sequence
 
 #: how often a worker checks that its parent is alive (seconds)
 POLL_S = 0.25
@@ -90,3 +102,78 @@ class WorkerPool:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+#: the environment variable that gives a fresh interpreter its parent's pid
+PARENT_ENV = "CONCLAVE_PARENT_PID"
+
+_CHILD = (
+    "import sys; from conclave_env.workers import _fresh_main; "
+    "sys.exit(_fresh_main(sys.argv[1], sys.argv[2]))"
+)
+
+
+def _fresh_main(target: str, kwargs_json: str) -> int:
+    """A fresh interpreter's job: ``module:function(**kwargs)``, ended with its parent."""
+    parent = os.environ.get(PARENT_ENV)
+    if parent is not None:
+        exit_with_parent(int(parent))
+    module, _, name = target.partition(":")
+    getattr(importlib.import_module(module), name)(**json.loads(kwargs_json))
+    return 0
+
+
+def _child_path() -> str:
+    """The parent's import path for a child (``""``, the script's or cwd, made absolute)."""
+    return os.pathsep.join(os.path.abspath(p) if p in ("", ".") else p for p in sys.path)
+
+
+class FreshJobError(RuntimeError):
+    """A job run by ``run_fresh`` exited with an error; the message holds its stderr's end."""
+
+
+def run_fresh(
+    target: str,
+    jobs: Sequence[dict],
+    workers: int,
+    on_done: Callable[[int], None] | None = None,
+    poll_s: float = 0.05,
+) -> None:
+    """Run ``target`` (``"module:function"``, called with each job's keyword arguments, which
+    must be JSON) in fresh interpreters, at most ``workers`` at once.
+
+    Each child imports only ``target``'s module (never the caller's ``__main__``), gets the
+    caller's ``sys.path`` and ends if the caller dies. ``on_done(i)`` is called as job ``i``
+    finishes. A failed job raises FreshJobError (with its stderr's last lines) after the
+    running ones are stopped; so does Ctrl-C (re-raised as it is).
+    """
+    env = dict(os.environ, PYTHONPATH=_child_path(), **{PARENT_ENV: str(os.getpid())})
+    pending = list(enumerate(jobs))
+    running: dict[int, tuple[subprocess.Popen, object]] = {}
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, workers):
+                i, kwargs = pending.pop(0)
+                err = tempfile.TemporaryFile()
+                argv = [sys.executable, "-c", _CHILD, target, json.dumps(kwargs)]
+                proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=err)
+                running[i] = (proc, err)
+            finished = [i for i, (proc, _) in running.items() if proc.poll() is not None]
+            if not finished:
+                time.sleep(poll_s)
+            for i in finished:
+                proc, err = running.pop(i)
+                err.seek(0)
+                tail = err.read().decode(errors="replace").strip().splitlines()[-15:]
+                err.close()
+                if proc.returncode != 0:
+                    raise FreshJobError(
+                        f"{target} job {i} exited with {proc.returncode}:\n" + "\n".join(tail)
+                    )
+                if on_done is not None:
+                    on_done(i)
+    finally:
+        for proc, err in running.values():
+            proc.kill()
+            proc.wait()
+            err.close()

@@ -12,10 +12,9 @@ from __future__ import annotations
 import hashlib
 import importlib
 import json
-import multiprocessing
 import os
+import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
@@ -36,7 +35,7 @@ from conclave_env.scene.highway import (
     traffic_constants,
 )
 from conclave_env.scene.truth import TABLE_FIELDS, FrameTable
-from conclave_env.workers import exit_with_parent
+from conclave_env.workers import FreshJobError, run_fresh
 
 BANK_FORMAT = 1
 HIGHWAY_ENV_VERSION = version("highway-env")
@@ -50,7 +49,8 @@ class BankMap:
     ``live(spec)`` builds the live scene that computes the traffic a bank of ``spec`` records
     (scene ``k`` of the bank is its ``reset(k)``); ``geometry`` is what the replay gives the
     environment; ``road()`` draws its lanes (None: no lanes). ``module`` is imported by the
-    recording workers first, so a map registered outside this package records in parallel too.
+    recording workers first, so a map registered in an importable module records in parallel
+    too (one registered in ``__main__`` records in the calling process).
     """
 
     geometry: SceneGeometry
@@ -154,8 +154,8 @@ register_map("intersection", INTERSECTION, _live_intersection, intersection_road
 
 
 def _record_to_file(spec: BankSpec, index: int, out: Path, module: str | None = None) -> int:
-    """Record scene ``index`` into ``out`` atomically (a worker's job; ``module`` registers the
-    map in a fresh worker)."""
+    """Record scene ``index`` into ``out`` atomically (``module`` registers the map first in a
+    fresh worker)."""
     if module is not None and spec.scene not in MAPS:
         importlib.import_module(module)
     table = record_scene(spec, index)
@@ -165,21 +165,58 @@ def _record_to_file(spec: BankSpec, index: int, out: Path, module: str | None = 
     return index
 
 
+def _record_job(spec: dict, index: int, out: str, module: str | None) -> None:
+    """A recording worker's job (conclave_env.workers.run_fresh: JSON arguments)."""
+    _record_to_file(BankSpec(**spec), index, Path(out), module)
+
+
+#: recording cost on one core of the reference machine (AMD EPYC, 2 cores): seconds of work
+#: per simulated second of one scene, and a worker's start-up (importing highway-env)
+RECORD_S_PER_SIM_S = 0.033
+WORKER_START_S = 4.0
+
+
+def recording_estimate(spec: BankSpec, scenes: int, workers: int) -> float:
+    """About how long recording ``scenes`` scenes of ``spec`` takes with ``workers`` processes
+    (s, on the reference machine's idle cores)."""
+    rounds = -(-scenes // max(1, workers))
+    start = WORKER_START_S if workers > 1 else 0.0
+    return start + rounds * spec.duration_s * RECORD_S_PER_SIM_S
+
+
 def record_bank(
     spec: BankSpec, out: Path, show_progress: bool = True, workers: int | None = None
 ) -> Path:
     """Record every scene of ``spec`` into folder ``out``; scenes already there are kept.
 
-    Scenes are independent, so they are recorded in parallel processes (``workers``, default:
-    the CPU count); each is written atomically, so a killed recording resumes where it stopped.
+    Scenes are independent, so they are recorded in parallel (``workers`` processes, default:
+    the CPU count), each in a fresh interpreter that imports only this package and the map's
+    module, never the caller's ``__main__`` (conclave_env.workers.run_fresh): this works from a
+    script without a main guard, a notebook or ``python -c``. A map registered in ``__main__``
+    (a script or notebook) is recorded in this process. Each scene is written atomically, so a
+    killed recording resumes where it stopped. With ``show_progress``, a line on stderr says
+    what is recorded, where, and about how long it takes, then a progress bar follows.
     """
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     meta = out / "spec.json"
     if meta.exists() and json.loads(meta.read_text()) != asdict(spec):
         raise SceneError(f"{out} holds a bank recorded with other parameters")
     atomic_write_text(meta, json.dumps(asdict(spec), indent=1))
     todo = [k for k in range(spec.scenes) if not (out / f"scene_{k}.npz").exists()]
+    module = MAPS[spec.scene].module if spec.scene in MAPS else None
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))
+    if module in (None, "__main__"):  # a fresh interpreter could not register the map
+        workers = 1
+    if show_progress and todo:
+        estimate = recording_estimate(spec, len(todo), workers)
+        print(
+            f"conclave-env: recording {len(todo)} scene(s) of {spec.duration_s:g} s of "
+            f"highway-env {spec.scene} traffic into {out} with {workers} process(es), about "
+            f"{_duration(estimate)} (done once: later uses load the recording)",
+            file=sys.stderr,
+            flush=True,
+        )
     with tqdm(
         total=len(todo),
         desc="recording scene bank",
@@ -191,19 +228,25 @@ def record_bank(
                 _record_to_file(spec, k, out)
                 bar.update(1)
         else:
-            ctx = multiprocessing.get_context("spawn")
-            pool = ProcessPoolExecutor(
-                workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
-            )
-            with pool:
-                module = MAPS[spec.scene].module if spec.scene in MAPS else None
-                jobs = [pool.submit(_record_to_file, spec, k, out, module) for k in todo]
-                for job in as_completed(jobs):
-                    job.result()  # a failed scene raises here, before bank.json says complete
-                    bar.update(1)
+            jobs = [
+                {"spec": asdict(spec), "index": k, "out": str(out), "module": module} for k in todo
+            ]
+            try:
+                run_fresh(
+                    "conclave_env.scene.bank:_record_job", jobs, workers, lambda i: bar.update(1)
+                )
+            except FreshJobError as exc:  # bank.json is not written: the bank stays incomplete
+                raise SceneError(f"recording {out} failed: {exc}") from None
     # bank.json last: its presence means the bank is complete
     atomic_write_text(out / "bank.json", json.dumps(asdict(spec), indent=1))
     return out
+
+
+def _duration(seconds: float) -> str:
+    """``45 s`` or ``3 min``: an estimate's order, not its digits."""
+    if seconds < 90:
+        return f"{max(5, 5 * round(seconds / 5)):.0f} s"
+    return f"{round(seconds / 60):.0f} min"
 
 
 class SceneBank:
