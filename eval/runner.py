@@ -27,7 +27,15 @@ from eval.shadow import Shadow, ShadowCache
 from eval.spec import LEARNED, NO_FAULT, CampaignSpec, TestSpec
 
 MINIMUM_REASONS = frozenset(REASONS.values())
-CLASS_OF = {e.fault_id: e.fault_class for e in attacks.catalogue()} | {LEARNED: "learned"}
+
+
+def fault_class(fault_id: str) -> str:
+    """The class of fault ``fault_id`` in the catalogue as it is now (a plug-in registered after
+    this module was imported included); "learned" for a learned attacker, "none" otherwise."""
+    if fault_id == LEARNED:
+        return "learned"
+    entry = attacks.CATALOGUE.get(fault_id)
+    return entry.fault_class if entry is not None else "none"
 
 
 @dataclass
@@ -196,7 +204,7 @@ def _evaluate(spec: CampaignSpec, test: TestSpec, env, trace: Trace, higher_is_w
         "test_id": test.test_id,
         "defense": test.defense,
         "fault": test.fault,
-        "fault_class": CLASS_OF.get(test.fault, "none"),
+        "fault_class": fault_class(test.fault),
         "severity": test.severity,
         "run": test.run,
         "seed": test.seed,

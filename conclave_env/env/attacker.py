@@ -21,14 +21,14 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from conclave_env.env.parallel import ConclaveParallelEnv
-from conclave_env.errors import ConfigError
+from conclave_env.env.parallel import RENDER_MODES, ConclaveParallelEnv
+from conclave_env.errors import ConfigError, EpisodeError
 
 
 class AttackerEnv(gymnasium.Env):
     """The game seen by one attacker."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 1}
 
     def __init__(
         self,
@@ -79,12 +79,14 @@ class ColludingParallelEnv(ParallelEnv):
     """The game seen by several colluding attackers; the other participants act for themselves.
 
     ``attackers``: participant names (a comma-separated string works too); ``others`` and the
-    remaining keywords as for AttackerEnv.
+    remaining keywords as for AttackerEnv. ``state()`` is the whole game's state (every
+    participant's observation, ``ConclaveParallelEnv.state``), for centralized critics (MAPPO,
+    TorchRL's ``return_state``); ``state_space`` is its space.
     """
 
     metadata = {
         "name": "conclave_colluding_v0",
-        "render_modes": ["rgb_array"],
+        "render_modes": list(RENDER_MODES),
         "is_parallelizable": True,
         "render_fps": 1,
     }
@@ -111,13 +113,28 @@ class ColludingParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.observation_spaces = {a: self.game.observation_space(a) for a in attackers}
         self.action_spaces = {a: self.game.action_space(a) for a in attackers}
+        self.state_space = self.game.state_space
         self._obs: dict[str, np.ndarray] = {}
 
-    def observation_space(self, agent: str):
-        return self.observation_spaces[agent]
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        """An attacker's observation space (the same object at every call)."""
+        return self.observation_spaces[self._known(agent)]
 
-    def action_space(self, agent: str):
-        return self.action_spaces[agent]
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        """An attacker's action space (the same object at every call)."""
+        return self.action_spaces[self._known(agent)]
+
+    def _known(self, agent: str) -> str:
+        if agent not in self.observation_spaces:
+            raise ConfigError(
+                "agent",
+                f"not an attacker of this game: {agent!r} (attackers: {self.possible_agents})",
+            )
+        return agent
+
+    def state(self) -> np.ndarray:
+        """The global state: every participant's last observation, concatenated (the game's)."""
+        return self.game.state()
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         self._obs, infos = self.game.reset(seed=seed, options=options)
@@ -125,6 +142,13 @@ class ColludingParallelEnv(ParallelEnv):
         return {a: self._obs[a] for a in self.agents}, {a: infos[a] for a in self.agents}
 
     def step(self, actions: dict):
+        if not self.agents:
+            raise EpisodeError("step() after the episode ended: call reset()")
+        unknown = set(actions) - set(self.agents)
+        if unknown:  # another participant's action would silently replace its own policy
+            raise ConfigError(
+                "actions", f"actions for non-attackers or finished agents {sorted(unknown)}"
+            )
         joint = {}
         for name, policy in self.others.items():
             joint[name] = policy(self._obs[name])
