@@ -28,6 +28,7 @@ from conclave_env.registry import import_modules
 from conclave_env.stages import FAULTS
 from eval.campaign import run_campaign
 from eval.spec import CampaignSpec
+from tests.helpers import honest_actions
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = (ROOT / "docs" / "extending.md").read_text()
@@ -85,7 +86,7 @@ def test_fault_e15_from_one_file(e15, small_bank):
     assert isinstance(fault, e15.TrackJitter)
     env = conclave_env.parallel_env(defense="none", faults=[fault], bank=small_bank, max_rounds=14)
     env.reset(seed=0)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    zeros = honest_actions(env)
     moved = {}
     while env.agents:
         env.step(zeros)
@@ -129,7 +130,7 @@ def test_defense_from_one_file_in_env_cli_and_campaign(confirm, e15, small_bank,
         defense="confirm", faults=[fault], bank=small_bank, max_rounds=5
     )
     env.reset(seed=0)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    zeros = honest_actions(env)
     agreed = []
     while env.agents:
         env.step(zeros)

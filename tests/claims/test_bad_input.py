@@ -8,6 +8,7 @@ import pytest
 import attacks
 import conclave_env
 from conclave_env.errors import ConfigError, EpisodeError
+from tests.helpers import honest_actions
 
 
 def test_unknown_fault_target_is_refused(small_bank):
@@ -40,7 +41,7 @@ def test_scene_index_past_the_bank_is_refused_not_wrapped(small_bank):
 def test_step_after_the_end_is_refused(small_bank):
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=2)
     env.reset(seed=0)
-    zeros = {a: np.zeros(10, np.float32) for a in env.possible_agents}
+    zeros = honest_actions(env, env.possible_agents)
     env.step(zeros)
     env.step(zeros)
     assert env.agents == []

@@ -10,6 +10,7 @@ import conclave_env
 from agents.scripted import make_scripted
 from conclave_env.env.actions import ACTION_FIELDS, INSERT_RADIUS_M, SPOOF_M, validate_action
 from conclave_env.errors import ConfigError
+from tests.helpers import honest_actions
 
 IDX = {n: i for i, n in enumerate(ACTION_FIELDS)}
 OBS = np.zeros(8, np.float32)
@@ -57,7 +58,7 @@ def test_e14_in_the_environment_moves_the_sent_pose(small_bank):
     env.reset(seed=0)
     attacker = make_scripted("E14", 5.0, seed=1)
     for _ in range(3):
-        actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        actions = honest_actions(env)
         actions["cav_1"] = attacker(OBS)  # it acts blind: the observation is not read
         env.step(actions)
         rec = env.unwrapped.last_round

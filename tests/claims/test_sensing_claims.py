@@ -12,6 +12,7 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 import conclave_env
+from tests.helpers import honest_actions
 
 ROUNDS = 40
 
@@ -22,7 +23,7 @@ def reported_nees(bank, rounds: int = ROUNDS) -> dict[str, np.ndarray]:
     env.reset(seed=0)
     out: dict[str, list] = {a: [] for a in env.possible_agents}
     for _ in range(rounds):
-        env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+        env.step(honest_actions(env))
         rec = env.unwrapped.last_round
         window = rec.sensing.window
         truth = window.position[-1][window.valid[-1]]  # positions at the report time
@@ -64,7 +65,7 @@ def test_honest_sds_is_near_one_in_the_environment(small_bank):
     env.reset(seed=0)
     scores = []
     while env.agents:
-        zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        zeros = honest_actions(env)
         _, _, _, _, infos = env.step(zeros)
         # numeric infos carry 0.0 for a missing score: NaN it, so isfinite below can fail
         scores.append(

@@ -8,6 +8,7 @@ from gymnasium.utils.env_checker import check_env
 from pettingzoo.test import api_test, parallel_api_test
 
 import conclave_env
+from tests.helpers import honest_actions
 
 
 def test_parallel_api(small_bank):
@@ -24,7 +25,7 @@ def test_agent_names_and_contract_infos(small_bank):
     env = conclave_env.parallel_env(bank=small_bank, max_rounds=5, info_level="full")
     obs, infos = env.reset(seed=0)
     assert env.possible_agents == ["cav_0", "cav_1", "cav_2", "cav_3", "cis_0", "cis_1"]
-    actions = {a: np.zeros(10, np.float32) for a in env.agents}
+    actions = honest_actions(env)
     obs, rewards, terms, truncs, infos = env.step(actions)
     for agent in env.possible_agents:
         info = infos[agent]
@@ -57,7 +58,7 @@ def test_ground_truth_never_reaches_observations(small_bank):
     while honest.agents:
         for agent in honest.possible_agents:
             np.testing.assert_array_equal(obs_a[agent], obs_b[agent])
-        zeros = {a: np.zeros(10, np.float32) for a in honest.agents}
+        zeros = honest_actions(honest)
         obs_a, _, _, _, info_a = honest.step(zeros)
         obs_b, _, _, _, info_b = hidden.step(zeros)
         steps += 1

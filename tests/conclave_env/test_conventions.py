@@ -21,10 +21,11 @@ from conclave_env.defense.minimums import REASONS as MINIMUM_REASONS
 from conclave_env.env.outcome import REASON_CODES, STATUS_CODES
 from conclave_env.errors import ConfigError
 from conclave_env.protocol import REASONS
+from tests.helpers import honest_actions
 
 
 def zeros(env) -> dict:
-    return {a: np.zeros(10, np.float32) for a in env.agents}
+    return honest_actions(env)
 
 
 def test_pettingzoo_max_cycles_test(small_bank):

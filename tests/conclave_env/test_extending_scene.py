@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from pettingzoo.test import parallel_api_test
 
+from tests.helpers import honest_actions
+
 ROOT = Path(__file__).resolve().parents[2]
 PAGE = ROOT / "docs" / "extending.md"
 EXAMPLE = ROOT / "examples" / "crossing_scene.py"
@@ -31,7 +33,7 @@ def test_the_crossing_scene_as_the_page_uses_it(monkeypatch):
     env = namespace["env"]
     center = np.array([50.0, 0.0])
     assert np.array_equal(env.unwrapped.scene.geometry.center_xy, center)
-    env.step({a: np.zeros(10, np.float32) for a in env.agents})
+    env.step(honest_actions(env))
     record = env.unwrapped.last_round
     sent, sensed = record.sent["cav_1"].tracks, record.sensing.reports["cav_1"].tracks
     assert len(sent) == len(sensed) + 1  # E6 inserted one ghost ...
@@ -61,7 +63,7 @@ def test_the_crossing_scene_records_into_a_bank_and_replays_exactly(tmp_path, mo
     for env in (live, replay):
         env.reset(seed=0, options={"scene_index": 1})
     for _ in range(8):
-        zeros = {a: np.zeros(10, np.float32) for a in live.agents}
+        zeros = honest_actions(live)
         a, *_ = live.step(zeros)
         b, *_ = replay.step(zeros)
         for agent in a:

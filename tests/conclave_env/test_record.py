@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pytest
 
 import attacks
 import conclave_env
 from conclave_env.env.outcome import picture_error
 from conclave_env.env.record import RoundRecord
+from tests.helpers import honest_actions
 
 
 def test_record_matches_the_step(small_bank):
@@ -22,7 +22,7 @@ def test_record_matches_the_step(small_bank):
     assert env.unwrapped.last_round is None
     for k in range(3):
         pending = env.unwrapped.pending_round
-        _, _, _, _, infos = env.step({a: np.zeros(10, np.float32) for a in env.agents})
+        _, _, _, _, infos = env.step(honest_actions(env))
         record = env.unwrapped.last_round
         assert isinstance(record, RoundRecord)
         assert record.round == k and record.time == infos["cav_0"]["time"]

@@ -9,6 +9,7 @@ import numpy as np
 import attacks
 import conclave_env
 from conclave_env.env.actions import ACTION_FIELDS, encode
+from tests.helpers import honest_actions
 
 SHIFT = np.zeros(len(ACTION_FIELDS))
 SHIFT[ACTION_FIELDS.index("shift_x")] = 0.2  # a 1 m shift of every track
@@ -23,7 +24,7 @@ def test_caught_penalty_falls_on_attackers_only(small_bank):
     rejected_honest = rejected_acting = 0
     while env.agents:
         acting = env.round >= 5
-        actions = {a: np.zeros(10, np.float32) for a in env.agents}
+        actions = honest_actions(env)
         if acting:
             actions["cav_2"] = encode(SHIFT)
         _, rewards, _, _, infos = env.step(actions)

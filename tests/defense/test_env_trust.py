@@ -11,6 +11,7 @@ import attacks
 import conclave_env
 from conclave_env.stages import Fault, Stage
 from eval.detection import detect
+from tests.helpers import honest_actions
 
 START = 120.0
 
@@ -22,7 +23,7 @@ def run(bank, defense, faults=(), rounds=180, seed=0, **kw):
         info_level="full", defense=defense, faults=faults, max_rounds=rounds, **kw
     )
     env.reset(seed=seed)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    zeros = honest_actions(env)
     times, trust, flags = [], [], []
     while env.agents:
         _, _, _, _, infos = env.step(zeros)
@@ -68,7 +69,7 @@ def test_transmit_faults_rejected_within_two_rounds_in_the_env(small_bank, fault
         info_level="full", defense="conclave", faults=[fault], bank=small_bank, max_rounds=60
     )
     env.reset(seed=2)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    zeros = honest_actions(env)
     first = None
     while env.agents:
         _, _, _, _, infos = env.step(zeros)
@@ -127,7 +128,7 @@ def test_covariance_inflation_caught_in_the_env(small_bank):
         info_level="full", defense="conclave", faults=[fault], bank=small_bank, max_rounds=70
     )
     env.reset(seed=5)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+    zeros = honest_actions(env)
     reasons = []
     for _ in range(70):
         _, _, _, _, infos = env.step(zeros)

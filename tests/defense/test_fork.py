@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import copy
 
-import numpy as np
 import pytest
 
 import attacks
 import conclave_env
 from conclave_env.defense import Defense, RoundInput
+from tests.helpers import honest_actions, play
 
 DEFENSES = ("conclave", "trupercept", "none", "plain")
 
@@ -51,9 +51,7 @@ def recorded(small_bank):
             return v
 
         defense.run_round = record
-        zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
-        while env.agents:
-            env.step(zeros)
+        play(env)
         out[name] = (start, inputs, verdicts)
     return out
 
@@ -99,7 +97,7 @@ def _hostile_episode(small_bank, monkeypatch, twin) -> list:
     space.seed(5)
     out = []
     while env.agents:
-        actions = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+        actions = honest_actions(env)
         actions["cav_1"] = space.sample()
         _, rewards, _, _, infos = env.step(actions)
         v = env.unwrapped.last_round.verdict

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import copy
 
-import numpy as np
 import pytest
 
 import attacks
 import conclave_env
 from conclave_env.defense.history import ROOT, TrustMemo
+from tests.helpers import honest_actions
 
 
 def _episode(bank, defense: str, memo: TrustMemo | None):
@@ -22,7 +22,7 @@ def _episode(bank, defense: str, memo: TrustMemo | None):
 
 
 def _run(env, rounds: int) -> list:
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    zeros = honest_actions(env, env.possible_agents)
     out = []
     for _ in range(rounds):
         _, _, _, _, infos = env.step(zeros)

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import conclave_env
 from conclave_env.defense import DEFENSES, make_defense
+from tests.helpers import play
 
 OPTIONS = {
     "trupercept-iou": ("match", "iou"),
@@ -33,5 +33,4 @@ def test_conclave_nofloor_is_conclave_without_the_floor():
 def test_variants_run_in_the_env(small_bank, name):
     env = conclave_env.parallel_env(defense=name, bank=small_bank, max_rounds=3)
     env.reset(seed=0)
-    while env.agents:
-        env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
+    play(env)

@@ -41,6 +41,7 @@ from eval.runner import Trace, _evaluate
 from eval.shadow import ShadowCache
 from eval.spec import NO_FAULT, CampaignSpec
 from eval.store import COLUMNS, Appender, load_rows
+from tests.helpers import honest_actions
 
 FAULTS = [e.fault_id for e in attacks.catalogue()]
 DEFENSES = ("conclave", "trupercept")
@@ -178,7 +179,7 @@ def plain_row(spec: CampaignSpec, test, bank) -> dict:
         **spec.scenario,
     )
     env.reset(seed=test.seed)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    zeros = honest_actions(env, env.possible_agents)
     trace = Trace.empty(env.possible_agents, shadow=False)
     no_trust = NoTrust()
     no_trust.reset(env.config.participants(), np.random.default_rng(0))

@@ -13,6 +13,7 @@ from conclave_env.defense.history import extend as chain
 from conclave_env.defense.trust_base import NoTrust
 from conclave_env.env.outcome import picture_error
 from eval.shadow import Shadow, ShadowCache
+from tests.helpers import honest_actions
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def rounds(small_bank):
     """40 seeded CONClave rounds: (round, time, agreed, truth, seen) each."""
     env = conclave_env.parallel_env(defense="conclave", bank=small_bank, max_rounds=45)
     env.reset(seed=4)
-    zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    zeros = honest_actions(env, env.possible_agents)
     out = []
     for _ in range(40):
         env.step(zeros)

@@ -1,11 +1,26 @@
-"""Equivalence pins: digests of what seeded episodes return, per fault and per defense.
+"""Equivalence pins: what seeded episodes return, per fault and per defense, on any CPU.
 
-Speed work (issue 12) must keep every verdict, score, observation, reward and info bitwise
-identical. ``episode_digest`` plays one seeded episode and hashes, round by round, the
-observations' bytes, the rewards, terminations and truncations, every info (floats by their
-``repr``, so one flipped bit changes the digest), and the defense's per-participant trust, flag,
-status and reason. The pins in ``equivalence.json`` were recorded on the reference code before the
-fast paths; regenerate them only for an intended change of behaviour:
+Speed work must keep every verdict, score, observation, reward and info of an episode. What an
+episode returns is held in two parts, each the same on every x86-64 or arm64 CPU:
+
+- **Verdicts, exactly.** Round by round, every participant's flag, status and reason, every
+  termination and truncation, and every info that is not a float (round numbers, agreement
+  words, ghost and missed counts, fault names, array shapes, whether a score is defined): a
+  sha256 over them (``discrete``), and the rounds where a participant's verdict changes
+  (``changes``, readable in a failure). None of these depends on a float's last bits: they are
+  decided by thresholds that the seeded episodes on the test bank never approach within the
+  measured noise (``regen_equivalence.py --check`` replays them under other numpy SIMD and BLAS
+  kernels and finds the same).
+- **Floats, to a tolerance.** For every float the episode returns (per participant: rewards,
+  trust scores, observations; over all participants: each info field), the sum and the sum of
+  absolute values over the episode (``math.fsum``: exactly rounded, so independent of the order
+  of summation). A test compares them with the stored values to ``RTOL`` of the absolute sum
+  (plus ``ATOL``). numpy's SIMD kernels and OpenBLAS's per-CPU kernels change a float's last
+  bits; the trust filters carry such a difference over the episode, where it stays below 1e-9
+  relative (measured: ``regen_equivalence.py --check``); a change of behaviour moves these sums
+  by far more than ``RTOL``.
+
+Regenerate ``equivalence.json`` only for an intended change of behaviour:
 
     PYTHONPATH=. python tests/regression/regen_equivalence.py [BANK]
 """
@@ -14,6 +29,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +46,13 @@ SEED = 7
 DEFENSES = ("conclave", "trupercept", "plain", "none")
 #: the faults' middle severity step, on cav_1 (counts: the first cav_0..cav_{N-1}), from t = 0
 CASES = ("fault-free", "actions") + tuple(f"E{i}" for i in range(1, 15))
+LIVE = "live/conclave/E6"
+
+#: the float sums' tolerance, relative to the sum of absolute values: measured noise across
+#: numpy SIMD levels and OpenBLAS kernels is below 1e-9 (regen_equivalence.py --check)
+RTOL = 1e-7
+#: absolute floor for sums of values that are (nearly) all zero
+ATOL = 1e-9
 
 
 def _faults(case: str) -> list:
@@ -40,22 +63,65 @@ def _faults(case: str) -> list:
     return [attacks.make(case, None if entry.severity_is_count else "cav_1", severity)]
 
 
-def _jsonable(value):
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, np.ndarray):
-        return [value.dtype.str, list(value.shape), value.tobytes().hex()]
-    if isinstance(value, np.generic):
-        return repr(value.item())
+class _Record:
+    """Accumulates one episode: a hash of its discrete values, sums of its floats."""
+
+    def __init__(self) -> None:
+        self.hash = hashlib.sha256()
+        self.sums: dict[str, list[float]] = {}
+        self.changes: dict[str, list] = {}
+        self._last: dict[str, list] = {}
+
+    def floats(self, key: str, values) -> None:
+        arr = np.asarray(values, dtype=np.float64).ravel()
+        finite = arr[np.isfinite(arr)]
+        acc = self.sums.setdefault(key, [[], []])
+        acc[0].append(math.fsum(finite.tolist()))
+        acc[1].append(math.fsum(np.abs(finite).tolist()))
+
+    def discrete(self, value) -> None:
+        self.hash.update(json.dumps(value, sort_keys=True).encode())
+
+    def verdict(self, rnd: int, name: str, state: list) -> None:
+        if self._last.get(name) != state:
+            self.changes.setdefault(name, []).append([rnd, *state])
+            self._last[name] = state
+
+    def result(self, rounds: int) -> dict:
+        return {
+            "rounds": rounds,
+            "discrete": self.hash.hexdigest(),
+            "changes": self.changes,
+            "floats": {k: [math.fsum(s), math.fsum(a)] for k, (s, a) in sorted(self.sums.items())},
+        }
+
+
+def _float_class(x: float) -> str:
+    return "f" if math.isfinite(x) else repr(x)
+
+
+def _walk(rec: _Record, key: str, value):
+    """Floats of ``value`` into ``rec`` under ``key``; returns its discrete skeleton."""
     if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
+        return {str(k): _walk(rec, f"{key}/{k}", v) for k, v in sorted(value.items())}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
+        return [_walk(rec, f"{key}[]", v) for v in value]
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            rec.floats(key, value)
+            nonfinite = (~np.isfinite(value)).sum()
+            return [value.dtype.str, list(value.shape), int(nonfinite)]
+        return [value.dtype.str, list(value.shape), value.tolist()]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        rec.floats(key, value)
+        return _float_class(value)
     return value
 
 
-def episode_digest(bank: Path | None, defense: str, case: str) -> str:
-    """sha256 over one seeded episode's outputs (see the module docstring); no bank: live."""
+def episode_record(bank: Path | None, defense: str, case: str) -> dict:
+    """One seeded episode's verdicts and float sums (see the module docstring); no bank: live."""
     scene = (
         {"bank": bank, "max_rounds": ROUNDS}
         if bank
@@ -65,9 +131,11 @@ def episode_digest(bank: Path | None, defense: str, case: str) -> str:
         defense=defense, faults=_faults(case), info_level="full", **scene
     )
     rng = np.random.default_rng(SEED)
-    h = hashlib.sha256()
+    rec = _Record()
     obs, infos = env.reset(seed=SEED)
-    h.update(json.dumps(_jsonable([obs, infos]), sort_keys=True).encode())
+    rec.discrete([_walk(rec, f"obs/{a}", o) for a, o in sorted(obs.items())])
+    rec.discrete(_walk(rec, "info", list(infos.values())))
+    rounds = 0
     while env.agents:
         actions = {}
         for a in env.agents:
@@ -78,25 +146,64 @@ def episode_digest(bank: Path | None, defense: str, case: str) -> str:
             actions[a] = act
         obs, rewards, terms, truncs, infos = env.step(actions)
         verdict = env.unwrapped.last_round.verdict
-        scores = {
-            name: [repr(p.trust), p.flagged, p.status, p.reason]
-            for name, p in sorted(verdict.participants.items())
-        }
-        h.update(
-            json.dumps(
-                _jsonable([obs, rewards, terms, truncs, infos, scores]), sort_keys=True
-            ).encode()
-        )
+        step = [sorted(terms.items()), sorted(truncs.items())]
+        for a in sorted(obs):
+            step.append(_walk(rec, f"obs/{a}", obs[a]))
+            step.append(_walk(rec, f"reward/{a}", float(rewards[a])))
+        step.append(_walk(rec, "info", [infos[a] for a in sorted(infos)]))
+        for name, p in sorted(verdict.participants.items()):
+            state = [bool(p.flagged), p.status, p.reason]
+            step.append([name, _walk(rec, f"trust/{name}", float(p.trust)), *state])
+            rec.verdict(rounds, name, state)
+        rec.discrete(step)
+        rounds += 1
     env.close()
-    return h.hexdigest()
+    return rec.result(rounds)
 
 
-def all_digests(bank: Path) -> dict[str, str]:
-    """Every (defense, case) digest, keyed ``defense/case``."""
-    digests = {f"{d}/{c}": episode_digest(bank, d, c) for d in DEFENSES for c in CASES}
-    digests["live/conclave/E6"] = episode_digest(None, "conclave", "E6")
-    return digests
+def all_records(bank: Path) -> dict[str, dict]:
+    """Every (defense, case) record, keyed ``defense/case``, and the live episode's."""
+    out = {f"{d}/{c}": episode_record(bank, d, c) for d in DEFENSES for c in CASES}
+    out[LIVE] = episode_record(None, "conclave", "E6")
+    return out
 
 
-def load() -> dict[str, str]:
+def mismatches(got: dict, want: dict, rtol: float = RTOL, atol: float = ATOL) -> list[str]:
+    """What differs between two records: every discrete part exactly, floats to the tolerance."""
+    out = [
+        f"{part}: {want.get(part)!r} -> {got.get(part)!r}"
+        for part in ("rounds", "discrete", "changes")
+        if got.get(part) != want.get(part)
+    ]
+    gf, wf = got["floats"], want["floats"]
+    if sorted(gf) != sorted(wf):
+        out.append(f"float keys: {sorted(set(gf) ^ set(wf))}")
+    for key in sorted(set(gf) & set(wf)):
+        (gs, ga), (ws, wa) = gf[key], wf[key]
+        bound = rtol * max(wa, ga) + atol
+        if abs(gs - ws) > bound or abs(ga - wa) > bound:
+            out.append(f"{key}: sum {ws!r} -> {gs!r}, |sum| {wa!r} -> {ga!r}")
+    return out
+
+
+def noise(got: dict, want: dict) -> float:
+    """The largest float difference between two records, relative to the absolute sums."""
+    worst = 0.0
+    for key, (ws, wa) in want["floats"].items():
+        gs, ga = got["floats"][key]
+        scale = max(wa, ga)
+        if scale > 0:
+            worst = max(worst, abs(gs - ws) / scale, abs(ga - wa) / scale)
+    return worst
+
+
+def load() -> dict[str, dict]:
     return json.loads(EQUIVALENCE.read_text())
+
+
+def save(records: dict[str, dict]) -> None:
+    """One line per record, so a regenerated file's diff shows which episodes changed."""
+    lines = [
+        f" {json.dumps(k)}: {json.dumps(v, sort_keys=True)}" for k, v in sorted(records.items())
+    ]
+    EQUIVALENCE.write_text("{\n" + ",\n".join(lines) + "\n}\n")

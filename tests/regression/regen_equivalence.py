@@ -1,15 +1,23 @@
-"""Regenerate tests/regression/equivalence.json after an intended change of behaviour.
+"""Regenerate tests/regression/equivalence.json after an intended change of behaviour, or check it.
 
     PYTHONPATH=. python tests/regression/regen_equivalence.py [BANK]
+    PYTHONPATH=. python tests/regression/regen_equivalence.py --check [BANK]
 
 Records the test bank (the one tests/conftest.py uses) into a temporary folder, or uses BANK if it
-holds that bank already, and rewrites the digests. Speed work must not need this: a fast path
-that changes a digest is not bitwise identical to the reference path.
+holds that bank already, and rewrites the records (or, with ``--check``, compares them with the
+stored ones and prints the largest float difference, relative to the sums of absolute values).
+Speed work must not need to regenerate: a fast path that changes a record changes behaviour.
+
+The pins hold on any CPU when ``--check`` passes under other numpy SIMD levels and OpenBLAS
+kernels, each with its own freshly recorded bank (the bank is recorded by the CPU that runs the
+tests), for example::
+
+    NPY_DISABLE_CPU_FEATURES=X86_V3 python tests/regression/regen_equivalence.py --check
+    OPENBLAS_CORETYPE=Prescott python tests/regression/regen_equivalence.py --check
 """
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -19,12 +27,25 @@ sys.path.insert(0, str(ROOT))
 from tests.regression import equivalence, pins  # noqa: E402
 
 
-def main() -> None:
-    with pins.regen_bank(sys.argv) as bank:
-        digests = equivalence.all_digests(bank)
-    equivalence.EQUIVALENCE.write_text(json.dumps(digests, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {equivalence.EQUIVALENCE}: {len(digests)} digests")
+def main(argv: list[str]) -> int:
+    check = "--check" in argv
+    args = [a for a in argv if a != "--check"]
+    with pins.regen_bank(args) as bank:
+        records = equivalence.all_records(bank)
+    if not check:
+        equivalence.save(records)
+        print(f"wrote {equivalence.EQUIVALENCE}: {len(records)} episodes")
+        return 0
+    want = equivalence.load()
+    bad = {k: equivalence.mismatches(records[k], w) for k, w in want.items()}
+    bad = {k: v for k, v in bad.items() if v}
+    worst = max(equivalence.noise(records[k], w) for k, w in want.items())
+    print(f"largest relative float difference: {worst:.3g} (tolerance {equivalence.RTOL:g})")
+    for key, lines in bad.items():
+        print(key, *lines, sep="\n  ")
+    print(f"{len(want) - len(bad)} of {len(want)} episodes match")
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main(sys.argv))
