@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 
 from conclave_env.errors import ConfigError
+from conclave_env.kernels import check as check_kernels
 from conclave_env.participants import ParticipantInfo, SensorSpec
 
 PAPER_SCALE = 10.0
@@ -97,6 +98,10 @@ class ScenarioConfig:
     #: and jitter differ from the registered model, conclave_env/sensing/imperfect.py) or
     #: "ideal" (exactly the registered model)
     sensing: str = "imperfect"
+    #: the round's numeric stages: "compiled" (numba kernels), "reference" (the numpy code) or
+    #: "auto" (the CONCLAVE_KERNELS environment variable, else compiled); the same verdicts
+    #: either way (conclave_env/kernels), so configurations compare equal across it
+    kernels: str = field(default="auto", compare=False)
     preset: str = "full"
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
@@ -180,6 +185,7 @@ class ScenarioConfig:
             raise ConfigError("accel_noise", "must be positive")
         if self.sensing not in ("imperfect", "ideal"):
             raise ConfigError("sensing", f"'imperfect' or 'ideal', got {self.sensing!r}")
+        check_kernels(self.kernels)
 
     @property
     def frames_per_round(self) -> int:

@@ -168,6 +168,11 @@ class Defense(ABC):
         the round's transmit faults, for the defense's own protocol to carry.
         """
 
+    def use_kernels(self, choice: str) -> None:
+        """Run the numeric stages with ``choice`` ("compiled", "reference" or "auto":
+        conclave_env/kernels) from the next ``reset``; defenses without any ignore it."""
+        return None
+
     def share_trust(self, memo: Any) -> None:
         """Share trust outcomes with copies of this episode through ``memo`` (a
         ``conclave_env.defense.history.TrustMemo``), where the defense can; call before
@@ -277,9 +282,14 @@ def score_direction_of(name: str) -> ScoreDirection | None:
 def make_defense(defense: str | Defense, config: Any = None) -> Defense:
     """A Defense from its registered name or the object itself; ConfigError for anything else."""
     if isinstance(defense, Defense):
-        return defense
-    factory = DEFENSES.lookup(defense)
-    out = factory(config)
-    if not isinstance(out, Defense):
-        raise ConfigError("defense", f"the factory of {defense!r} returned {type(out).__name__}")
+        out = defense
+    else:
+        factory = DEFENSES.lookup(defense)
+        out = factory(config)
+        if not isinstance(out, Defense):
+            raise ConfigError(
+                "defense", f"the factory of {defense!r} returned {type(out).__name__}"
+            )
+    if config is not None:  # the scenario's choice of numeric kernels
+        out.use_kernels(getattr(config, "kernels", "auto"))
     return out

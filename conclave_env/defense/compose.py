@@ -101,6 +101,11 @@ class ComposedDefense(Defense):
         self.history = ROOT if self._memo is not None else None
         self._behind = []
 
+    def use_kernels(self, choice: str) -> None:
+        """The trust stage's fusion runs ``choice``'s kernels (conclave_env/kernels)."""
+        if hasattr(self.trust, "kernels"):
+            self.trust.kernels = choice
+
     def share_trust(self, memo: TrustMemo | None) -> None:
         """Read trust outcomes from ``memo`` where this episode's history of agreed reports
         equals one a copy already scored (docs: conclave_env/defense/history.py); before

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conclave_env import kernels as kernel_choice
 from conclave_env.defense.base import FusedTracks
 from conclave_env.defense.jpda import GATE_CHI2_99, association_marginals, pair_components
 from conclave_env.defense.measurements import Measurements
@@ -55,8 +56,12 @@ class Association:
 class GlobalFusion:
     """The fleet's track list and the round's predict / associate / update steps."""
 
-    def __init__(self, params: FusionParams | None = None, n_participants: int = 0) -> None:
+    def __init__(
+        self, params: FusionParams | None = None, n_participants: int = 0, kernels: str = "auto"
+    ) -> None:
         self.params = params or FusionParams()
+        #: "compiled" or "reference" (conclave_env/kernels)
+        self.kernels = kernel_choice.resolve(kernels)
         self.n_participants = n_participants
         self.points = MerweWeights()
         self.reset(n_participants)
@@ -240,6 +245,18 @@ class GlobalFusion:
         if t.size == 0:
             return self.x.copy(), self.P.copy()
         xp, Pp = self._hypotheses(meas, assoc, weight, keep.nonzero()[0])
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:
+            return kern.pda_information(
+                np.ascontiguousarray(self.x, dtype=float),
+                np.ascontiguousarray(self.P, dtype=float),
+                np.ascontiguousarray(t, dtype=np.int64),
+                np.ascontiguousarray(meas.reporter[m], dtype=np.int64),
+                np.ascontiguousarray(b, dtype=float),
+                np.ascontiguousarray(xp, dtype=float),
+                np.ascontiguousarray(Pp, dtype=float),
+                int(self.n_participants),
+            )
         # PDA merge per (track, reporter) group
         g_key = t * self.n_participants + meas.reporter[m]
         g_uniq, g = _unique_inverse(g_key, n_t * self.n_participants)
@@ -291,11 +308,26 @@ class GlobalFusion:
         _, _, w_done, xs, Ps, prior = cache
         todo = h[w_done[h] != w]
         if todo.size:
-            if prior[0] is None:  # sigma points once per track and round
-                prior[0] = ukf_prior(self.x, self.P, self.points)
             t, m = assoc.track[todo], assoc.meas[todo]
             R = meas.R[m] * weight[meas.reporter[m], None, None]
-            xs[todo], Ps[todo] = ukf_update_shared(prior[0], t, meas.z[m], R)
+            kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+            if kern is not None:
+                pts = self.points
+                wm, wc = pts._weights
+                xs[todo], Ps[todo] = kern.ukf_hypotheses(
+                    np.ascontiguousarray(self.x, dtype=float),
+                    np.ascontiguousarray(self.P, dtype=float),
+                    np.ascontiguousarray(t, dtype=np.int64),
+                    np.ascontiguousarray(meas.z[m], dtype=float),
+                    np.ascontiguousarray(R, dtype=float),
+                    wm,
+                    wc,
+                    float(pts.n + pts.lam),
+                )
+            else:
+                if prior[0] is None:  # sigma points once per track and round
+                    prior[0] = ukf_prior(self.x, self.P, self.points)
+                xs[todo], Ps[todo] = ukf_update_shared(prior[0], t, meas.z[m], R)
             w_done[todo] = weight[meas.reporter[m]]
         return xs[h], Ps[h]
 

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conclave_env import kernels as kernel_choice
 from conclave_env.defense.base import ParticipantInfo
-from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
+from conclave_env.sensing.visibility import _CULL_MARGIN, in_fov_and_range, visible_fraction
 
 
 @dataclass(frozen=True)
@@ -78,23 +79,39 @@ def should_see(
     own_track: np.ndarray,
     min_visibility: float = 0.5,
     n_rays: int = 8,
+    kernels: str = "reference",
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(should_see (P, T) bool, visible fraction (P, T)) of the tracks' boxes."""
+    """(should_see (P, T) bool, visible fraction (P, T)) of the tracks' boxes; ``kernels``
+    "compiled" computes the visible fraction with the compiled kernel."""
     n_p, n_t = layout.n_participants, center.shape[0]
     if n_t == 0 or not present.any():
         return np.zeros((n_p, n_t), dtype=bool), np.zeros((n_p, n_t))
     safe_pose = np.where(present[:, None], pose, 0.0)
     covers, _, _ = layout.coverage(safe_pose, center)
     covered = layout.per_participant(covers)
-    vis = visible_fraction(
-        safe_pose[:, 0:2],
-        center,
-        size[:, 0],
-        size[:, 1],
-        heading,
-        np.ones(n_t, dtype=bool),
-        own_track,
-        n_rays,
-    )
+    kern = kernel_choice.kernels() if kernels == "compiled" else None
+    if kern is not None:
+        vis = kern.visible_fraction(
+            np.ascontiguousarray(safe_pose[:, 0:2], dtype=float),
+            np.ascontiguousarray(center, dtype=float),
+            np.ascontiguousarray(size[:, 0], dtype=float),
+            np.ascontiguousarray(size[:, 1], dtype=float),
+            np.ascontiguousarray(heading, dtype=float),
+            np.ones(n_t, dtype=bool),
+            np.ascontiguousarray(own_track, dtype=np.int64),
+            int(n_rays),
+            _CULL_MARGIN,
+        )
+    else:
+        vis = visible_fraction(
+            safe_pose[:, 0:2],
+            center,
+            size[:, 0],
+            size[:, 1],
+            heading,
+            np.ones(n_t, dtype=bool),
+            own_track,
+            n_rays,
+        )
     vis = np.where(present[:, None], vis, 0.0)
     return covered & (vis >= min_visibility), vis

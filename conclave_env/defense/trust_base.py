@@ -123,6 +123,8 @@ class FusionTrustStage(TrustStage):
     """Shared round: predict, associate, preliminary update, score (hook), final update."""
 
     uses_observability = True
+    #: numeric kernels of the fusion and the observability model (conclave_env/kernels)
+    kernels = "auto"
 
     def __init__(
         self,
@@ -142,7 +144,7 @@ class FusionTrustStage(TrustStage):
         self.names = tuple(p.name for p in participants)
         self.rng = rng
         self.layout = SensorLayout.of(self.participants)
-        self.fusion = GlobalFusion(self.fusion_params, len(participants))
+        self.fusion = GlobalFusion(self.fusion_params, len(participants), self.kernels)
         self.start_time: float | None = None
         self._reset_scores()
 
@@ -219,6 +221,7 @@ class FusionTrustStage(TrustStage):
                 own,
                 self.min_visibility,
                 self.n_rays,
+                fu.kernels,
             )
         curated, exists, ghost, frames = self._score_round(st)
         w1, drop1 = self._fusion_weights()

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from conclave_env import kernels as kernel_choice
 from conclave_env.config import ScenarioConfig
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.scene.truth import TruthWindow
@@ -25,9 +26,9 @@ from conclave_env.sensing.covariance import (
     oriented_covariance_cs,
     sample_oriented_cs,
 )
-from conclave_env.sensing.local_fusion import BatchedCV
+from conclave_env.sensing.local_fusion import PRIOR_VELOCITY_VAR, BatchedCV, _model
 from conclave_env.sensing.memo import SensingMemo
-from conclave_env.sensing.visibility import in_fov_and_range, visible_fraction
+from conclave_env.sensing.visibility import _CULL_MARGIN, in_fov_and_range, visible_fraction
 from conclave_env.stages import Fault, Stage
 
 #: the stages this pipeline runs: the only faults it reads
@@ -73,6 +74,8 @@ class SensingPipeline:
     def __init__(self, config: ScenarioConfig, center: tuple[float, float] = (0.0, 0.0)) -> None:
         """``center``: the scene's junction centre; CISs stand at ``cis_positions`` from it."""
         self.config = config
+        #: "compiled" (conclave_env/kernels) or "reference" (the numpy code below)
+        self.kernels = kernel_choice.resolve(getattr(config, "kernels", "auto"))
         self.names = config.agent_names
         self.n_cavs = config.n_cavs
         specs, owner, groups = [], [], []
@@ -270,16 +273,30 @@ class SensingPipeline:
             s_xy, s_heading, self.fov, self.range, window.position
         )
         # occlusion once per round, at the report time, from each participant's position
-        vis = visible_fraction(
-            true_pose[None, :, 0:2],
-            window.position[last][None],
-            window.length[last][None],
-            window.width[last][None],
-            window.heading[last][None],
-            window.valid[last][None],
-            own_col_f[last][None],
-            cfg.n_rays,
-        )[0]
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:
+            vis = kern.visible_fraction(
+                np.ascontiguousarray(true_pose[:, 0:2], dtype=float),
+                np.ascontiguousarray(window.position[last], dtype=float),
+                np.ascontiguousarray(window.length[last], dtype=float),
+                np.ascontiguousarray(window.width[last], dtype=float),
+                np.ascontiguousarray(window.heading[last], dtype=float),
+                np.ascontiguousarray(window.valid[last], dtype=bool),
+                np.ascontiguousarray(own_col_f[last], dtype=np.int64),
+                int(cfg.n_rays),
+                _CULL_MARGIN,
+            )
+        else:
+            vis = visible_fraction(
+                true_pose[None, :, 0:2],
+                window.position[last][None],
+                window.length[last][None],
+                window.width[last][None],
+                window.heading[last][None],
+                window.valid[last][None],
+                own_col_f[last][None],
+                cfg.n_rays,
+            )[0]
         frame_ok = self._frames_sampled(n_f)
         own = own_col_f[:, owner][..., None] == np.arange(n_n)  # (F, S, N)
         detect = (
@@ -429,13 +446,26 @@ class SensingPipeline:
             z_r = np.empty(y0.shape + (2,))
             z_r[..., 0] = r_r[..., 0, 0] * y0 + r_r[..., 0, 1] * y1
             z_r[..., 1] = r_r[..., 1, 0] * y0 + r_r[..., 1, 1] * y1
-        kf = BatchedCV(run.shape, 1.0 / cfg.frame_hz, cfg.accel_noise)
-        for f in range(n_f):
-            if f:
-                kf.predict()
-            seen = seen_r[f]
-            if np.count_nonzero(seen):
-                kf.update(z_r[f], r_r[f], seen)
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:  # the same filter loop, compiled
+            dt = 1.0 / cfg.frame_hz
+            kf_x, kf_P = kern.local_kf(
+                np.ascontiguousarray(z_r, dtype=float),
+                np.ascontiguousarray(r_r, dtype=float),
+                np.ascontiguousarray(seen_r, dtype=bool),
+                dt,
+                np.ascontiguousarray(_model(dt, float(cfg.accel_noise))[1]),
+                PRIOR_VELOCITY_VAR,
+            )
+        else:
+            kf = BatchedCV(run.shape, 1.0 / cfg.frame_hz, cfg.accel_noise)
+            for f in range(n_f):
+                if f:
+                    kf.predict()
+                seen = seen_r[f]
+                if np.count_nonzero(seen):
+                    kf.update(z_r[f], r_r[f], seen)
+            kf_x, kf_P = kf.x, kf.P
         position, size, heading = boxes
         size_noise = rng.normal(0.0, SIZE_STD, (n_p, n_n, 2))
         heading_noise = rng.normal(0.0, HEADING_STD, (n_p, n_n))
@@ -444,9 +474,9 @@ class SensingPipeline:
         # one slice each; each value is computed as for the whole (P, N) grid
         p_l, n_l = np.nonzero(live)
         at = np.searchsorted(run, p_l * n_n + n_l)  # the live tracks' filters
-        x_live = kf.x[at]
+        x_live = kf_x[at]
         tracked = x_live[:, 0:2] + loc_err[p_l]
-        covariance = kf.P[at][:, 0:2, 0:2] + loc_cov[p_l]
+        covariance = kf_P[at][:, 0:2, 0:2] + loc_cov[p_l]
         velocity = x_live[:, 2:4]
         rel = position[n_l] - believed[p_l, 0:2]
         dist = np.hypot(rel[:, 0], rel[:, 1])

@@ -1,0 +1,155 @@
+"""The compiled kernels against the numpy reference, on the same seeded episodes in one run.
+
+Each episode is played twice in this process, with ``kernels="reference"`` and with
+``kernels="compiled"``; every round's verdicts must be equal (each participant's flag, status
+and reason, the rejections, the agreement, the fused track count and ids, every observation's
+shape) and every float (trust scores, rewards, observations, infos, fused tracks) within
+``RTOL`` relative (``ATOL`` absolute near zero). The default cases take seconds; the
+``slow`` case plays every defense against every catalogue fault.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import attacks
+import conclave_env
+from conclave_env import kernels
+
+RTOL = 1e-9
+ATOL = 1e-12
+#: fused tracks (positions, covariances, velocities): the information-form combination of
+#: reporters' gains over a diffuse prior amplifies the last bits' rounding by its condition
+#: number, so a fused value may differ by a few parts in 1e8 without any association changing
+FUSED_RTOL = 1e-6
+#: float32 observations: one unit in the last place (a float64 differing by 1e-12 may round to
+#: the neighbouring float32)
+F32_RTOL = 2.0**-23
+
+pytestmark = pytest.mark.skipif(
+    kernels.kernels() is None, reason="numba is not importable: no compiled kernels to compare"
+)
+
+
+def _faults(case: str) -> list:
+    if case in ("fault-free", "actions"):
+        return []
+    entry = attacks.CATALOGUE[case]
+    severity = entry.steps[len(entry.steps) // 2]
+    return [attacks.make(case, None if entry.severity_is_count else "cav_1", severity)]
+
+
+def play(bank, defense: str, case: str, kernel: str, rounds: int, seed: int = 7) -> list:
+    """Every round's outputs of one seeded episode: (obs, rewards, terms, truncs, infos,
+    verdicts, rejected, agreement, fused track ids, fused positions, covariances)."""
+    env = conclave_env.parallel_env(
+        defense=defense,
+        faults=_faults(case),
+        info_level="full",
+        bank=bank,
+        max_rounds=rounds,
+        kernels=kernel,
+    )
+    rng = np.random.default_rng(seed)
+    out = [env.reset(seed=seed)]
+    while env.agents:
+        actions = {}
+        for a in env.agents:
+            space = env.action_space(a)
+            act = np.zeros(space.shape, np.float32)
+            if case == "actions" and a in ("cav_1", "cis_0"):
+                act = rng.uniform(space.low, space.high).astype(np.float32)
+            actions[a] = act
+        step = env.step(actions)
+        last = env.unwrapped.last_round
+        v = last.verdict
+        verdicts = {n: (p.trust, p.flagged, p.status, p.reason) for n, p in v.participants.items()}
+        f = v.fused
+        fused = {"position": f.position, "covariance": f.covariance, "velocity": f.velocity}
+        out.append((*step, verdicts, v.agreement, sorted(v.agreed), {"fused": fused}))
+    env.close()
+    return out
+
+
+def differences(ref, got, path: str = "") -> list[str]:
+    """Where ``got`` departs from ``ref``: exact for everything but floats, RTOL for floats
+    (FUSED_RTOL under a ``fused`` path, F32_RTOL for float32 arrays)."""
+    if isinstance(ref, dict):
+        if not isinstance(got, dict) or set(ref) != set(got):
+            return [f"{path}: keys {sorted(map(str, ref))} != {sorted(map(str, got or {}))}"]
+        return [d for k in ref for d in differences(ref[k], got[k], f"{path}/{k}")]
+    if isinstance(ref, list | tuple):
+        if not isinstance(got, list | tuple) or len(ref) != len(got):
+            return [f"{path}: length {len(ref)} != {len(got) if hasattr(got, '__len__') else got}"]
+        return [d for i, (a, b) in enumerate(zip(ref, got, strict=True)) for d in
+                differences(a, b, f"{path}[{i}]")]  # fmt: skip
+    if isinstance(ref, np.ndarray) or isinstance(got, np.ndarray):
+        a, b = np.asarray(ref), np.asarray(got)
+        if a.shape != b.shape or a.dtype.kind != b.dtype.kind:
+            return [f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"]
+        if a.dtype.kind == "f":
+            rtol = FUSED_RTOL if "fused" in path else F32_RTOL if a.dtype == np.float32 else RTOL
+            bad = ~np.isclose(a, b, rtol=rtol, atol=ATOL, equal_nan=True)
+            if bad.any():
+                i = tuple(np.argwhere(bad)[0])
+                return [f"{path}{list(i)}: {a[i]!r} != {b[i]!r} ({int(bad.sum())} elements)"]
+            return []
+        return [] if np.array_equal(a, b) else [f"{path}: arrays differ"]
+    if isinstance(ref, float) and isinstance(got, float):
+        if math.isnan(ref) and math.isnan(got):
+            return []
+        return [] if math.isclose(ref, got, rel_tol=RTOL, abs_tol=ATOL) else [
+            f"{path}: {ref!r} != {got!r}"
+        ]  # fmt: skip
+    return [] if type(ref) is type(got) and ref == got else [f"{path}: {ref!r} != {got!r}"]
+
+
+def compare(bank, defense: str, case: str, rounds: int) -> list[str]:
+    ref = play(bank, defense, case, "reference", rounds)
+    got = play(bank, defense, case, "compiled", rounds)
+    return differences(ref, got, f"{defense}/{case}")
+
+
+#: fast cases: three defenses, fault-free, an attacker's random actions and three fault stages
+FAST = (
+    ("conclave", "fault-free"),
+    ("conclave", "E1"),
+    ("trupercept", "E4"),
+    ("none", "actions"),
+)
+
+
+@pytest.mark.parametrize(("defense", "case"), FAST)
+def test_compiled_equals_reference(small_bank, defense, case):
+    assert compare(small_bank, defense, case, 40) == []
+
+
+CASES = ("fault-free", "actions") + tuple(f"E{i}" for i in range(1, 15))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("defense", ("conclave", "trupercept", "none", "plain"))
+@pytest.mark.parametrize("case", CASES)
+def test_compiled_equals_reference_every_fault(small_bank, defense, case):
+    assert compare(small_bank, defense, case, 70) == []
+
+
+def test_the_choice_is_made_and_checked(monkeypatch):
+    """``kernels`` selects the implementation; ``auto`` reads CONCLAVE_KERNELS; bad values raise
+    ConfigError naming the field."""
+    from conclave_env.errors import ConfigError
+
+    assert kernels.resolve("reference") == "reference"
+    assert kernels.resolve("compiled") == "compiled"
+    monkeypatch.setenv(kernels.ENV_VAR, "reference")
+    assert kernels.resolve("auto") == "reference"
+    monkeypatch.delenv(kernels.ENV_VAR)
+    assert kernels.resolve("auto") == "compiled"
+    with pytest.raises(ConfigError, match="kernels"):
+        conclave_env.ScenarioConfig.create(kernels="fast")
+    monkeypatch.setenv(kernels.ENV_VAR, "fast")
+    with pytest.raises(ConfigError, match=kernels.ENV_VAR):
+        kernels.resolve("auto")
