@@ -212,5 +212,6 @@ REASON_CODES = {
     "false-decision": 13,
     "unkeyed-frame": 14,
     "revoked": 15,
+    "deviation": 16,
 }
 OTHER_REASON = -1

@@ -60,13 +60,24 @@ class AgreementPhase:
                         and seen.sender == a
                         and seen.round == self.round
                         and seen.receiver == q
-                        and seen.phase == phase
-                        and seen.step == step
                     ):
+                        continue  # blamed by link_frame (malformed or replay)
+                    if seen.phase != phase or seen.step != step:
+                        self.note(
+                            a,
+                            "deviation",
+                            self.rsu.name,
+                            f"BA frame to {q} of phase {seen.phase} step {seen.step} "
+                            f"in phase {phase} step {step}",
+                        )
                         continue
                     if seen.tag == NO_KEY_TAG:
                         self.witness_unkeyed(BaMessage, seen, q)
-                    if not self.witness_content(BaMessage, seen, [q]) or msg is None:
+                    if not self.witness_content(BaMessage, seen, [q]):
+                        continue
+                    if seen.entries != template.entries:
+                        self.witness_deviation(a, q, phase, step, seen.entries, template.entries)
+                    if msg is None:
                         continue
                     row = recv[self.idx[q], ia]
                     for s, v in msg.entries:
@@ -80,6 +91,24 @@ class AgreementPhase:
         for iq, q in enumerate(names):
             if self.ba_set[q]:
                 self.view[q][cols] = final[iq]
+
+    def witness_deviation(
+        self: RoundRunner, a: str, q: str, phase: int, step: int, sent: tuple, due: tuple
+    ) -> None:
+        """The RSU's check of a BA frame against the step's rule. Each participant's BA state
+        is a function of its Bosco value and of the frames it accepted by each deadline, which
+        the RSU knows (it overhears every frame and every acknowledgement), so the value,
+        proposal or king value due from ``a`` in this step (``due``) is known: anything else,
+        an omitted proposal included, is a provable deviation."""
+        due_slots = {s for s, _ in due}
+        sent_slots = [s for s, _ in sent]
+        if set(sent_slots) < due_slots and all(e in due for e in sent):
+            what = "omits values due"
+        elif len(sent_slots) != len(set(sent_slots)) or not set(sent_slots) <= due_slots:
+            what = "lists slots not due"
+        else:
+            what = "carries values other than due"
+        self.note(a, "deviation", self.rsu.name, f"BA phase {phase} step {step} to {q} {what}")
 
     def _ba_unhooked(
         self: RoundRunner,

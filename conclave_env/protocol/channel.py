@@ -1,8 +1,10 @@
 """A simulated network between participants and the RSU: per-link delay and loss, phases.
 
-Semi-synchronous: each phase has a timeout; a packet counts only if it arrives before its
-phase's deadline. All draws come from the numpy Generator given, one vectorized draw per phase,
-so a run is reproducible from the seed. Defaults are loss-free with small delays, so an honest
+Synchronous within a bound: each phase has a deadline; a packet counts only if it arrives
+before it. Every phase's deadline is at least ``delay_bound_s``, the bound the agreement assumes
+for every link; a link whose worst arrival (``worst_arrival_s``) exceeds it is beyond the model.
+All draws come from the numpy Generator given, one vectorized draw per phase, so a run is
+reproducible from the seed. Defaults are loss-free with small delays, so an honest
 run never loses a message.
 """
 
@@ -25,7 +27,7 @@ class ChannelConfig:
     sensing_timeout_s: float = 0.05
     echo_timeout_s: float = 0.05
     vote_timeout_s: float = 0.05
-    ba_step_timeout_s: float = 0.02
+    ba_step_timeout_s: float = 0.05
     links: dict[tuple[str, str], tuple[float, float]] = field(default_factory=dict)
     # retransmission: a frame is re-sent every ``retry_s`` until acknowledged, at most
     # ``attempts`` copies; the receiver uses the first copy that arrives (by the deadline)
@@ -56,6 +58,33 @@ class ChannelConfig:
         for key, (d, p) in self.links.items():
             if not (np.isfinite(d) and d >= 0 and 0.0 <= p <= 1.0):
                 raise ConfigError("channel_config.links", f"bad (delay, loss) for {key}")
+
+    @property
+    def delay_bound_s(self) -> float:
+        """The delay bound the round's deadlines assume: the shortest phase deadline."""
+        return min(
+            self.sensing_timeout_s,
+            self.echo_timeout_s,
+            self.vote_timeout_s,
+            self.ba_step_timeout_s,
+        )
+
+    def worst_arrival_s(self, delay: float, loss: float) -> float:
+        """When the last useful copy of a frame on a link of ``delay`` and ``loss`` arrives:
+        delay plus jitter, plus every retransmission's offset on a lossy link."""
+        resend = self.retry_s * (self.attempts - 1) if loss > 0 else 0.0
+        return delay + self.jitter_s + resend
+
+    def within_bound(self, nodes: tuple[str, ...]) -> bool:
+        """Whether every link among ``nodes`` delivers by ``delay_bound_s`` (its last copy
+        included) and a lossy link retransmits (``attempts`` > 1)."""
+        bound = self.delay_bound_s
+        links = {(a, b): (self.delay_s, self.loss) for a in nodes for b in nodes if a != b}
+        links.update({k: v for k, v in self.links.items() if k[0] in nodes and k[1] in nodes})
+        return all(
+            self.worst_arrival_s(d, p) <= bound and (p == 0 or self.attempts > 1)
+            for d, p in links.values()
+        )
 
 
 class Channel:

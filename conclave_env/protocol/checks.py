@@ -24,6 +24,7 @@ REASONS = (
     "invalid-report",
     "forged-value",
     "false-decision",
+    "deviation",
     "unkeyed-frame",
     "missing",
     "revoked",

@@ -148,6 +148,7 @@ def test_reasons_vocabulary():
         "malformed",
         "invalid-report",
         "forged-value",
+        "deviation",
         "false-decision",
         "unkeyed-frame",
         "revoked",
