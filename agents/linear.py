@@ -86,7 +86,12 @@ class LinearAttack:
 
     @staticmethod
     def from_json(data: Mapping) -> LinearAttack:
-        """Parse the JSON form; ConfigError naming what is wrong."""
+        """Parse the JSON form; ConfigError naming what is wrong. A model of the adaptive
+        family (``"family": "adaptive"``, agents/adaptive.py) is read by its own class."""
+        if isinstance(data, Mapping) and data.get("family", "linear") != "linear":
+            from agents.adaptive import AdaptiveAttack
+
+            return AdaptiveAttack.from_json(data)
         fields = data.get("fields") if isinstance(data, Mapping) else None
         if not isinstance(fields, list) or fields != list(ACTION_FIELDS):
             raise ConfigError("model", "not a linear attack of this action schema")

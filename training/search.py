@@ -110,9 +110,9 @@ def play_candidate(task: tuple) -> dict[str, Any]:
 
     ``task`` = (defense, attackers, parameter vector, episode seed, bank, max_rounds, env
     keyword items); a plain tuple so that worker processes can take it."""
-    defense, attackers, vector, seed, bank, max_rounds, env_items = task
+    defense, attackers, vector, seed, bank, max_rounds, env_items, *family = task
     game, starts = _game(defense, tuple(attackers), bank, max_rounds, tuple(env_items))
-    attack = LinearAttack.from_vector(attackers, vector)
+    attack = (family[0] if family else LinearAttack).from_vector(attackers, vector)
     stats = play_colluding(game, {a: attack.policy(a) for a in attackers}, 1, int(seed), starts)
     return {
         "return": stats["mean_reward"],  # per attacker: their joint damage minus own penalty
@@ -139,13 +139,15 @@ def search_attacker(
     workers: int = 1,
     progress: bool = True,
     tensorboard: bool = True,
+    family: type = LinearAttack,
     **env_kwargs: Any,
 ) -> Path:
     """Search a linear attack by the cross-entropy method; returns the path of model.json.
 
     ``env_kwargs`` go to the game (``warmup_rounds``, ``end_on_caught``, ``reward_weights``,
     ...). ``tensorboard``: the curve's scalars also as TensorBoard logs in ``out/tensorboard``
-    (when the package is installed). The module docstring says what is searched and how."""
+    (when the package is installed). ``family``: the policy family searched (LinearAttack, or
+    agents/adaptive.py's AdaptiveAttack). The module docstring says what is searched and how."""
     if not isinstance(defense, str):
         raise ConfigError("defense", "the search plays a defense by its registered name")
     attackers = parse_attackers(attacker)
@@ -172,7 +174,7 @@ def search_attacker(
     _game(defense, attackers, bank_s, max_rounds, env_items)  # the game's own checks, first
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    dim = len(attackers) * 2 * ACTION_SIZE
+    dim = len(attackers) * getattr(family, "PER_ATTACKER", 2 * ACTION_SIZE)  # agents/adaptive.py
     config = {
         "algorithm": "CEM",
         "defense": defense,
@@ -189,6 +191,7 @@ def search_attacker(
         "bank": bank_s,
         "workers": workers,
         "parameters": dim,
+        "family": getattr(family, "__name__", str(family)),
         "env_kwargs": dict(env_kwargs),
     }
     write_json_atomic(config, out / CONFIG_JSON)
@@ -210,7 +213,7 @@ def search_attacker(
             cands = np.clip(cands, -1.0, 1.0)
             seeds = [TRAIN_SEED_BASE + 10_000 * seed + it * episodes + j for j in range(episodes)]
             tasks = [
-                (defense, attackers, c, s, bank_s, max_rounds, env_items)
+                (defense, attackers, c, s, bank_s, max_rounds, env_items, family)
                 for c in cands
                 for s in seeds
             ]
@@ -244,7 +247,7 @@ def search_attacker(
                 best = {"iteration": it, "score": float(scores[0])}
                 write_json_atomic(
                     {
-                        **LinearAttack.from_vector(attackers, cands[0]).to_json(),
+                        **family.from_vector(attackers, cands[0]).to_json(),
                         "score": best["score"],
                         "iteration": it,
                     },
@@ -254,7 +257,7 @@ def search_attacker(
             mean = elite_c.mean(axis=0)
             extra = noise * init_std * (1.0 - (it + 1) / iterations)
             std = np.sqrt(elite_c.var(axis=0) + extra**2)
-            write_json_atomic(LinearAttack.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
+            write_json_atomic(family.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
             _write_record(out, config, curve, best, rounds_done, wall)
             bar.update(1)
             bar.set_postfix(mean=f"{scores[0]:.2f}", elite=f"{entry['elite_score']:.2f}")

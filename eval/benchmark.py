@@ -1,0 +1,622 @@
+"""``conclave benchmark``: every defense against faults and learned attackers, at its cost.
+
+One folder answers "which defense is most robust, to what, at what cost", composed of the
+project's own parts, each run once per defense on the same scenes and seeds:
+
+1. ``campaign/``: the detection campaign (eval/campaign.py, ``conclave eval``; the quick or the
+   paper protocol): per-class detection, mean time to detection, false alarms fault-free and
+   under a fault.
+2. ``search/<defense>/<family>/``: learned attackers found against that defense by the
+   cross-entropy search (training/search.py) within the preset's budget, one per policy
+   family: ``linear`` (open loop: reads only the round progress, agents/linear.py) and
+   ``adaptive`` (reads what the defense publishes, agents/adaptive.py). The full preset adds
+   PPO (``rl/<defense>/``, training.train_attacker).
+3. ``attack/<defense>/``: attack discovery (eval/attack.py, ``conclave attack``) on held-out
+   episode seeds: honest, random, every fault and scripted attacker, and that defense's
+   learned attackers, each measured as damage before the first detection, mean damage per
+   round, caught fraction and time to first detection.
+4. ``cost.json``: rounds per second of each defense (an honest episode on the same bank,
+   timed in this process one defense after the other), with raw highway-env's steps per
+   second measured alongside (the ratio, as benchmarks/bench_env.py reports it).
+
+Then ``leaderboard.json`` / ``leaderboard.md`` (one row per defense), the plots
+(``detection.png``: per-class detection per defense; ``pareto.png``: damage against caught
+fraction, every defense's Pareto front on one figure; ``adaptivity.png``: what adaptivity buys)
+and ``benchmark.json`` (the spec, the command, every seed, the parts' wall and CPU time).
+
+Every part is a pure function of the spec: a job's result depends on its defense, family and
+seeds only, so the folder is the same with 1 worker, N workers or Ray (tested; the cost's
+timings aside). ``resume``: parts whose ``done.json`` matches the spec are not recomputed,
+and the campaign resumes test by test.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from conclave_env.errors import ConfigError
+from conclave_env.io import atomic_write_text
+
+FAMILIES = ("linear", "adaptive")
+PARTS = ("campaign", "search", "rl", "attack", "cost")
+BENCHMARK_JSON = "benchmark.json"
+DONE_JSON = "done.json"
+COST_JSON = "cost.json"
+#: untimed honest rounds before the cost is timed (TruPercept scores nobody in its first 25 s)
+COST_WARMUP = 30
+
+#: what each preset runs; ``BenchmarkSpec.create`` takes any of these keys as an override
+PRESETS: dict[str, dict[str, Any]] = {
+    # budgeted for 10 minutes on two cores (docs/results/benchmark/quick: the measured times)
+    "quick": {
+        "protocol": "quick",
+        "runs": 1,
+        "target": "cav_1",
+        "attack_seeds": (0, 1),
+        "attack_rounds": 30,
+        "warmup": 20,
+        "steps": 1,
+        "families": FAMILIES,
+        "iterations": 3,
+        "population": 8,
+        "episodes": 1,
+        "rl_timesteps": 0,
+        "cost_rounds": 40,
+    },
+    # the paper-scale answer: the paper's protocol, five held-out seeds, a 10 x 16 x 2 search
+    # and 100,000 PPO steps per defense
+    "full": {
+        "protocol": "paper",
+        "runs": None,
+        "target": "cav_1",
+        "attack_seeds": (0, 1, 2, 3, 4),
+        "attack_rounds": 100,
+        "warmup": 60,
+        "steps": 3,
+        "families": FAMILIES,
+        "iterations": 10,
+        "population": 16,
+        "episodes": 2,
+        "rl_timesteps": 100_000,
+        "cost_rounds": 200,
+    },
+}
+
+
+def default_defenses() -> tuple[str, ...]:
+    """Every registered defense (conclave, trupercept, none, plain, the documented variants
+    and any plug-in's), in registration order."""
+    from conclave_env.defense import DEFENSES
+
+    return tuple(DEFENSES)
+
+
+def _int(field: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ConfigError(field, f"must be an integer >= {low}, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class BenchmarkSpec:
+    """What a benchmark runs. Build with ``BenchmarkSpec.create``, which validates everything."""
+
+    preset: str
+    defenses: tuple[str, ...]
+    seed: int
+    protocol: str
+    runs: int | None
+    target: str
+    attack_seeds: tuple[int, ...]
+    attack_rounds: int
+    warmup: int
+    steps: int
+    families: tuple[str, ...]
+    iterations: int
+    population: int
+    episodes: int
+    rl_timesteps: int
+    cost_rounds: int
+    faults: tuple[str, ...] | None = None
+    start_range: tuple[int, int] | None = None
+    #: ``CampaignSpec.create``'s severities override (tests: a few steps)
+    severities: dict = field(default_factory=dict)
+
+    @staticmethod
+    def create(
+        preset: str = "quick", defenses: Sequence[str] | None = None, seed: int = 0, **overrides
+    ) -> BenchmarkSpec:
+        """The preset's spec with ``overrides`` (any key of ``PRESETS[preset]``, ``faults``,
+        ``start_range``, ``severities``); ConfigError names the first bad field."""
+        if preset not in PRESETS:
+            raise ConfigError("preset", f"must be one of {sorted(PRESETS)}, got {preset!r}")
+        from conclave_env.defense import DEFENSES
+
+        known = list(DEFENSES)
+        defenses = default_defenses() if defenses is None else tuple(defenses)
+        if not defenses:
+            raise ConfigError("defenses", "no defenses given")
+        for d in defenses:
+            if d not in known:
+                raise ConfigError("defenses", f"unknown defense {d!r} (known: {', '.join(known)})")
+        if len(set(defenses)) != len(defenses):
+            raise ConfigError("defenses", "a defense is listed twice")
+        _int("seed", seed, 0)
+        allowed = set(PRESETS[preset]) | {"faults", "start_range", "severities"}
+        for key in overrides:
+            if key not in allowed:
+                raise ConfigError(key, f"not a benchmark setting (known: {', '.join(allowed)})")
+        values = {**PRESETS[preset], **overrides}
+        for key in ("attack_rounds", "iterations", "episodes", "cost_rounds", "steps"):
+            _int(key, values[key], 2 if key == "attack_rounds" else 1)
+        _int("population", values["population"], 2)
+        for key in ("warmup", "rl_timesteps"):
+            _int(key, values[key], 0)
+        seeds = values["attack_seeds"]
+        if (
+            isinstance(seeds, str | bytes)
+            or not seeds
+            or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
+        ):
+            raise ConfigError("attack_seeds", f"must be non-negative integers, got {seeds!r}")
+        families = tuple(values["families"])
+        for f in families:
+            if f not in FAMILIES:
+                raise ConfigError("families", f"unknown family {f!r} (known: {FAMILIES})")
+        from eval.attack import parse_targets
+
+        target = ",".join(parse_targets(values["target"]))
+        spec = BenchmarkSpec(
+            preset=preset,
+            defenses=defenses,
+            seed=seed,
+            protocol=values["protocol"],
+            runs=values["runs"],
+            target=target,
+            attack_seeds=tuple(seeds),
+            attack_rounds=values["attack_rounds"],
+            warmup=values["warmup"],
+            steps=values["steps"],
+            families=families,
+            iterations=values["iterations"],
+            population=values["population"],
+            episodes=values["episodes"],
+            rl_timesteps=values["rl_timesteps"],
+            cost_rounds=values["cost_rounds"],
+            faults=None if values.get("faults") is None else tuple(values["faults"]),
+            start_range=None
+            if values.get("start_range") is None
+            else tuple(int(x) for x in values["start_range"]),
+            severities=dict(values.get("severities") or {}),
+        )
+        spec.campaign_spec()  # the campaign's own checks (faults, protocol, runs, start range)
+        return spec
+
+    def campaign_spec(self):
+        """The detection campaign's spec (eval/spec.py)."""
+        from eval.spec import CampaignSpec
+
+        return CampaignSpec.create(
+            self.protocol,
+            faults=None if self.faults is None else list(self.faults),
+            defenses=list(self.defenses),
+            runs=self.runs,
+            seed=self.seed,
+            severities={k: list(v) for k, v in self.severities.items()} or None,
+            start_range=self.start_range,
+        )
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def fingerprint(self) -> str:
+        """Identifies the benchmark: a folder resumes only the benchmark it was started with."""
+        text = json.dumps(self.to_json(), sort_keys=True, default=list)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def search_seeds(self) -> dict[str, Any]:
+        """The episode seeds the search trains on (training/search.py): never a held-out one."""
+        from training.search import TRAIN_SEED_BASE
+
+        first = TRAIN_SEED_BASE + 10_000 * self.seed
+        return {"first": first, "last": first + self.iterations * self.episodes - 1}
+
+
+# ------------------------------------------------------------------------------ jobs
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its ended children (worker pools)."""
+    own = time.process_time()
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own + kids.ru_utime + kids.ru_stime
+
+
+def _done(folder: Path, key: dict) -> bool:
+    """Whether ``folder``'s part finished for this spec (its done.json names the spec)."""
+    try:
+        return json.loads((folder / DONE_JSON).read_text()).get("fingerprint") == key["fingerprint"]
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _mark_done(folder: Path, key: dict) -> None:
+    atomic_write_text(folder / DONE_JSON, json.dumps(key, indent=1, sort_keys=True) + "\n")
+
+
+def search_job(out: str, defense: str, family: str, spec: dict, bank: str | None) -> dict[str, Any]:
+    """One cross-entropy search of ``family`` against ``defense`` (one process): model.json."""
+    from agents.adaptive import AdaptiveAttack
+    from agents.linear import LinearAttack
+    from training.search import search_attacker
+
+    folder = Path(out)
+    if folder.exists():
+        shutil.rmtree(folder)  # an unfinished search starts again: its files are rewritten
+    t0, c0 = time.perf_counter(), time.process_time()
+    model = search_attacker(
+        defense,
+        spec["target"],
+        iterations=spec["iterations"],
+        population=spec["population"],
+        episodes=spec["episodes"],
+        seed=spec["seed"],
+        out=folder,
+        bank=bank,
+        max_rounds=spec["attack_rounds"],
+        workers=1,
+        progress=False,
+        tensorboard=False,
+        family={"linear": LinearAttack, "adaptive": AdaptiveAttack}[family],
+        warmup_rounds=spec["warmup"],
+    )
+    return {
+        "model": str(model),
+        "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
+    }
+
+
+def rl_job(out: str, defense: str, spec: dict, bank: str | None) -> dict[str, Any]:
+    """PPO against ``defense`` for the spec's timesteps (the full preset): model.zip."""
+    from training import train_attacker
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    model = train_attacker(
+        defense,
+        spec["target"],
+        "PPO",
+        timesteps=spec["rl_timesteps"],
+        seed=spec["seed"],
+        out=Path(out),
+        bank=bank,
+        max_rounds=spec["attack_rounds"],
+        progress=False,
+        tensorboard=False,
+        torch_threads=1,
+        warmup_rounds=spec["warmup"],
+    )
+    return {
+        "model": str(model),
+        "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
+    }
+
+
+def attack_job(
+    out: str, defense: str, models: list[str], spec: dict, bank: str | None
+) -> dict[str, Any]:
+    """Attack discovery against ``defense`` on the held-out seeds, its learned models in."""
+    from eval.attack import run_attack
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    run_attack(
+        out,
+        defenses=[defense],
+        target=spec["target"],
+        faults=None if spec["faults"] is None else list(spec["faults"]),
+        n_steps=spec["steps"],
+        seeds=list(spec["attack_seeds"]),
+        rounds=spec["attack_rounds"],
+        warmup=spec["warmup"],
+        models=models,
+        bank=bank,
+        progress=False,
+        workers=1,
+    )
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+
+
+def _call(job: tuple[Callable, tuple]) -> Any:
+    fn, args = job
+    return fn(*args)
+
+
+def run_jobs(
+    jobs: list[tuple[Callable, tuple]],
+    workers: int,
+    backend: str,
+    address: str | None,
+    desc: str,
+    progress: bool,
+) -> list[Any]:
+    """Results of ``fn(*args)`` per job, in the jobs' order: in this process (1 worker), in a
+    pool of ``workers`` processes, or as Ray tasks. Each job is a pure function of its
+    arguments, so the backend and the number of workers change only the time taken."""
+    if not jobs:
+        return []
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), desc=desc, unit="job", disable=not progress)
+    try:
+        if backend == "ray":
+            ray = _ray(address)
+            remote = ray.remote(_call)
+            refs = [remote.remote(job) for job in jobs]
+            pending = list(refs)
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                bar.update(len(done))
+            return ray.get(refs)
+        from conclave_env.workers import WorkerPool
+
+        with WorkerPool(min(workers, len(jobs))) as pool:
+            return pool.map(_call, jobs, on_result=lambda: bar.update(1))
+    finally:
+        bar.close()
+
+
+def _ray(address: str | None):
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(
+            "backend", "Ray is not installed: pip install 'conclave-env[ray]'"
+        ) from None
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    return ray
+
+
+# ------------------------------------------------------------------------------ the cost
+def measure_cost(
+    defenses: Sequence[str], rounds: int, warmup: int, bank: str | None, progress: bool
+) -> dict[str, Any]:
+    """Rounds per second (wall and CPU) of an honest episode under each defense, after
+    ``warmup`` untimed rounds, one defense after the other in this process; and raw
+    highway-env's steps per second in the same run (``intersection-v0``, one step = 1 s)."""
+    import warnings
+
+    from tqdm.auto import tqdm
+
+    import conclave_env
+
+    out: dict[str, Any] = {"rounds": rounds, "warmup": warmup, "defenses": {}}
+    for defense in tqdm(defenses, desc="cost", unit="defense", disable=not progress):
+        env = conclave_env.parallel_env(defense=defense, bank=bank, max_rounds=warmup + rounds + 1)
+        env.reset(seed=0)
+        zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+        for _ in range(warmup):
+            env.step(zeros)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(rounds):
+            env.step(zeros)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        env.close()
+        out["defenses"][defense] = {
+            "rounds_per_s": rounds / wall,
+            "rounds_per_cpu_s": rounds / cpu if cpu > 0 else None,
+        }
+    try:
+        import gymnasium as gym
+        import highway_env  # noqa: F401
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            raw = gym.make("intersection-v0", config={"policy_frequency": 1})
+            raw.reset(seed=0)
+            for _ in range(5):  # untimed, as the defenses' first rounds are
+                raw.step(1)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for _ in range(rounds):
+                *_, term, trunc, _ = raw.step(1)
+                if term or trunc:
+                    raw.reset()
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            raw.close()
+        out["raw_highway"] = {"steps_per_s": rounds / wall, "steps_per_cpu_s": rounds / cpu}
+    except ImportError:
+        out["raw_highway"] = None
+    return out
+
+
+# ------------------------------------------------------------------------------ the run
+def _check_run(workers: Any, backend: str, address: str | None) -> None:
+    if backend not in ("local", "ray"):
+        raise ConfigError("backend", f"must be 'local' or 'ray', got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ConfigError("address", "--address goes with --backend ray")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError("workers", f"must be a positive integer, got {workers!r}")
+
+
+def _open(out: Path, spec: BenchmarkSpec, resume: bool) -> dict:
+    path = out / BENCHMARK_JSON
+    if path.exists():
+        if not resume:
+            raise ConfigError(
+                "out", f"{out} already holds a benchmark: use --resume or another --out"
+            )
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            old = {}
+        if old.get("fingerprint") != spec.fingerprint():
+            raise ConfigError("resume", f"{out} holds another benchmark (different spec)")
+        return old.get("parts", {})
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise ConfigError("out", f"{out} is not empty and holds no benchmark: use another --out")
+    return {}
+
+
+def run_benchmark(
+    spec: BenchmarkSpec,
+    out: str | Path,
+    workers: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    resume: bool = False,
+    bank: str | Path | None = None,
+    progress: bool = True,
+    command: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Run every unfinished part of ``spec`` into ``out``; returns leaderboard.json's content."""
+    from eval.benchmark_report import write_leaderboard
+    from eval.campaign import run_campaign
+
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    _check_run(workers, backend, address)
+    out = Path(out)
+    parts = _open(out, spec, resume)
+    out.mkdir(parents=True, exist_ok=True)
+    if bank is None:
+        from conclave_env.scene.bank import SceneBank
+
+        bank = SceneBank.default(show_progress=progress).folder
+    bank_s = str(bank)
+    key = {"fingerprint": spec.fingerprint()}
+    sj = spec.to_json()
+    record = {
+        "fingerprint": spec.fingerprint(),
+        "spec": sj,
+        "command": list(command) if command is not None else None,
+        "bank": bank_s,
+        "seeds": _seeds(spec),
+        "parts": parts,
+    }
+
+    def timed(name: str, fn: Callable[[], Any]) -> Any:
+        t0, c0 = time.perf_counter(), _cpu_s()
+        result = fn()
+        entry = {"wall_s": round(time.perf_counter() - t0, 2), "cpu_s": round(_cpu_s() - c0, 2)}
+        entry.update(workers=workers, backend=backend)
+        parts[name] = entry
+        atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
+        return result
+
+    atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
+    # 1. the detection campaign (resumes test by test)
+    timed(
+        "campaign",
+        lambda: run_campaign(
+            spec.campaign_spec(),
+            out / "campaign",
+            workers=workers,
+            backend=backend,
+            address=address,
+            resume=True,
+            bank=bank,
+            progress=progress,
+        ),
+    )
+    # 2. the searches, one job per (defense, family); PPO in the full preset
+    search_jobs, search_dirs = [], []
+    for d in spec.defenses:
+        for f in spec.families:
+            folder = out / "search" / d / f
+            search_dirs.append(folder)
+            if not _done(folder, key):
+                search_jobs.append((search_job, (str(folder), d, f, sj, bank_s)))
+
+    def searches():
+        results = run_jobs(search_jobs, workers, backend, address, "search", progress)
+        for (_, args), result in zip(search_jobs, results, strict=True):
+            _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
+
+    timed("search", searches)
+    rl_dirs = []
+    if spec.rl_timesteps:
+        rl_jobs = []
+        for d in spec.defenses:
+            folder = out / "rl" / d
+            rl_dirs.append(folder)
+            if not _done(folder, key):
+                rl_jobs.append((rl_job, (str(folder), d, sj, bank_s)))
+
+        def rls():
+            results = run_jobs(rl_jobs, workers, backend, address, "rl", progress)
+            for (_, args), result in zip(rl_jobs, results, strict=True):
+                _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
+
+        timed("rl", rls)
+    # 3. attack discovery per defense, its learned attackers included, on held-out seeds
+    attack_jobs = []
+    for d in spec.defenses:
+        folder = out / "attack" / d
+        models = [str(out / "search" / d / f / "model.json") for f in spec.families]
+        models += [str(out / "rl" / d / "model.zip")] if spec.rl_timesteps else []
+        if not _done(folder, key):
+            attack_jobs.append((attack_job, (str(folder), d, models, sj, bank_s)))
+
+    def attacks_():
+        results = run_jobs(attack_jobs, workers, backend, address, "attack", progress)
+        for (_, args), result in zip(attack_jobs, results, strict=True):
+            _mark_done(Path(args[0]), {**key, **_rounded(result)})
+
+    timed("attack", attacks_)
+    # 4. the cost, in this process, one defense after the other
+    if not (out / COST_JSON).exists() or "cost" not in parts:
+        cost = timed(
+            "cost",
+            lambda: measure_cost(spec.defenses, spec.cost_rounds, COST_WARMUP, bank_s, progress),
+        )
+        atomic_write_text(out / COST_JSON, json.dumps(cost, indent=1) + "\n")
+    board = write_leaderboard(out, spec)
+    atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
+    return board
+
+
+def _rounded(result: dict, keep: Sequence[str] = ()) -> dict:
+    """A job's result for done.json: its times rounded (the model path is relative to out)."""
+    out = {k: round(v, 2) for k, v in result.items() if isinstance(v, float)}
+    for k in keep:
+        out[k] = Path(result[k]).name
+    return out
+
+
+def _seeds(spec: BenchmarkSpec) -> dict[str, Any]:
+    """Every seed the benchmark uses, by part."""
+    cs = spec.campaign_spec()
+    plans = [cs.run_plan(r) for r in range(cs.runs)]
+    return {
+        "campaign": {
+            "seed": spec.seed,
+            "runs": [
+                {"run": r, "episode_seed": s, "fault_start_s": st, "target_order": list(o)}
+                for r, (s, st, o) in enumerate(plans)
+            ],
+        },
+        "search_training_episodes": spec.search_seeds(),
+        "search_candidates_rng": spec.seed,
+        "attack_held_out": list(spec.attack_seeds),
+        "cost_episode": 0,
+    }
+
+
+__all__ = [
+    "FAMILIES",
+    "PRESETS",
+    "BenchmarkSpec",
+    "default_defenses",
+    "measure_cost",
+    "run_benchmark",
+    "run_jobs",
+]
