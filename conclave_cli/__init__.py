@@ -14,7 +14,7 @@ import sys
 from types import ModuleType
 
 #: subcommand modules, in the order ``conclave --help`` lists them
-COMMANDS = ("eval", "report", "train", "attack", "simulate", "record")
+COMMANDS = ("eval", "report", "train", "attack", "replay", "simulate", "record")
 
 
 def command(name: str) -> ModuleType:

@@ -467,7 +467,8 @@ def supersuit_vec_env(game_factory: Callable[[], Any], n_games: int = 1):
     SuperSuit's ConcatVecEnv has no ``seed`` method, so ``PPO(..., seed=s)`` fails with
     AttributeError; here ``seed(s)`` resets the games with seeds ``s, s + 1, ...`` instead
     (later resets without a seed continue each game's stream: the run is reproducible).
-    Needs ``pip install supersuit``.
+    At the time limit each slot's info has ``TimeLimit.truncated`` (and SuperSuit's
+    ``terminal_observation``), so SB3 bootstraps there. Needs ``pip install supersuit``.
     """
     import supersuit as ss
 
@@ -484,4 +485,12 @@ def supersuit_vec_env(game_factory: Callable[[], Any], n_games: int = 1):
         return [None if seed is None else seed + i for i in range(concat.num_envs)]
 
     concat.seed = seed
+
+    def step_wait():  # SuperSuit's own drops truncations: SB3 would not bootstrap at the limit
+        obs, rewards, terms, truncs, infos = concat.step_wait()
+        for info, term, trunc in zip(infos, terms, truncs, strict=True):
+            info["TimeLimit.truncated"] = bool(trunc and not term)
+        return obs, rewards, np.logical_or(terms, truncs), infos
+
+    venv.step_wait = step_wait
     return venv

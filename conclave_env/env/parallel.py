@@ -561,11 +561,7 @@ class ConclaveParallelEnv(ParallelEnv):
             self._renderer = Renderer(
                 self.config, scene.geometry, scene.road(), human=self.render_mode == "human"
             )
-        record = self._record
-        if record is None:  # before the first step: the sensed reports, no verdict
-            frame = self._renderer.frame(self._pending, self._pending.reports, None)
-        else:
-            frame = self._renderer.frame(record.sensing, record.sent, record.verdict)
+        frame = self._renderer.draw(self)  # before the first step: what was sensed, no verdict
         if self.render_mode == "human":
             self._renderer.show()
             return None
