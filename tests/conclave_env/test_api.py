@@ -98,6 +98,6 @@ def test_render_rgb_array(small_bank):
     env.reset(seed=0)
     env.step({a: np.zeros(10) for a in env.agents})
     frame = env.render()
-    assert frame.shape == (600, 600, 3) and frame.dtype == np.uint8
+    assert frame.shape == (600, 880, 3) and frame.dtype == np.uint8
     assert frame.std() > 5  # something is drawn
     env.close()
