@@ -8,17 +8,19 @@ episode returns is held in two parts, each the same on every x86-64 or arm64 CPU
   words, ghost and missed counts, fault names, array shapes, whether a score is defined): a
   sha256 over them (``discrete``), and the rounds where a participant's verdict changes
   (``changes``, readable in a failure). None of these depends on a float's last bits: they are
-  decided by thresholds that the seeded episodes on the test bank never approach within the
-  measured noise (``regen_equivalence.py --check`` replays them under other numpy SIMD and BLAS
-  kernels and finds the same).
+  decided by thresholds that the seeded episodes on the test bank do not approach within float
+  noise (``regen_equivalence.py --check`` replays them under other numpy SIMD levels and
+  OpenBLAS kernels, and on the bank with its trajectories moved by 1e-12 relative, and finds
+  them the same).
 - **Floats, to a tolerance.** For every float the episode returns (per participant: rewards,
   trust scores, observations; over all participants: each info field), the sum and the sum of
   absolute values over the episode (``math.fsum``: exactly rounded, so independent of the order
   of summation). A test compares them with the stored values to ``RTOL`` of the absolute sum
-  (plus ``ATOL``). numpy's SIMD kernels and OpenBLAS's per-CPU kernels change a float's last
-  bits; the trust filters carry such a difference over the episode, where it stays below 1e-9
-  relative (measured: ``regen_equivalence.py --check``); a change of behaviour moves these sums
-  by far more than ``RTOL``.
+  (plus ``ATOL``; ``SENSITIVE_RTOL`` for the few episodes that amplify a difference). numpy's
+  SIMD kernels and OpenBLAS's per-CPU kernels change a float's last bits, and the fusion and
+  trust filters carry such a difference on: each tolerance is a hundred times or more the
+  largest difference measured (see their comments), and a change of behaviour moves these
+  sums by far more.
 
 Regenerate ``equivalence.json`` only for an intended change of behaviour:
 
@@ -48,9 +50,19 @@ DEFENSES = ("conclave", "trupercept", "plain", "none")
 CASES = ("fault-free", "actions") + tuple(f"E{i}" for i in range(1, 15))
 LIVE = "live/conclave/E6"
 
-#: the float sums' tolerance, relative to the sum of absolute values: measured noise across
-#: numpy SIMD levels and OpenBLAS kernels is below 1e-9 (regen_equivalence.py --check)
-RTOL = 1e-7
+#: the float sums' tolerance, relative to the sum of absolute values. Measured differences
+#: (regen_equivalence.py --check): none under numpy's SSE-only loops (NPY_DISABLE_CPU_FEATURES=
+#: X86_V3); below 1e-12 under OpenBLAS's Sandybridge and Prescott kernels; below 1e-8 with the
+#: bank's trajectories moved by 1e-12 relative (some ten thousand times a CPU's rounding)
+RTOL = 1e-6
+#: the episodes whose fused tracks amplify a last-bit difference: under no trust or TruPercept,
+#: E12 (packets dropped to some peers) and E13 (a peer's report replayed) make the fusion carry
+#: a difference on for some 35 rounds, growing about twofold per round, before it fades. Their
+#: sums move by up to 1.4e-6 between OpenBLAS kernels and 6.4e-5 with the bank moved by 1e-12
+#: (by 1e-9, their ghost and missed counts change too): their floats are held to
+#: ``SENSITIVE_RTOL``, their verdicts and counts exactly like every other episode's
+SENSITIVE = ("none/E12", "none/E13", "trupercept/E12", "trupercept/E13")
+SENSITIVE_RTOL = 1e-2
 #: absolute floor for sums of values that are (nearly) all zero
 ATOL = 1e-9
 
@@ -166,6 +178,11 @@ def all_records(bank: Path) -> dict[str, dict]:
     out = {f"{d}/{c}": episode_record(bank, d, c) for d in DEFENSES for c in CASES}
     out[LIVE] = episode_record(None, "conclave", "E6")
     return out
+
+
+def rtol_of(key: str) -> float:
+    """The float tolerance of episode ``key`` (``defense/case``)."""
+    return SENSITIVE_RTOL if key in SENSITIVE else RTOL
 
 
 def mismatches(got: dict, want: dict, rtol: float = RTOL, atol: float = ATOL) -> list[str]:

@@ -111,8 +111,10 @@ def pinned_campaign(bank: Path, one_unit: bool = False) -> list[dict]:
     return sorted(rows, key=lambda r: r["test_id"])
 
 
-#: the campaign's floats' tolerance, relative: the measured noise across numpy SIMD levels and
-#: OpenBLAS kernels is below 1e-12 (``regen_pins.py --check``)
+#: the campaign's floats' tolerance, relative. Measured differences (``regen_pins.py --check``):
+#: 1.1e-13 between the CPU that first recorded the pin and an AVX2 one (AMD EPYC); 3.8e-11 with
+#: the bank's trajectories moved by 1e-12 relative, 3.8e-8 with them moved by 1e-9 (no verdict
+#: or count changed)
 CAMPAIGN_RTOL = 1e-7
 #: the columns that hold floats as space-separated text (each compared to the tolerance)
 FLOAT_LISTS = ("honest_peaks",)

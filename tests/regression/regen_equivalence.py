@@ -37,10 +37,14 @@ def main(argv: list[str]) -> int:
         print(f"wrote {equivalence.EQUIVALENCE}: {len(records)} episodes")
         return 0
     want = equivalence.load()
-    bad = {k: equivalence.mismatches(records[k], w) for k, w in want.items()}
+    bad = {
+        k: equivalence.mismatches(records[k], w, equivalence.rtol_of(k)) for k, w in want.items()
+    }
     bad = {k: v for k, v in bad.items() if v}
-    worst = max(equivalence.noise(records[k], w) for k, w in want.items())
-    print(f"largest relative float difference: {worst:.3g} (tolerance {equivalence.RTOL:g})")
+    noise = sorted(((equivalence.noise(records[k], w), k) for k, w in want.items()), reverse=True)
+    print("largest relative float differences (tolerance):")
+    for value, key in noise[:8]:
+        print(f"  {key}: {value:.3g} ({equivalence.rtol_of(key):g})")
     for key, lines in bad.items():
         print(key, *lines, sep="\n  ")
     print(f"{len(want) - len(bad)} of {len(want)} episodes match")

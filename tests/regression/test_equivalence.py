@@ -24,7 +24,7 @@ def _check(bank, defense: str, cases) -> None:
     changed = {}
     for case in cases:
         key = f"{defense}/{case}"
-        diff = eq.mismatches(eq.episode_record(bank, defense, case), want[key])
+        diff = eq.mismatches(eq.episode_record(bank, defense, case), want[key], eq.rtol_of(key))
         if diff:
             changed[key] = diff
     assert not changed, f"{defense}: outputs changed: {changed}"
