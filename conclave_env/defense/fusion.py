@@ -19,7 +19,12 @@ import numpy as np
 
 from conclave_env import kernels as kernel_choice
 from conclave_env.defense.base import FusedTracks
-from conclave_env.defense.jpda import GATE_CHI2_99, association_marginals, pair_components
+from conclave_env.defense.jpda import (
+    GATE_CHI2_99,
+    SMALL_PAIRS,
+    association_marginals,
+    pair_components,
+)
 from conclave_env.defense.measurements import Measurements
 from conclave_env.defense.ukf import MerweWeights, ekf_predict, ukf_prior, ukf_update_shared
 
@@ -106,6 +111,32 @@ class GlobalFusion:
                 np.full(n_m, -1),
                 np.zeros(n_m, dtype=bool),
             )
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:
+            c = np.ascontiguousarray
+            return Association(
+                *kern.associate(
+                    c(meas.z, dtype=float),
+                    c(meas.R, dtype=float),
+                    c(meas.size, dtype=float),
+                    c(meas.is_pose, dtype=bool),
+                    c(meas.reporter, dtype=np.int64),
+                    c(active, dtype=bool),
+                    c(weight, dtype=float),
+                    c(self.x, dtype=float),
+                    c(self.P, dtype=float),
+                    c(self.size, dtype=float),
+                    int(self.n_participants),
+                    float(pr.gate),
+                    float(np.log(pr.size_ratio_gate)),
+                    float(pr.p_detect),
+                    float(pr.p_gate),
+                    float(pr.clutter_density),
+                    int(pr.max_exact),
+                    float(pr.match_beta),
+                    SMALL_PAIRS,
+                )
+            )
         R = meas.R[m_idx] * weight[meas.reporter[m_idx], None, None]
         # (T, A) innovations and their covariances P + R, element by element
         z, x, P = meas.z[m_idx], self.x, self.P
@@ -146,6 +177,25 @@ class GlobalFusion:
         cand = (active & ~assoc.gated).nonzero()[0]
         if cand.size == 0:
             return assoc
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:
+            c = np.ascontiguousarray
+            mi, lab, x, size, heading = kern.birth(
+                c(meas.z, dtype=float),
+                c(meas.R, dtype=float),
+                c(meas.reporter, dtype=np.int64),
+                c(meas.velocity, dtype=float),
+                c(meas.size, dtype=float),
+                c(meas.heading, dtype=float),
+                c(meas.is_pose, dtype=bool),
+                c(cand, dtype=np.int64),
+                int(self.n_participants),
+                float(pr.gate),
+            )
+            P = np.zeros((x.shape[0], 4, 4))
+            P[:, 0, 0] = P[:, 1, 1] = pr.birth_position_var
+            P[:, 2, 2] = P[:, 3, 3] = pr.birth_velocity_var
+            return self._born(assoc, mi, lab, x, P, size, heading)
         z, R, rep = meas.z[cand], meas.R[cand], meas.reporter[cand]
         d2, _ = mahalanobis2_det(z[:, None] - z[None, :], R[:, None] + R[None, :])
         link = (d2 <= pr.gate) & ((rep[:, None] != rep[None, :]) | np.eye(cand.size, dtype=bool))
@@ -188,8 +238,12 @@ class GlobalFusion:
         P = np.zeros((n_new, 4, 4))
         P[:, 0, 0] = P[:, 1, 1] = pr.birth_position_var
         P[:, 2, 2] = P[:, 3, 3] = pr.birth_velocity_var
+        return self._born(assoc, mi, lab, x, P, size, np.arctan2(ang[:, 1], ang[:, 0]))
+
+    def _born(self, assoc, mi, lab, x, P, size, heading) -> Association:
+        """Append the new tracks; their members ``mi`` (cluster ``lab``) join the association."""
         first_new = len(self)
-        self._append(x, P, size, np.arctan2(ang[:, 1], ang[:, 0]))
+        self._append(x, P, size, heading)
         new_t = first_new + lab
         match = assoc.match.copy()
         match[mi] = new_t
@@ -244,19 +298,24 @@ class GlobalFusion:
         t, m, b = assoc.track[keep], assoc.meas[keep], assoc.beta[keep]
         if t.size == 0:
             return self.x.copy(), self.P.copy()
-        xp, Pp = self._hypotheses(meas, assoc, weight, keep.nonzero()[0])
         kern = kernel_choice.kernels() if self.kernels == "compiled" else None
-        if kern is not None:
-            return kern.pda_information(
-                np.ascontiguousarray(self.x, dtype=float),
-                np.ascontiguousarray(self.P, dtype=float),
-                np.ascontiguousarray(t, dtype=np.int64),
-                np.ascontiguousarray(meas.reporter[m], dtype=np.int64),
-                np.ascontiguousarray(b, dtype=float),
-                np.ascontiguousarray(xp, dtype=float),
-                np.ascontiguousarray(Pp, dtype=float),
+        if kern is not None:  # every kept hypothesis's UKF update, the merge, the combination
+            c = np.ascontiguousarray
+            wm, wc = self.points._weights
+            return kern.fusion_update(
+                c(self.x, dtype=float),
+                c(self.P, dtype=float),
+                c(t, dtype=np.int64),
+                c(meas.reporter[m], dtype=np.int64),
+                c(b, dtype=float),
+                c(meas.z[m], dtype=float),
+                c(meas.R[m] * weight[meas.reporter[m], None, None], dtype=float),
+                wm,
+                wc,
+                float(self.points.n + self.points.lam),
                 int(self.n_participants),
             )
+        xp, Pp = self._hypotheses(meas, assoc, weight, keep.nonzero()[0])
         # PDA merge per (track, reporter) group
         g_key = t * self.n_participants + meas.reporter[m]
         g_uniq, g = _unique_inverse(g_key, n_t * self.n_participants)

@@ -30,6 +30,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from conclave_env import kernels as kernel_choice
 from conclave_env.config import CIS_LOCALIZATION, LocalizationModel
 from conclave_env.defense.base import ParticipantInfo
 from conclave_env.defense.measurements import Measurements
@@ -71,6 +72,9 @@ REASONS = {
 
 class AccuracyFloor:
     """Checks reports against the registered minimum accuracy."""
+
+    #: "compiled": ``check`` runs the compiled kernel (conclave_env/kernels), else this numpy
+    kernels = "reference"
 
     def __init__(
         self,
@@ -167,6 +171,9 @@ class AccuracyFloor:
     def check(self, meas: Measurements) -> np.ndarray:
         """(P,) why each participant violates the minimums: ``OK``, ``REGISTRY``,
         ``ABOVE_CEILING`` (the paper's rule) or ``BELOW_FLOOR`` (the addition)."""
+        kern = kernel_choice.kernels() if self.kernels == "compiled" else None
+        if kern is not None:
+            return self._check_compiled(kern, meas)
         n_p = meas.present.shape[0]
         why = np.full(n_p, OK)
         loc_floor = self.round_localization_floor(meas)
@@ -191,6 +198,41 @@ class AccuracyFloor:
             why[self._below_floor(meas, pose_low) & (why == OK)] = BELOW_FLOOR
         why[~self.registry_ok & meas.present] = REGISTRY
         why[~meas.present] = OK
+        return why
+
+    def _check_compiled(self, kern, meas: Measurements) -> np.ndarray:
+        """``check`` by the compiled kernel, which also gives the round's floors (cached)."""
+        lay = self.layout
+        c = np.ascontiguousarray
+        why, loc_floor, track_floor = kern.minimums(
+            c(meas.z, dtype=float),
+            c(meas.R, dtype=float),
+            c(meas.reporter, dtype=np.int64),
+            c(meas.is_pose, dtype=bool),
+            c(meas.velocity, dtype=float),
+            c(meas.speed, dtype=float),
+            c(meas.pose, dtype=float),
+            c(meas.present, dtype=bool),
+            c(meas.pose_cov, dtype=float),
+            c(lay.owner, dtype=np.int64),
+            c(lay.b_d, dtype=float),
+            c(lay.x_d, dtype=float),
+            c(lay.b_r, dtype=float),
+            c(lay.x_r, dtype=float),
+            c(lay.range_m, dtype=float),
+            c(self.frames, dtype=float),
+            c(self.loc, dtype=float),
+            c(self.registry_ok, dtype=bool),
+            c(self.max_range, dtype=float),
+            float(self.round_s),
+            float(self.tolerance),
+            float(self.ceiling_tolerance),
+            int(self.ceiling_min_tracks),
+            bool(self.use_floor),
+        )
+        r = self._round(meas)
+        r.setdefault("loc", loc_floor)
+        r.setdefault("floor", track_floor)
         return why
 
     def _round(self, meas: Measurements) -> dict:

@@ -130,6 +130,7 @@ class ConclaveTrust(FusionTrustStage):
         self.buffer = ScoreBuffer(len(self.participants), self.buffer_size)
         self._online = OnlineFlag(len(self.participants), True, ratio=self.flag_ratio)
         self.floor = AccuracyFloor(self.participants, self.localization, *self.floor_args)
+        self.floor.kernels = self.fusion.kernels
         self.last_sds: np.ndarray = np.zeros(0)  # SDS frames of the last round (diagnostics)
 
     def reset(self, participants: tuple[ParticipantInfo, ...], rng: np.random.Generator) -> None:

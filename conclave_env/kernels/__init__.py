@@ -81,11 +81,10 @@ def kernels() -> ModuleType | None:
         )
         return None
     t0 = time.perf_counter()
-    compiled_now = compiled.warm_up()
-    if compiled_now:
+    if compiled.warm_up():
         print(
-            f"conclave-env: compiled {compiled_now} numeric kernels in "
-            f"{time.perf_counter() - t0:.1f} s (cached: later processes load them)",
+            f"conclave-env: compiled the numeric kernels in {time.perf_counter() - t0:.1f} s "
+            "(once: they are cached, later processes load them)",
             file=sys.stderr,
         )
     _module = compiled

@@ -351,8 +351,467 @@ def pda_information(x, P, track, reporter, beta, xp, Pp, n_part):  # pragma: no 
     return x_new, P_new
 
 
-def warm_up() -> int:
-    """Compile (or load from the cache) every kernel on tiny inputs; the number compiled."""
+# --------------------------------------------------------------------------- association
+@numba.njit(**_JIT)
+def _find(parent, i):  # pragma: no cover - compiled
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@numba.njit(**_JIT)
+def _components(row, col, n_rows, n_cols):  # pragma: no cover - compiled
+    """``jpda.pair_components``: each edge's component, numbered by its smallest edge index."""
+    n = row.shape[0]
+    parent = np.arange(n)
+    by_row = np.full(n_rows, -1, dtype=np.int64)
+    by_col = np.full(n_cols, -1, dtype=np.int64)
+    for e in range(n):
+        for first in (by_row[row[e]], by_col[col[e]]):
+            if first >= 0:
+                a, b = _find(parent, first), _find(parent, e)
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+        if by_row[row[e]] < 0:
+            by_row[row[e]] = e
+        if by_col[col[e]] < 0:
+            by_col[col[e]] = e
+    comp = np.empty(n, dtype=np.int64)
+    number = np.full(n, -1, dtype=np.int64)
+    k = 0
+    for e in range(n):
+        root = _find(parent, e)
+        if number[root] < 0:
+            number[root] = k
+            k += 1
+        comp[e] = number[root]
+    return comp, k
+
+
+@numba.njit(**_JIT)
+def _exact(r, c, ratio, n_r, n_c, max_events):  # pragma: no cover - compiled
+    """``jpda._enumerate``: marginals by enumerating the joint events column by column (the
+    same events in the same order); an empty array if there are more than ``max_events``."""
+    n_p = r.shape[0]
+    cap = 1
+    assign = np.full((1, n_c), -1, dtype=np.int64)
+    weight = np.ones(1)
+    used = np.zeros(1, dtype=np.int64)
+    n_e = 1
+    for j in range(n_c):
+        count = n_e
+        for p in range(n_p):
+            if c[p] != j:
+                continue
+            for e in range(n_e):
+                if not (used[e] >> r[p]) & 1:
+                    count += 1
+        if count > max_events:
+            return np.empty(0)
+        cap = count
+        a2 = np.empty((cap, n_c), dtype=np.int64)
+        w2 = np.empty(cap)
+        u2 = np.empty(cap, dtype=np.int64)
+        a2[:n_e] = assign[:n_e]
+        w2[:n_e] = weight[:n_e]
+        u2[:n_e] = used[:n_e]
+        k = n_e
+        for p in range(n_p):
+            if c[p] != j:
+                continue
+            for e in range(n_e):
+                if not (used[e] >> r[p]) & 1:
+                    a2[k] = assign[e]
+                    a2[k, j] = r[p]
+                    w2[k] = weight[e] * ratio[p]
+                    u2[k] = used[e] | (1 << r[p])
+                    k += 1
+        assign, weight, used, n_e = a2, w2, u2, k
+    total = 0.0
+    for e in range(n_e):
+        total += weight[e]
+    marg = np.zeros(n_p)
+    for e in range(n_e):
+        for p in range(n_p):
+            if assign[e, c[p]] == r[p]:
+                marg[p] += weight[e]
+    return marg / total
+
+
+@numba.njit(**_JIT)
+def _lbp(r, c, ratio, n_r, n_c, iterations, tol):  # pragma: no cover - compiled
+    """``jpda._lbp``: loopy belief propagation, track-side normalisation."""
+    psi = np.zeros((n_r, n_c))
+    for p in range(r.shape[0]):
+        psi[r[p], c[p]] = ratio[p]
+    nu = np.ones((n_r, n_c))
+    mu = np.empty((n_r, n_c))
+    for _ in range(iterations):
+        for i in range(n_r):
+            acc = 0.0
+            for j in range(n_c):
+                acc += psi[i, j] * nu[i, j]
+            for j in range(n_c):
+                mu[i, j] = psi[i, j] / (1.0 + acc - psi[i, j] * nu[i, j])
+        change = 0.0
+        for j in range(n_c):
+            acc = 0.0
+            for i in range(n_r):
+                acc += mu[i, j]
+            for i in range(n_r):
+                new = 1.0 / (1.0 + acc - mu[i, j])
+                change = max(change, abs(new - nu[i, j]))
+                nu[i, j] = new
+        if change < tol:
+            break
+    out = np.empty(r.shape[0])
+    for p in range(r.shape[0]):
+        i = r[p]
+        acc = 0.0
+        for j in range(n_c):
+            acc += psi[i, j] * nu[i, j]
+        out[p] = psi[i, c[p]] * nu[i, c[p]] / (1.0 + acc)
+    return out
+
+
+@numba.njit(**_JIT)
+def _local_ids(v):  # pragma: no cover - compiled
+    """``np.unique(v, return_inverse=True)``'s inverse and size."""
+    order = np.sort(v)
+    uniq = np.empty(v.shape[0], dtype=np.int64)
+    n = 0
+    for x in order:
+        if n == 0 or uniq[n - 1] != x:
+            uniq[n] = x
+            n += 1
+    inv = np.searchsorted(uniq[:n], v)
+    return inv, n
+
+
+@numba.njit(**_JIT)
+def marginals(row, col, ratio, n_rows, n_cols, max_exact, max_events, small_pairs):
+    # pragma: no cover - compiled
+    """``jpda.association_marginals``: the JPDA marginal of every gated pair."""
+    n = row.shape[0]
+    beta = np.zeros(n)
+    if n == 0:
+        return beta
+    comp, n_comp = _components(row, col, n_rows, n_cols)
+    total = np.zeros(n_comp)
+    rows_in = np.zeros(n_comp, dtype=np.int64)
+    cols_in = np.zeros(n_comp, dtype=np.int64)
+    seen_r = np.zeros(n_rows, dtype=np.bool_)
+    seen_c = np.zeros(n_cols, dtype=np.bool_)
+    for e in range(n):
+        total[comp[e]] += ratio[e]
+        if not seen_r[row[e]]:
+            seen_r[row[e]] = True
+            rows_in[comp[e]] += 1
+        if not seen_c[col[e]]:
+            seen_c[col[e]] = True
+            cols_in[comp[e]] += 1
+    size = np.zeros(n_comp, dtype=np.int64)
+    for e in range(n):
+        k = comp[e]
+        if rows_in[k] == 1 or cols_in[k] == 1:
+            beta[e] = ratio[e] / (1.0 + total[k])
+        else:
+            size[k] += 1
+    for k in range(n_comp):
+        if size[k] == 0:
+            continue
+        idx = np.empty(size[k], dtype=np.int64)
+        q = 0
+        for e in range(n):
+            if comp[e] == k:
+                idx[q] = e
+                q += 1
+        r_idx, n_r = _local_ids(row[idx])
+        c_idx, n_c = _local_ids(col[idx])
+        rat = ratio[idx]
+        if q <= small_pairs:
+            out = _exact(r_idx, c_idx, rat, n_r, n_c, 1 << 62)
+        else:
+            out = np.empty(0)
+            if n_r <= max_exact and n_c <= max_exact:
+                out = _exact(r_idx, c_idx, rat, n_r, n_c, max_events)
+            if out.shape[0] == 0:
+                out = _lbp(r_idx, c_idx, rat, n_r, n_c, 200, 1e-10)
+        for i in range(q):
+            beta[idx[i]] = out[i]
+    return beta
+
+
+@numba.njit(**_JIT)
+def associate(
+    z, R, size, is_pose, reporter, active, weight, x, P, track_size,
+    n_part, gate, log_size_gate, p_detect, p_gate, clutter_density, max_exact, match_beta,
+    small_pairs,
+):  # pragma: no cover - compiled  # fmt: skip
+    """``GlobalFusion.associate`` (conclave_env/defense/fusion.py) with tracks: gating, the
+    likelihood ratios and the JPDA marginals -> (track (H,), meas (H,), beta, match, gated)."""
+    n_t, n_m = x.shape[0], z.shape[0]
+    ok_t = np.empty(n_t * n_m, dtype=np.int64)
+    ok_m = np.empty(n_t * n_m, dtype=np.int64)
+    ok_r = np.empty(n_t * n_m)
+    n_h = 0
+    denom = clutter_density * (1 - p_detect * p_gate)
+    for t in range(n_t):
+        for m in range(n_m):
+            if not active[m]:
+                continue
+            w = weight[reporter[m]]
+            a = z[m, 0] - x[t, 0]
+            b = z[m, 1] - x[t, 1]
+            p = P[t, 0, 0] + R[m, 0, 0] * w
+            q = P[t, 0, 1] + R[m, 0, 1] * w
+            r = P[t, 1, 1] + R[m, 1, 1] * w
+            det = p * r - q * q
+            d2 = (r * a * a - 2 * q * a * b + p * b * b) / det
+            if not d2 <= gate:
+                continue
+            if not is_pose[m]:
+                if not abs(math.log(size[m, 0] / track_size[t, 0])) <= log_size_gate:
+                    continue
+                if not abs(math.log(size[m, 1] / track_size[t, 1])) <= log_size_gate:
+                    continue
+            lik = math.exp(-0.5 * d2) / (2 * np.pi * math.sqrt(det))
+            ok_t[n_h] = t
+            ok_m[n_h] = m
+            ok_r[n_h] = p_detect * lik / denom
+            n_h += 1
+    t_h, m_h, ratio = ok_t[:n_h].copy(), ok_m[:n_h].copy(), ok_r[:n_h].copy()
+    rows = np.empty(n_h, dtype=np.int64)
+    for h in range(n_h):
+        rows[h] = reporter[m_h[h]] * n_t + t_h[h]
+    beta = marginals(rows, m_h, ratio, n_part * n_t, n_m, max_exact, 20000, small_pairs)
+    match = np.full(n_m, -1, dtype=np.int64)
+    gated = np.zeros(n_m, dtype=np.bool_)
+    for h in range(n_h):
+        if beta[h] > match_beta:
+            match[m_h[h]] = t_h[h]
+        gated[m_h[h]] = True
+    return t_h, m_h, beta, match, gated
+
+
+@numba.njit(**_JIT)
+def fusion_update(x, P, track, reporter, beta, z, R, wm, wc, scale, n_part):
+    # pragma: no cover - compiled
+    """``GlobalFusion._update``: the UKF update of every kept hypothesis, then the PDA merge
+    and the information-form combination (``ukf_hypotheses`` then ``pda_information``)."""
+    xp, Pp = ukf_hypotheses(x, P, track, z, R, wm, wc, scale)
+    return pda_information(x, P, track, reporter, beta, xp, Pp, n_part)
+
+
+@numba.njit(**_JIT)
+def birth(z, R, reporter, velocity, size, heading, is_pose, cand, n_part, gate):
+    # pragma: no cover - compiled
+    """``GlobalFusion.birth``'s new tracks from ungated candidates ``cand`` (K,): clusters of
+    candidates of different reporters gating with each other, numbered by their first
+    candidate; one member per (cluster, reporter), the first. Returns (members' measurement
+    indices, their cluster, mean position and velocity (C, 4), box sizes (C, 2), headings)."""
+    n = cand.shape[0]
+    parent = np.arange(n)
+    for i in range(n):
+        mi = cand[i]
+        for j in range(i + 1, n):
+            mj = cand[j]
+            if reporter[mi] == reporter[mj]:
+                continue
+            a = z[mi, 0] - z[mj, 0]
+            b = z[mi, 1] - z[mj, 1]
+            p = R[mi, 0, 0] + R[mj, 0, 0]
+            q = R[mi, 0, 1] + R[mj, 0, 1]
+            r = R[mi, 1, 1] + R[mj, 1, 1]
+            d2 = (r * a * a - 2 * q * a * b + p * b * b) / (p * r - q * q)
+            if d2 <= gate:
+                # the same test the other way round (z_j - z_i) gives the same d2: symmetric
+                ra, rb = _find(parent, i), _find(parent, j)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+    label = np.full(n, -1, dtype=np.int64)
+    number = np.full(n, -1, dtype=np.int64)
+    n_new = 0
+    for i in range(n):
+        root = _find(parent, i)
+        if number[root] < 0:
+            number[root] = n_new
+            n_new += 1
+        label[i] = number[root]
+    taken = np.zeros((n_new, n_part), dtype=np.bool_)
+    members = np.empty(n, dtype=np.int64)
+    lab = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        rep = reporter[cand[i]]
+        if taken[label[i], rep]:
+            continue
+        taken[label[i], rep] = True
+        members[k] = cand[i]
+        lab[k] = label[i]
+        k += 1
+    members, lab = members[:k].copy(), lab[:k].copy()
+    cnt = np.zeros(n_new)
+    n_real = np.zeros(n_new)
+    xs = np.zeros((n_new, 4))
+    size_sum = np.zeros((n_new, 2))
+    first = np.full(n_new, -1, dtype=np.int64)
+    ang = np.zeros((n_new, 2))
+    for q in range(k):
+        m, c = members[q], lab[q]
+        cnt[c] += 1.0
+        xs[c, 0] += z[m, 0]
+        xs[c, 1] += z[m, 1]
+        xs[c, 2] += velocity[m, 0]
+        xs[c, 3] += velocity[m, 1]
+        if first[c] < 0:
+            first[c] = m
+        if not is_pose[m]:
+            n_real[c] += 1.0
+            size_sum[c, 0] += size[m, 0]
+            size_sum[c, 1] += size[m, 1]
+        ang[c, 0] += math.cos(heading[m])
+        ang[c, 1] += math.sin(heading[m])
+    sizes = np.empty((n_new, 2))
+    head = np.empty(n_new)
+    for c in range(n_new):
+        for i in range(4):
+            xs[c, i] = xs[c, i] / cnt[c]
+        for i in range(2):
+            if n_real[c] > 0:
+                sizes[c, i] = size_sum[c, i] / max(n_real[c], 1.0)
+            else:
+                sizes[c, i] = size[first[c], i]
+        head[c] = math.atan2(ang[c, 1], ang[c, 0])
+    return members, lab, xs, sizes, head
+
+
+# --------------------------------------------------------------------------- minimums
+@numba.njit(**_JIT)
+def _oriented(sa, sc, theta):  # pragma: no cover - compiled
+    """``oriented_covariance`` of one (sigma_along, sigma_cross, theta): (c00, c01, c11)."""
+    c, s = math.cos(theta), math.sin(theta)
+    a, b = sa**2, sc**2
+    cc, ss = c * c, s * s
+    return cc * a + ss * b, (c * s) * (a - b), ss * a + cc * b
+
+
+@numba.njit(**_JIT)
+def _gen_eigs(a00, a01, a10, a11, b00, b01, b10, b11):  # pragma: no cover - compiled
+    """``minimums._generalized_eigs`` of one pair of 2x2 matrices: (low, high)."""
+    inv_det = 1.0 / (b00 * b11 - b01 * b10)
+    i00, i01, i10, i11 = b11 * inv_det, -b01 * inv_det, -b10 * inv_det, b00 * inv_det
+    m00 = i00 * a00 + i01 * a10
+    m01 = i00 * a01 + i01 * a11
+    m10 = i10 * a00 + i11 * a10
+    m11 = i10 * a01 + i11 * a11
+    tr = m00 + m11
+    det = m00 * m11 - m01 * m10
+    root = math.sqrt(max(tr * tr - 4 * det, 0.0))
+    return 0.5 * (tr - root), 0.5 * (tr + root)
+
+
+@numba.njit(**_JIT)
+def minimums(
+    z, R, reporter, is_pose, velocity, speed, pose, present, pose_cov,
+    owner, b_d, x_d, b_r, x_r, range_m, frames, loc, registry_ok, max_range,
+    round_s, tolerance, ceiling_tolerance, ceiling_min_tracks, use_floor,
+):  # pragma: no cover - compiled  # fmt: skip
+    """``AccuracyFloor.check`` (conclave_env/defense/minimums.py) with the round's localization
+    floor (P, 2, 2) and track floor (M, 2, 2) it computes: (why (P,), loc floor, track floor)."""
+    n_p, n_m, n_s = present.shape[0], z.shape[0], owner.shape[0]
+    loc_floor = np.empty((n_p, 2, 2))
+    why = np.zeros(n_p, dtype=np.int64)
+    high = np.zeros(n_p, dtype=np.bool_)
+    bad = np.zeros(n_p, dtype=np.bool_)
+    for p in range(n_p):
+        v = abs(speed[p])
+        heading = pose[p, 2] if present[p] else 0.0
+        c00, c01, c11 = _oriented(loc[p, 0] + loc[p, 1] * v, loc[p, 2] + loc[p, 3] * v, heading)
+        loc_floor[p, 0, 0], loc_floor[p, 0, 1] = c00, c01
+        loc_floor[p, 1, 0], loc_floor[p, 1, 1] = c01, c11
+        low, hi = _gen_eigs(
+            pose_cov[p, 0, 0], pose_cov[p, 0, 1], pose_cov[p, 1, 0], pose_cov[p, 1, 1],
+            c00, c01, c01, c11,
+        )  # fmt: skip
+        high[p] = present[p] and hi > ceiling_tolerance
+        bad[p] = present[p] and low < tolerance
+    least = np.full(n_p, np.inf)
+    n_checked = np.zeros(n_p, dtype=np.int64)
+    floor = np.empty((n_m, 2, 2))
+    for i in range(n_m):
+        rep = reporter[i]
+        rx, ry = z[i, 0] - pose[rep, 0], z[i, 1] - pose[rep, 1]
+        closing = math.hypot(velocity[i, 0], velocity[i, 1]) + abs(speed[rep])
+        now = math.hypot(rx, ry)
+        theta = math.atan2(ry, rx)
+        dist = max(now - closing * round_s, 0.0)
+        # the floor: the information sum of every own sensor's frames at the closest distance
+        f00 = f01 = f10 = f11 = 0.0
+        for s in range(n_s):
+            c00, c01, c11 = _oriented(
+                1 / (b_d[s] + x_d[s] * dist), 1 / (b_r[s] + x_r[s] * dist), theta
+            )
+            k = frames[s] * (owner[s] == rep)
+            if s == 0:
+                f00, f01, f10, f11 = c00 * k, c01 * k, c01 * k, c11 * k
+            else:
+                f00 += c00 * k
+                f01 += c01 * k
+                f10 += c01 * k
+                f11 += c11 * k
+        inv_det = 1.0 / (f00 * f11 - f01 * f10)
+        floor[i, 0, 0] = f11 * inv_det + loc_floor[rep, 0, 0]
+        floor[i, 0, 1] = -f01 * inv_det + loc_floor[rep, 0, 1]
+        floor[i, 1, 0] = -f10 * inv_det + loc_floor[rep, 1, 0]
+        floor[i, 1, 1] = f00 * inv_det + loc_floor[rep, 1, 1]
+        if is_pose[i]:
+            continue
+        # the ceiling: one frame of the least accurate own sensor reaching the track, farthest
+        far = now + closing * round_s
+        worst = -np.inf
+        w00 = w01 = w11 = 0.0
+        for s in range(n_s):
+            if owner[s] != rep or not range_m[s] >= now:
+                continue
+            c00, c01, c11 = _oriented(b_d[s] + x_d[s] * far, b_r[s] + x_r[s] * far, theta)
+            if c00 + c11 > worst:
+                worst = c00 + c11
+                w00, w01, w11 = c00, c01, c11
+        if worst > -np.inf:
+            e00 = w00 + loc_floor[rep, 0, 0]
+            e01 = w01 + loc_floor[rep, 0, 1]
+            e10 = w01 + loc_floor[rep, 1, 0]
+            e11 = w11 + loc_floor[rep, 1, 1]
+            if math.isfinite(e00):
+                _, ratio = _gen_eigs(R[i, 0, 0], R[i, 0, 1], R[i, 1, 0], R[i, 1, 1],
+                                     e00, e01, e10, e11)  # fmt: skip
+                least[rep] = min(least[rep], ratio)
+                n_checked[rep] += 1
+        if use_floor and dist <= max_range[rep]:
+            low, _ = _gen_eigs(
+                R[i, 0, 0], R[i, 0, 1], R[i, 1, 0], R[i, 1, 1],
+                floor[i, 0, 0], floor[i, 0, 1], floor[i, 1, 0], floor[i, 1, 1],
+            )  # fmt: skip
+            if low < tolerance:
+                bad[rep] = True
+    for p in range(n_p):
+        if n_checked[p] >= ceiling_min_tracks and least[p] > ceiling_tolerance:
+            high[p] = True
+        if high[p]:
+            why[p] = 2  # ABOVE_CEILING
+        elif use_floor and bad[p]:
+            why[p] = 3  # BELOW_FLOOR
+        if not registry_ok[p] and present[p]:
+            why[p] = 1  # REGISTRY
+        if not present[p]:
+            why[p] = 0
+    return why, loc_floor, floor
+
+
+def warm_up() -> bool:
+    """Compile (or load from the cache) every kernel on tiny inputs; whether any compiled."""
     f8, i8 = np.float64, np.int64
     eye = np.eye(4)
     local_kf(
@@ -369,7 +828,25 @@ def warm_up() -> int:
     ukf_hypotheses(np.zeros((1, 4)), P, np.zeros(1, i8), np.zeros((1, 2)), R, wm, wm, 4.0)
     pda_information(np.zeros((1, 4)), P, np.zeros(1, i8), np.zeros(1, i8), np.full(1, 0.5),
                     np.zeros((1, 4)), P.copy(), 1)  # fmt: skip
-    return sum(k.stats.cache_misses.get(sig, 0) > 0 for k in _KERNELS for sig in k.signatures)
+    f1, b1, i1 = np.ones(1), np.ones(1, dtype=bool), np.zeros(1, i8)
+    minimums(
+        np.ones((1, 2)), R, i1, ~b1, np.zeros((1, 2)), f1, np.zeros((1, 3)), b1, R.copy(),
+        i1, f1, f1, f1, f1, f1, f1, np.ones((1, 4)), b1, f1, 1.0, 0.9, 2.0, 3, True,
+    )  # fmt: skip
+    b2 = np.ones(2, dtype=bool)
+    associate(
+        np.zeros((2, 2)), np.broadcast_to(np.eye(2), (2, 2, 2)).copy(), np.ones((2, 2)), ~b2,
+        np.zeros(2, i8), b2, np.ones(1), np.zeros((2, 4)), np.broadcast_to(eye, (2, 4, 4)).copy(),
+        np.ones((2, 2)), 1, 9.21, 0.69, 0.9, 0.99, 1e-3, 8, 0.5, 12,
+    )  # fmt: skip
+    fusion_update(np.zeros((1, 4)), P, np.zeros(1, i8), np.zeros(1, i8), np.full(1, 0.5),
+                  np.zeros((1, 2)), R, wm, wm, 4.0, 1)  # fmt: skip
+    birth(np.zeros((2, 2)), np.broadcast_to(np.eye(2), (2, 2, 2)).copy(), np.arange(2),
+          np.zeros((2, 2)), np.ones((2, 2)), np.zeros(2), ~b2, np.arange(2), 2, 9.21)  # fmt: skip
+    return any(k.stats.cache_misses.get(sig, 0) > 0 for k in _KERNELS for sig in k.signatures)
 
 
-_KERNELS = (local_kf, visible_fraction, ukf_hypotheses, pda_information)
+_KERNELS = (
+    local_kf, visible_fraction, ukf_hypotheses, pda_information, minimums, associate,
+    fusion_update, birth,
+)  # fmt: skip

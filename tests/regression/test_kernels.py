@@ -153,3 +153,46 @@ def test_the_choice_is_made_and_checked(monkeypatch):
     monkeypatch.setenv(kernels.ENV_VAR, "fast")
     with pytest.raises(ConfigError, match=kernels.ENV_VAR):
         kernels.resolve("auto")
+
+
+def _random_graph(rng: np.random.Generator, n_rows: int, n_cols: int, density: float):
+    pairs = [(i, j) for i in range(n_rows) for j in range(n_cols) if rng.random() < density]
+    if not pairs:
+        pairs = [(0, 0)]
+    row, col = (np.array(v, dtype=np.int64) for v in zip(*pairs, strict=True))
+    return row, col, rng.lognormal(0.0, 2.0, row.size)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_association_marginals_kernel(seed):
+    """The compiled JPDA marginals equal the reference on random clusters: stars, small
+    clusters, exact enumeration of larger ones and loopy belief propagation past ``max_exact``."""
+    from conclave_env.defense.jpda import SMALL_PAIRS, association_marginals
+
+    k = kernels.kernels()
+    rng = np.random.default_rng(seed)
+    for n_rows, n_cols, density in ((3, 3, 0.5), (6, 5, 0.5), (8, 8, 0.35), (12, 10, 0.3)):
+        row, col, ratio = _random_graph(rng, n_rows, n_cols, density)
+        ref = association_marginals(row, col, ratio, n_rows, n_cols)
+        got = k.marginals(row, col, ratio, n_rows, n_cols, 8, 20000, SMALL_PAIRS)
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_visible_fraction_kernel(seed):
+    """The compiled occlusion model gives the reference's visible fractions, ray for ray."""
+    from conclave_env.sensing.visibility import _CULL_MARGIN, visible_fraction
+
+    rng = np.random.default_rng(seed)
+    n_s, n = 5, 14
+    sensors = rng.uniform(-30, 30, (n_s, 2))
+    center = rng.uniform(-30, 30, (n, 2))
+    length, width = rng.uniform(3, 6, n), rng.uniform(1.5, 2.5, n)
+    heading = rng.uniform(-np.pi, np.pi, n)
+    valid = rng.random(n) < 0.9
+    own = rng.integers(-1, n, n_s)
+    ref = visible_fraction(sensors, center, length, width, heading, valid, own, 8)
+    got = kernels.kernels().visible_fraction(
+        sensors, center, length, width, heading, valid, own, 8, _CULL_MARGIN
+    )
+    np.testing.assert_array_equal(got, ref)
