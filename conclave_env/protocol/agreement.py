@@ -54,6 +54,8 @@ class AgreementPhase:
                 for q, pkt in self.send_all(a, others, frames, sent):
                     ok = delays[ia][self.idx[q]] <= self.cc.ba_step_timeout_s
                     msg = self.link_frame(pkt, BaMessage, a, q, ok)
+                    if len(pkt) > self.link_bound:
+                        continue  # malformed (noted), never parsed
                     seen = lookup(pkt)
                     if not (
                         type(seen) is BaMessage

@@ -21,6 +21,7 @@ from conclave_env.protocol.hooks import TransmitHooks
 from conclave_env.protocol.messages import CachedDecoder, RoundToken
 from conclave_env.protocol.rsu import Member, RoadsideUnit
 from conclave_env.protocol.schema import immutable
+from conclave_env.protocol.wire import ProtocolError
 from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage
@@ -93,10 +94,11 @@ class ConclaveProtocol:
             raise ConfigError(
                 "revocation", f"must be one of {REVOCATION_POLICIES}, got {revocation!r}"
             )
-        #: what a provable offence costs: "epoch" (rejected and no token renewal for the rest
-        #: of the epoch it happened in), "episode" (for the rest of the episode), "none"
+        #: what a provable offence costs: "epoch" (rejected and no token renewal for one
+        #: epoch's length from the offence, so an offence in an epoch's last round still
+        #: costs a whole epoch), "episode" (for the rest of the episode), "none"
         self.revocation = revocation
-        self.revoked: dict[str, int] = {}  # name -> last epoch it stays revoked
+        self.revoked: dict[str, float] = {}  # name -> the time its revocation ends
         self.t = t
         self.lifetime = float(token_lifetime_s)
         self.channel_config = channel_config or ChannelConfig()
@@ -209,7 +211,16 @@ class ConclaveProtocol:
         cred = m.credential
         for f in hooks:
             cred = f.tamper_credential(name, cred, self.minter)
-        data, nonce = m.renewal_request(cred, epoch, time, self.rng)
+        if hooks:
+            # an insider's own code made this credential: its request is sealed as the wire
+            # would carry it, and one no frame can carry (no credential, a field of the wrong
+            # type, length or range, a proof key that is not bytes) is not sent: no renewal
+            try:
+                data, nonce = m.renewal_request(cred, epoch, time, self.rng)
+            except (ProtocolError, TypeError, ValueError, AttributeError, OverflowError):
+                return False
+        else:
+            data, nonce = m.renewal_request(cred, epoch, time, self.rng)
         tx.append((round, name, self.rsu.name, data))
         resp = self.rsu.handle_renewal(data, time, epoch, self.rng)
         if resp is None:
@@ -254,7 +265,7 @@ class ConclaveProtocol:
             if tok is None or time - tok.issued_at >= self.RENEW_AT * self.lifetime:
                 self._renew(n, epoch, time, round, hooks[n], tx)  # the RSU refuses the revoked
         # the RSU's revocation list: revoked participants are left out of the round
-        revoked = {n for n in reports if self.revoked.get(n, -1) >= epoch}
+        revoked = {n for n in reports if self.revoked.get(n, -math.inf) > time}
         # contents: a report no participant may accept never reaches consensus or fusion
         # (every receiver would refuse it: its sender is rejected with the reason)
         invalid = self.validator.problems(
@@ -278,14 +289,15 @@ class ConclaveProtocol:
             for name, why in sorted(invalid.items()):
                 runner.note(name, "invalid-report", self.rsu.name, why)
             for name in sorted(revoked):
-                until = "the episode" if self.revoked[name] >= _FOREVER else "this epoch"
-                runner.note(name, "revoked", self.rsu.name, f"revoked for {until}")
+                end = self.revoked[name]
+                until = "the episode" if end >= _FOREVER else f"time {end:g}"
+                runner.note(name, "revoked", self.rsu.name, f"revoked until {until}")
             outcome = runner.run()
         finally:
             if paused:
                 gc.enable()
         if self.revocation != "none":
-            until = epoch if self.revocation == "epoch" else _FOREVER
+            until = time + self.lifetime if self.revocation == "epoch" else float(_FOREVER)
             for name, reason in outcome.rejected.items():
                 if reason != "revoked":
                     self.revoked[name] = max(self.revoked.get(name, -1), until)

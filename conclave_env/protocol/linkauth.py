@@ -14,7 +14,7 @@ import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
 from conclave_env.protocol.linkframes import link_common, link_heads, name_bytes
-from conclave_env.protocol.messages import EchoMessage, Message, VoteMessage
+from conclave_env.protocol.messages import BaMessage, EchoMessage, Message, VoteMessage
 from conclave_env.protocol.wire import HEADER, MAGIC, MAX_MESSAGE, VERSION
 
 if TYPE_CHECKING:
@@ -77,6 +77,8 @@ class LinkAuth:
         freshness; it cannot check a tag meant for someone else) and, if ``delivered``, as the
         receiver sees it (tag included). Returns the message if the receiver accepts it.
         Both share one parse and one set of format checks."""
+        if self.oversized(pkt, kind, p, q):
+            return None
         msg = self.p.decoder.lookup(pkt)
         if type(msg) is not kind or msg.sender != p or msg.round != self.round or msg.receiver != q:
             self._blame_frame(msg, kind, p, q, delivered)
@@ -105,6 +107,11 @@ class LinkAuth:
         contents to different receivers in one step is equivocation (noted; each receiver
         still uses its own copy, it cannot tell)."""
         a, entries, rsu = msg.sender, msg.entries, self.rsu.name
+        if kind is not BaMessage and self.entry_ids(entries, self.names) is None:
+            # an echo or vote lists exactly the round's senders, in order: padded, short
+            # or reordered lists are malformed on the air, whoever receives them
+            self.note(a, "malformed", rsu, f"{kind.__name__} does not list the round's senders")
+            return False
         key = (kind, getattr(msg, "phase", 0), getattr(msg, "step", 0), a)
         first = self._said.setdefault(key, entries)
         if first is not entries and first != entries:
@@ -257,6 +264,8 @@ class LinkAuth:
                 arr = t0 + row[cols[j]]
                 if entries is None or pkt is not frames[j]:
                     msg = check(pkt, kind, a, q, arr <= deadline)
+                    if len(pkt) > self.link_bound:
+                        continue  # malformed (noted), never parsed
                     seen = lookup(pkt)
                     fresh = (
                         type(seen) is kind

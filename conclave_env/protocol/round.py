@@ -22,15 +22,37 @@ from conclave_env.protocol.checks import Evidence
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.hooks import PacketHistory
 from conclave_env.protocol.linkauth import LinkAuth, Sent
-from conclave_env.protocol.messages import Message, encode_link, seal
+from conclave_env.protocol.linkframes import link_common, link_head, name_bytes
+from conclave_env.protocol.messages import Message, seal
+from conclave_env.protocol.schema import TAG
 from conclave_env.protocol.sensing import SensingPhase
 from conclave_env.protocol.voting import VotingPhases
-from conclave_env.protocol.wire import ProtocolError
+from conclave_env.protocol.wire import HEADER, ProtocolError
 from conclave_env.report import SensingReport
 
 if TYPE_CHECKING:
     from conclave_env.protocol.engine import ConclaveProtocol, ProtocolOutcome
     from conclave_env.protocol.wirelog import WireLog
+
+
+_IMMUTABLE = frozenset((str, bytes, bool, int, type(None)))
+
+
+def _relink_key(msg: Message) -> tuple | None:
+    """What a link frame's common part is a function of (its type, round, sender, phase,
+    step and entries object), or None if a field is not a plain value."""
+    fields = (msg.round, msg.sender, getattr(msg, "phase", None), getattr(msg, "step", None))
+    entries = getattr(msg, "entries", None)
+    if type(entries) is not tuple or not {type(x) for x in fields} <= _IMMUTABLE:
+        return None
+    return (type(msg), *fields, id(entries))
+
+
+def _immutable(entries: tuple) -> bool:
+    """Entries of tuples of immutable values only (their encoding cannot change later)."""
+    if not all(type(e) is tuple for e in entries):
+        return False
+    return {type(x) for e in entries for x in e} <= _IMMUTABLE
 
 
 class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
@@ -52,6 +74,10 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         self.round, self.time, self.epoch = round, time, epoch
         self.names, self.reports, self.hooks, self.cfg, self.tx = names, reports, hooks, cfg, tx
         self.n = len(names)
+        # no valid echo, vote or BA frame of this round is longer: a receiver name, round,
+        # sender, phase and step (at most 200 bytes), then at most one entry per participant
+        # (a name of up to 64 bytes with its length, a value tag, a digest, a flag)
+        self.link_bound = HEADER.size + 200 + 99 * self.n + TAG
         self.idx = {nm: i for i, nm in enumerate(names)}
         self.rsu = proto.rsu
         self.cc = proto.channel_config
@@ -110,20 +136,48 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
             def reseal(msg: Message) -> bytes:
                 return seal(msg, lambda d: sign(key, b"sensing", d))[0]
 
+            tag_for = self.tag_for(sender)
+            commons: dict[tuple, tuple] = {}
+
             def relink(msg: Message) -> bytes:
-                return encode_link(msg, [msg.receiver], self.tag_for(sender))[0]
+                # one encoding of an insider's common part for all its receivers (a padded
+                # frame sent to every peer is encoded once, not once per peer)
+                key = _relink_key(msg)
+                hit = commons.get(key) if key is not None else None
+                if hit is None or hit[0] is not msg.entries:
+                    hit = (msg.entries, link_common(msg))
+                    if key is not None and _immutable(msg.entries):
+                        commons[key] = hit
+                code, common = hit[1]
+                head = link_head(code, name_bytes(msg.receiver), common)
+                tag = tag_for(msg.receiver, head)
+                return head + tag
 
             h = self._hist[sender] = PacketHistory(
                 self.round, self.time, self.p.last_transcript, self.names, reseal, relink
             )
         return h
 
+    def oversized(self, pkt: bytes, kind: type, p: str, q: str) -> bool:
+        """A link frame longer than any valid frame of the round: malformed, seen on the air
+        by the RSU (and by q), and never parsed."""
+        if len(pkt) <= self.link_bound:
+            return False
+        detail = f"{kind.__name__} to {q} of {len(pkt)} bytes, over the round's {self.link_bound}"
+        self.note(p, "malformed", self.rsu.name, detail)
+        return True
+
     def emit(self, p: str, q: str, pkt: bytes) -> bytes | None:
-        """Put a packet on the p->q link, through p's active transmit faults."""
+        """Put a packet on the p->q link, through p's active transmit faults. The wire
+        carries bytes: a hook's bytearray or memoryview goes on the air as the bytes it holds
+        now (later changes to the insider's buffer never reach anyone), and anything that is
+        not bytes at all (a message object, a number, text) is no frame: nothing is sent."""
         for f in self.hooks.get(p, ()):
             out = f.tamper_outgoing(p, q, pkt, self.history(p))
-            if out is None:
-                return None
+            if type(out) is not bytes:
+                if not isinstance(out, bytes | bytearray | memoryview):
+                    return None
+                out = bytes(out)
             pkt = out
         self.tx.append((self.round, p, q, pkt))
         return pkt

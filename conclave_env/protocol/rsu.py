@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -104,7 +105,7 @@ class RoadsideUnit(KeyHolder):
         self.names: dict[str, bytes] = {}  # name -> uuid
         self.kx_pubs: dict[str, bytes] = {}
         self._nonces: set[bytes] = set()
-        self.revoked: dict[str, int] = {}  # name -> last epoch of its revocation
+        self.revoked: dict[str, float] = {}  # name -> the time its revocation ends
 
     # --- round distribution ------------------------------------------------------------
     def receive_distribution(self, data: bytes) -> bool:
@@ -224,7 +225,7 @@ class RoadsideUnit(KeyHolder):
             and abs(req.time - time) <= 1.0
             and self.registry.get(c.uuid, req.name) == req.name
             and self.names.get(req.name, c.uuid) == c.uuid
-            and self.revoked.get(req.name, -1) < epoch
+            and self.revoked.get(req.name, -math.inf) <= time
             and self.credential_ok(req)
         )
         self._nonces.add(req.nonce)

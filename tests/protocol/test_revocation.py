@@ -72,3 +72,24 @@ def test_lossy_links_never_revoke_the_honest():
     sc = Scenario(k=2, channel_config=ChannelConfig(loss=0.2, jitter_s=0.01))
     for r in range(30):
         assert not sc.step(r).rejected
+
+
+@dataclass
+class EquivocateAtEpochEnd(EquivocateOnce):
+    """Equivocates only in the last round of each 30 s epoch (29 s, 59 s, ...)."""
+
+    def active(self, agent, time):
+        return agent in self.target and time % 30.0 == 29.0
+
+
+def test_an_offence_in_an_epochs_last_round_costs_a_whole_epoch():
+    sc = Scenario(k=2)
+    f = EquivocateAtEpochEnd("X", ("cav_1",), 0.0, 0.0)
+    seen = {}
+    for r in range(25, 62):
+        seen[r] = sc.step(r, (f,)).rejected.get("cav_1")
+    assert all(seen[r] is None for r in range(25, 29))
+    assert seen[29] == "equivocation" and seen[59] == "equivocation"
+    # out for one epoch's length from the offence, across the epoch boundary at 30 s
+    assert all(seen[r] == "revoked" for r in range(30, 59)), seen
+    assert all(seen[r] == "revoked" for r in range(60, 62)), seen
