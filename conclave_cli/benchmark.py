@@ -39,6 +39,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--attack-seeds", default=None, help="held-out episode seeds, comma-separated"
     )
+    for name, what in (
+        ("iterations", "search iterations"),
+        ("population", "search candidates per iteration"),
+        ("episodes", "search episodes per candidate"),
+        ("attack-rounds", "attacked rounds per episode"),
+    ):
+        parser.add_argument(
+            f"--{name}", type=positive_int, default=None, help=f"{what} (default: the preset's)"
+        )
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed, default 0")
     parser.add_argument(
         "--workers", type=positive_int, default=None, help="processes, default: all cores"
@@ -60,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.faults is not None:
         overrides["faults"] = _names(args.faults)
+    for key in ("iterations", "population", "episodes", "attack_rounds"):
+        if getattr(args, key) is not None:
+            overrides[key] = getattr(args, key)
     if args.target is not None:
         overrides["target"] = args.target
     if args.attack_seeds is not None:

@@ -503,9 +503,13 @@ def run_benchmark(
         "parts": parts,
     }
 
-    def timed(name: str, fn: Callable[[], Any]) -> Any:
+    def timed(name: str, fn: Callable[[], Any], work: bool = True) -> Any:
+        """Run a part; record its wall and CPU time when it had work (a resumed part that
+        had none keeps the times of the run that did it)."""
         t0, c0 = time.perf_counter(), _cpu_s()
         result = fn()
+        if not work:
+            return result
         entry = {"wall_s": round(time.perf_counter() - t0, 2), "cpu_s": round(_cpu_s() - c0, 2)}
         entry.update(workers=workers, backend=backend)
         parts[name] = entry
@@ -514,10 +518,11 @@ def run_benchmark(
 
     atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
     # 1. the detection campaign (resumes test by test)
+    cs = spec.campaign_spec()
     timed(
         "campaign",
         lambda: run_campaign(
-            spec.campaign_spec(),
+            cs,
             out / "campaign",
             workers=workers,
             backend=backend,
@@ -526,6 +531,7 @@ def run_benchmark(
             bank=bank,
             progress=progress,
         ),
+        work=_campaign_todo(out / "campaign", cs),
     )
     # 2. the searches, one job per (defense, family); PPO in the full preset
     search_jobs, search_dirs = [], []
@@ -541,7 +547,7 @@ def run_benchmark(
         for (_, args), result in zip(search_jobs, results, strict=True):
             _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
 
-    timed("search", searches)
+    timed("search", searches, work=bool(search_jobs))
     rl_dirs = []
     if spec.rl_timesteps:
         rl_jobs = []
@@ -556,7 +562,7 @@ def run_benchmark(
             for (_, args), result in zip(rl_jobs, results, strict=True):
                 _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
 
-        timed("rl", rls)
+        timed("rl", rls, work=bool(rl_jobs))
     # 3. attack discovery per defense, its learned attackers included, on held-out seeds
     attack_jobs = []
     for d in spec.defenses:
@@ -571,7 +577,7 @@ def run_benchmark(
         for (_, args), result in zip(attack_jobs, results, strict=True):
             _mark_done(Path(args[0]), {**key, **_rounded(result)})
 
-    timed("attack", attacks_)
+    timed("attack", attacks_, work=bool(attack_jobs))
     # 4. the cost, in this process, one defense after the other
     if not (out / COST_JSON).exists() or "cost" not in parts:
         cost = timed(
@@ -582,6 +588,14 @@ def run_benchmark(
     board = write_leaderboard(out, spec)
     atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
     return board
+
+
+def _campaign_todo(folder: Path, cs) -> bool:
+    """Whether the campaign in ``folder`` has tests left to run."""
+    from eval.store import load_rows
+
+    done = {r["test_id"] for r in load_rows(folder)} if (folder / "results.csv").exists() else set()
+    return any(t.test_id not in done for t in cs.tests())
 
 
 def _rounded(result: dict, keep: Sequence[str] = ()) -> dict:
