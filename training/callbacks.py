@@ -20,6 +20,18 @@ from training.files import (
     write_json_atomic,
 )
 
+#: tqdm's line with the time left spelled out: ``PPO cav_1 vs conclave: 40%|... 8192/20000 steps
+#: [01:40 elapsed, 02:24 left, 81.2 steps/s, reward=0.12]``
+BAR_FORMAT = (
+    "{desc}: {percentage:3.0f}%|{bar}| {n_fmt}/{total_fmt} {unit}s "
+    "[{elapsed} elapsed, {remaining} left, {rate_fmt}{postfix}]"
+)
+
+
+def progress_label(config: dict) -> str:
+    """The progress bar's label: what is trained against what (``PPO cav_1 vs conclave``)."""
+    return f"{config['algorithm']} {config['attacker']} vs {config['defense']}"
+
 
 def recorder(
     out: Path,
@@ -59,7 +71,8 @@ def recorder(
                 self.bar = tqdm(
                     total=record["config"]["timesteps"],
                     unit="step",
-                    desc="train",
+                    desc=progress_label(record["config"]),
+                    bar_format=BAR_FORMAT,
                     dynamic_ncols=True,
                 )
 

@@ -18,15 +18,43 @@ from training.threads import torch_threads_set
 
 HELP = "train a learned attacker against a defense (needs conclave-env[train])"
 DESCRIPTION = (
-    "Train a stable-baselines3 attacker: one participant (--attacker cav_1) or "
-    "several colluding ones sharing one policy (--attacker cav_1,cis_0) perturb their own "
-    "reports through the gated 10-dim action schema. Reward: the damage added to the fused "
-    "picture over the round in which they reported honestly, minus 1 per round caught "
-    "(the honest policy earns 0). Writes model.zip, best_model.zip, config.json, "
-    "checkpoints/, training.json, reward.png and tensorboard/ into --out, then evaluates "
-    "the model against the honest (all-zeros) policy and prints a table. Torch uses one "
-    "thread per process unless --torch-threads says otherwise."
+    "Train an attacker: one participant (--attacker cav_1) or several colluding ones "
+    "(--attacker cav_1,cis_0) perturb their own reports through the gated 10-dim action "
+    "schema. Reward: the damage added to the fused picture over the round in which they "
+    "reported honestly, minus 1 per round caught (the honest policy earns 0). Default: the "
+    "cross-entropy search over linear attacks (--algorithm CEM: 12 iterations x 24 "
+    "candidates x 2 episodes of 100 rounds after 30 honest warm-up rounds, about 10 minutes "
+    "on two cores), which beats the honest policy against conclave and trupercept on "
+    "held-out episodes; --algorithm PPO/SAC/TD3/A2C train stable-baselines3 networks "
+    "(--timesteps). Writes the model, training.json, reward.png and config.json into --out, "
+    "then plays the model and the honest (all-zeros) policy on the same held-out episodes "
+    "and prints a table."
 )
+
+#: the default ``--algorithm``: the one measured to beat the honest policy against CONClave and
+#: TruPercept within 15 minutes on two cores (docs/training.md, "Defaults and why")
+DEFAULT_ALGORITHM = "CEM"
+#: honest rounds before the attacker acts (the defenses build their scores first)
+DEFAULT_WARMUP = 30
+#: most worker processes the search starts by default (its results do not depend on the count)
+MAX_DEFAULT_WORKERS = 8
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity mask where the OS has one)."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
+def default_envs(algorithm: str) -> int:
+    """``--envs`` when not given: the search's workers, one per usable core (at most
+    MAX_DEFAULT_WORKERS: the search gives the same result with any count); a stable-baselines3
+    run, whose result depends on its environment count, 1."""
+    return min(usable_cores(), MAX_DEFAULT_WORKERS) if algorithm == "CEM" else 1
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -69,18 +97,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--algorithm",
         choices=ALGORITHMS,
-        default="PPO",
-        help="stable-baselines3 algorithm, default PPO; CEM: a cross-entropy policy search "
-        "over linear attacks (training/search.py; --iterations, --population, --elite, "
-        "--search-episodes; --envs worker processes; --timesteps does not apply)",
+        default=DEFAULT_ALGORITHM,
+        help="CEM (default): a cross-entropy policy search over linear attacks "
+        "(training/search.py; --iterations, --population, --elite, --search-episodes; --envs "
+        "worker processes; --timesteps does not apply); PPO, SAC, TD3, A2C: stable-baselines3 "
+        "(--timesteps)",
     )
     p.add_argument(
         "--timesteps",
         type=positive_int,
         default=20_000,
-        help="training rounds over all environments, default 20000",
+        help="stable-baselines3: training rounds over all environments, default 20000",
     )
-    p.add_argument("--envs", type=positive_int, default=1, help="parallel environments, default 1")
+    p.add_argument(
+        "--envs",
+        type=positive_int,
+        default=None,
+        help="CEM: worker processes, default one per usable core (at most 8; the same result "
+        "with any count); stable-baselines3: parallel environments, default 1",
+    )
     p.add_argument(
         "--vec",
         choices=("dummy", "subproc", "batched"),
@@ -129,15 +164,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--warmup",
         type=non_negative_int,
-        default=0,
+        default=DEFAULT_WARMUP,
         help="honest rounds played inside each episode's reset before the attacker acts "
-        "(the defense builds its scores first), default 0",
+        f"(the defense builds its scores first), default {DEFAULT_WARMUP}; the held-out "
+        "evaluation plays the same warm-up",
     )
     p.add_argument(
         "--end-on-caught",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=False,
         help="end a training episode at the attacker's first caught round, so its return is "
-        "the damage done before detection (the final evaluation plays whole episodes)",
+        "the damage done before detection (default: whole episodes, a caught round costs 1; "
+        "the final evaluation plays whole episodes either way)",
     )
     p.add_argument(
         "--resume",
@@ -146,13 +184,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "algorithm settings go on; not with --policies separate)",
     )
     p.add_argument(
-        "--iterations", type=positive_int, default=10, help="CEM: iterations, default 10"
+        "--iterations", type=positive_int, default=12, help="CEM: iterations, default 12"
     )
     p.add_argument(
         "--population",
         type=positive_int,
-        default=16,
-        help="CEM: candidates per iteration, default 16",
+        default=24,
+        help="CEM: candidates per iteration, default 24",
     )
     p.add_argument(
         "--elite",
@@ -185,6 +223,14 @@ def _evaluate(args: argparse.Namespace, model, algorithm: str) -> dict:
     """The trained model against the honest policy on held-out episodes (after the warm-up)."""
     from training.train import evaluate_attacker
 
+    if not args.no_progress:
+        print(
+            f"evaluating {algorithm} {args.attacker} vs {args.defense} and the honest policy on "
+            f"{args.eval_episodes} held-out episodes",
+            file=sys.stderr,
+            flush=True,
+        )
+
     return evaluate_attacker(
         model,
         defense=args.defense,
@@ -205,14 +251,20 @@ def _failed(exc: ConclaveError) -> int:
 
 def _show(args: argparse.Namespace, result: dict, extra: dict | None = None) -> None:
     """Save the evaluation as evaluation.json and print its table."""
+    from training.evaluation import beats_honest
     from training.train import format_evaluation, write_json_atomic
 
+    verdict = beats_honest(result)
+    if verdict is not None:
+        result = {**result, "beats_honest": verdict == "yes"}
     write_json_atomic(result, args.out / "evaluation.json")
     print(format_evaluation({**result, **(extra or {})}))
 
 
 def run(args: argparse.Namespace) -> int:
     """Train, evaluate against the honest baseline, print the table; returns the exit code."""
+    if args.envs is None:
+        args.envs = default_envs(args.algorithm)
     if args.algorithm == "CEM":
         return _run_search(args)
     if args.policies == "separate":

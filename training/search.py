@@ -48,6 +48,7 @@ from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.env.starts import EpisodeStarts
 from conclave_env.errors import ConfigError
 from conclave_env.workers import WorkerPool
+from training.callbacks import BAR_FORMAT
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     check_target,
@@ -126,8 +127,8 @@ def play_candidate(task: tuple) -> dict[str, Any]:
 def search_attacker(
     defense: str = "conclave",
     attacker: str | Sequence[str] = "cav_1",
-    iterations: int = 10,
-    population: int = 16,
+    iterations: int = 12,
+    population: int = 24,
     elite: int | None = None,
     episodes: int = 2,
     init_std: float = 0.3,
@@ -199,7 +200,15 @@ def search_attacker(
     rounds_done, wall = 0, 0.0
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=iterations, desc="CEM", unit="iteration", disable=not progress)
+    # one tick per candidate episode, so the time left (tqdm's ETA) moves within an iteration
+    bar = tqdm(
+        total=iterations * population * episodes,
+        desc=f"CEM {config['attacker']} vs {defense}",
+        unit="episode",
+        disable=not progress,
+        dynamic_ncols=True,
+        bar_format=BAR_FORMAT,
+    )
     board = _board(out, tensorboard)
     # workers end with the search, even when it is killed, and keep their games between maps
     pool = WorkerPool(workers)
@@ -215,7 +224,7 @@ def search_attacker(
                 for s in seeds
             ]
             t0 = time.perf_counter()
-            results = pool.map(play_candidate, tasks)
+            results = pool.map(play_candidate, tasks, on_result=lambda: bar.update(1))
             wall += time.perf_counter() - t0
             per = np.array([r["return"] for r in results]).reshape(population, episodes)
             before = np.array([r["damage_before_detection"] for r in results])
@@ -256,8 +265,11 @@ def search_attacker(
             std = np.sqrt(elite_c.var(axis=0) + extra**2)
             write_json_atomic(LinearAttack.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
             _write_record(out, config, curve, best, rounds_done, wall)
-            bar.update(1)
-            bar.set_postfix(mean=f"{scores[0]:.2f}", elite=f"{entry['elite_score']:.2f}")
+            bar.set_postfix(
+                iteration=f"{it + 1}/{iterations}",
+                mean=f"{scores[0]:.2f}",
+                elite=f"{entry['elite_score']:.2f}",
+            )
     finally:
         pool.close()
         bar.close()

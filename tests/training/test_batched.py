@@ -180,7 +180,8 @@ def test_the_cli_evaluates_on_the_threads_it_trained_on(small_bank, tmp_path, mo
         return evaluate(args, model, algorithm)
 
     monkeypatch.setattr(cli, "_evaluate", spy)
-    argv = ["train", "--timesteps", "8", "--max-rounds", "2", "--bank", str(small_bank)]
+    argv = ["train", "--algorithm", "PPO", "--warmup", "0", "--timesteps", "8", "--max-rounds", "2"]
+    argv += ["--bank", str(small_bank)]
     argv += ["--out", str(tmp_path / "run"), "--no-tensorboard", "--no-progress"]
     argv += ["--eval-episodes", "1", "--torch-threads", "1"]
     with torch_threads_set(2):

@@ -120,9 +120,9 @@ def test_cli_passes_the_curriculum(bank, tmp_path, capsys):
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
     args = parser.parse_args(
-        ["--timesteps", "64", "--out", str(out), "--bank", str(bank), "--max-rounds",
-         str(ROUNDS), "--eval-episodes", "1", "--no-progress", "--no-tensorboard",
-         "--curriculum", "penalty:0.3->1.0@0.5"]
+        ["--algorithm", "PPO", "--warmup", "0", "--timesteps", "64", "--out", str(out),
+         "--bank", str(bank), "--max-rounds", str(ROUNDS), "--eval-episodes", "1",
+         "--no-progress", "--no-tensorboard", "--curriculum", "penalty:0.3->1.0@0.5"]
     )  # fmt: skip
     assert cli.run(args) == 0
     meta = json.loads((out / TRAINING_JSON).read_text())

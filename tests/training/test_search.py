@@ -219,7 +219,7 @@ def test_cli_runs_the_search_and_refuses_what_does_not_apply(bank, tmp_path, cap
     cli.add_parser(parser.add_subparsers(dest="command"))
     out = tmp_path / "cli"
     argv = ["train", "--algorithm", "CEM", "--defense", "none", "--iterations", "1"]
-    argv += ["--population", "4", "--search-episodes", "1", "--eval-episodes", "1"]
+    argv += ["--population", "4", "--search-episodes", "1", "--eval-episodes", "1", "--warmup", "0"]
     argv += ["--bank", str(bank), "--max-rounds", str(ROUNDS), "--no-progress", "--out", str(out)]
     assert cli.run(parser.parse_args(argv)) == 0
     printed = capsys.readouterr().out

@@ -168,10 +168,11 @@ def test_cli_parser_and_bad_run(bank, tmp_path, capsys):
     parser = argparse.ArgumentParser(prog="conclave")
     sub = parser.add_subparsers(dest="command")
     cli.add_parser(sub)
-    argv = ["train", "--attacker", "cav_7", "--timesteps", "8", "--out", str(tmp_path / "x")]
+    argv = ["train", "--algorithm", "PPO", "--attacker", "cav_7", "--timesteps", "8"]
+    argv += ["--out", str(tmp_path / "x"), "--warmup", "0"]
     args = parser.parse_args([*argv, "--bank", str(bank), "--max-rounds", "20"])
-    assert args.command == "train" and args.algorithm == "PPO" and args.envs == 1
-    assert cli.run(args) == 2
+    assert args.command == "train" and args.algorithm == "PPO" and args.envs is None
+    assert cli.run(args) == 2 and args.envs == 1  # a stable-baselines3 run: one env
     assert "attacker" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--timesteps", "0"])
@@ -275,9 +276,9 @@ def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
     args = parser.parse_args(
-        ["--timesteps", "64", "--out", str(out), "--bank", str(bank), "--max-rounds",
-         str(ROUNDS), "--eval-episodes", "1", "--no-progress", "--no-tensorboard",
-         "--warmup", "3", "--end-on-caught"]
+        ["--algorithm", "PPO", "--timesteps", "64", "--out", str(out), "--bank", str(bank),
+         "--max-rounds", str(ROUNDS), "--eval-episodes", "1", "--no-progress",
+         "--no-tensorboard", "--warmup", "3", "--end-on-caught"]
     )  # fmt: skip
     assert cli.run(args) == 0
     meta = json.loads((out / TRAINING_JSON).read_text())
@@ -295,8 +296,9 @@ def test_cli_resume_continues_the_saved_run(bank, tmp_path, capsys):
     out = tmp_path / "resumed"
     parser = argparse.ArgumentParser()
     cli.add_arguments(parser)
-    argv = ["--timesteps", "64", "--out", str(out), "--bank", str(bank), "--max-rounds",
-            str(ROUNDS), "--eval-episodes", "1", "--no-progress", "--no-tensorboard"]  # fmt: skip
+    argv = ["--algorithm", "PPO", "--warmup", "0", "--timesteps", "64", "--out", str(out),
+            "--bank", str(bank), "--max-rounds", str(ROUNDS), "--eval-episodes", "1",
+            "--no-progress", "--no-tensorboard"]  # fmt: skip
     assert cli.run(parser.parse_args(argv)) == 0
     first = json.loads((out / TRAINING_JSON).read_text())
     assert cli.run(parser.parse_args([*argv, "--resume"])) == 0
