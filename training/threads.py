@@ -1,9 +1,9 @@
 """Torch's threads in a training process: one by default, set for a run and restored after.
 
 Measured on a 2-core machine: torch's default of one thread per core made PPO several times
-slower than one thread per process, with the environments' workers competing for the same cores (SuperSuit 15 against 72 rounds/s). SB3 training
-(``train_attacker``), the RLlib example and the SuperSuit recipe all run with
-``torch_threads_set``; each says the count it used.
+slower than one thread per process, with the environments' workers competing for the same cores
+(SuperSuit 15 against 72 rounds/s). SB3 training (``train_attacker``), the RLlib example and
+the SuperSuit recipe all run with ``torch_threads_set``; each says the count it used.
 """
 
 from __future__ import annotations
