@@ -3,8 +3,8 @@
 Why beside PPO and SAC: against CONClave the attacks that stay hidden longest are consistent
 ones (a constant pose offset: the scripted E14), and a per-round Gaussian exploration seldom
 plays the same perturbation for many rounds: PPO stays honest at 20,000 steps and is caught in
-a fifth of the rounds at 100,000 (docs/results/attackers/README.md). A search over whole open-
-loop attacks explores consistent attacks directly. The family is agents/linear.py: per attacker
+a fifth of the rounds at 100,000 (docs/results/attackers/README.md). A search over whole
+open-loop attacks explores consistent attacks directly. The family is agents/linear.py: per attacker
 a raw action ``base + ramp * progress`` (20 numbers per attacker, one set per colluding
 attacker), through the env's gate: a component acts only once its value leaves the dead zone
 (|a| > 0.5).
