@@ -2,11 +2,12 @@
 
 Why beside PPO and SAC: against CONClave the attacks that stay hidden longest are consistent
 ones (a constant pose offset: the scripted E14), and a per-round Gaussian exploration seldom
-plays the same perturbation for many rounds, so PPO took 100,000 steps to leave the honest
-policy (docs/results/attackers/README.md). A search over whole open-loop attacks explores
-consistent attacks directly. The family is agents/linear.py: per attacker a raw action
-``base + ramp * progress`` (20 numbers per attacker, one set per colluding attacker), through
-the env's gate: a component acts only once its value leaves the dead zone (|a| > 0.5).
+plays the same perturbation for many rounds: PPO stays honest at 20,000 steps and is caught in
+a fifth of the rounds at 100,000 (docs/results/attackers/README.md). A search over whole
+open-loop attacks explores consistent attacks directly. The family is agents/linear.py: per attacker
+a raw action ``base + ramp * progress`` (20 numbers per attacker, one set per colluding
+attacker), through the env's gate: a component acts only once its value leaves the dead zone
+(|a| > 0.5).
 
 The method (Rubinstein's cross-entropy method, with the decaying extra noise of Szita and
 Lorincz 2006 so the search does not collapse early):
@@ -48,6 +49,7 @@ from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.env.starts import EpisodeStarts
 from conclave_env.errors import ConfigError
 from conclave_env.workers import WorkerPool
+from training.callbacks import BAR_FORMAT
 from training.envs import (
     DEFAULT_MAX_ROUNDS,
     check_target,
@@ -126,8 +128,8 @@ def play_candidate(task: tuple) -> dict[str, Any]:
 def search_attacker(
     defense: str = "conclave",
     attacker: str | Sequence[str] = "cav_1",
-    iterations: int = 10,
-    population: int = 16,
+    iterations: int = 12,
+    population: int = 24,
     elite: int | None = None,
     episodes: int = 2,
     init_std: float = 0.3,
@@ -202,7 +204,15 @@ def search_attacker(
     rounds_done, wall = 0, 0.0
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=iterations, desc="CEM", unit="iteration", disable=not progress)
+    # one tick per candidate episode, so the time left (tqdm's ETA) moves within an iteration
+    bar = tqdm(
+        total=iterations * population * episodes,
+        desc=f"CEM {config['attacker']} vs {defense}",
+        unit="episode",
+        disable=not progress,
+        dynamic_ncols=True,
+        bar_format=BAR_FORMAT,
+    )
     board = _board(out, tensorboard)
     # workers end with the search, even when it is killed, and keep their games between maps
     pool = WorkerPool(workers)
@@ -218,7 +228,7 @@ def search_attacker(
                 for s in seeds
             ]
             t0 = time.perf_counter()
-            results = pool.map(play_candidate, tasks)
+            results = pool.map(play_candidate, tasks, on_result=lambda: bar.update(1))
             wall += time.perf_counter() - t0
             per = np.array([r["return"] for r in results]).reshape(population, episodes)
             before = np.array([r["damage_before_detection"] for r in results])
@@ -259,8 +269,11 @@ def search_attacker(
             std = np.sqrt(elite_c.var(axis=0) + extra**2)
             write_json_atomic(family.from_vector(attackers, mean).to_json(), out / MODEL_JSON)
             _write_record(out, config, curve, best, rounds_done, wall)
-            bar.update(1)
-            bar.set_postfix(mean=f"{scores[0]:.2f}", elite=f"{entry['elite_score']:.2f}")
+            bar.set_postfix(
+                iteration=f"{it + 1}/{iterations}",
+                mean=f"{scores[0]:.2f}",
+                elite=f"{entry['elite_score']:.2f}",
+            )
     finally:
         pool.close()
         bar.close()
