@@ -212,8 +212,8 @@ def record_bank(
         estimate = recording_estimate(spec, len(todo), workers)
         print(
             f"conclave-env: recording {len(todo)} scene(s) of {spec.duration_s:g} s of "
-            f"highway-env {spec.scene} traffic into {out} with {workers} process(es), about "
-            f"{_duration(estimate)} (done once: later uses load the recording)",
+            f"highway-env {spec.scene} traffic into {out}: about {_duration(estimate)} with "
+            f"{workers} process(es) on idle cores, done once (later uses load the recording)",
             file=sys.stderr,
             flush=True,
         )
