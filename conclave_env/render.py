@@ -280,13 +280,13 @@ class Renderer:
             at = surf.pos2pix(*sensing.true_pose[p][:2])
             if statuses[name] in ("flagged", "rejected"):
                 pygame.draw.circle(surf, STATUS_COLOURS[statuses[name]], at, surf.pix(4.0), 3)
-        labels = {}
+        labels, taken = {}, []
         for p, name in enumerate(names):  # labels and attacker marks last: on top
             if not sensing.present[p]:
                 continue
             at = surf.pos2pix(*sensing.true_pose[p][:2])
             pv = verdict.participants.get(name) if verdict is not None else None
-            labels[name] = self._label(surf, at, name, pv, statuses[name])
+            labels[name] = self._label(surf, at, name, pv, statuses[name], taken)
             if name in attackers:
                 _triangle(surf, at, 7, ATTACKER)
         canvas = self.canvas
@@ -310,14 +310,23 @@ class Renderer:
         box = STATUS_COLOURS.get(status, WHITE)
         return self.small.render(f"{name} {_trust_text(pv)}", True, ink, box)
 
-    def _label(self, surf, at, name: str, pv, status: str) -> tuple[int, int, int, int]:
+    def _label(
+        self, surf, at, name: str, pv, status: str, taken: list
+    ) -> tuple[int, int, int, int]:
+        """Draw the label beside ``at``: the first of four places that overlaps no label in
+        ``taken`` (else the first place); returns its box."""
         text = self.label_image(name, pv, status)
         w, h = text.get_size()
-        x = min(max(at[0] + 10, 1), MAP - w - 1)
-        y = min(max(at[1] - 22, 1), MAP - h - 1)
-        pygame.draw.rect(surf, BLACK, (x - 1, y - 1, w + 2, h + 2))
-        surf.blit(text, (x, y))
-        return x, y, w, h
+        boxes = []
+        for dx, dy in ((10, -22), (10, 8), (-w - 10, -22), (-w - 10, 8)):
+            x = min(max(at[0] + dx, 1), MAP - w - 1)
+            y = min(max(at[1] + dy, 1), MAP - h - 1)
+            boxes.append(pygame.Rect(x - 1, y - 1, w + 2, h + 2))
+        box = next((b for b in boxes if b.collidelist(taken) < 0), boxes[0])
+        taken.append(box)
+        pygame.draw.rect(surf, BLACK, box)
+        surf.blit(text, (box.x + 1, box.y + 1))
+        return box.x + 1, box.y + 1, w, h
 
     def _panel(
         self, canvas, time, round_index, defense, statuses, verdict, attackers, faults
