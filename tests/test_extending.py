@@ -138,6 +138,7 @@ def test_defense_from_one_file_in_env_cli_and_campaign(confirm, e15, small_bank,
     assert all("cav_0" in a for a in agreed[:2]) and not any("cav_0" in a for a in agreed[3:])
 
 
+@pytest.mark.slow
 def test_entry_points_reach_a_fresh_conclave_process(tmp_path):
     pkg = tmp_path / "my_package"
     pkg.mkdir()

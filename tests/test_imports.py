@@ -156,6 +156,7 @@ def _import_each(names: list[str]) -> dict[str, str]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
 def test_every_module_imports_first_in_a_fresh_interpreter():
     failures = _import_each(modules())

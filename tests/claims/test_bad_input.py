@@ -51,6 +51,7 @@ def test_step_after_the_end_is_refused(small_bank):
     assert env.agents == env.possible_agents
 
 
+@pytest.mark.slow
 def test_refused_reset_changes_nothing(small_bank):
     """A reset refused for its scene_index leaves the running episode as it was, its random
     stream included: the episode goes on as if the reset had not been asked for."""

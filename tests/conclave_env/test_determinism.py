@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import conclave_env
 from conclave_env.scene.bank import BankScene, SceneBank
@@ -45,6 +46,7 @@ def test_other_seed_differs(small_bank):
     assert not same(a, b)
 
 
+@pytest.mark.slow
 def test_bank_scene_equals_live_recording(small_bank):
     bank = BankScene(SceneBank(small_bank))
     live = LiveScene(SMALL_BANK.n_cavs, SMALL_BANK.frame_hz, max_vehicles=SMALL_BANK.max_vehicles)

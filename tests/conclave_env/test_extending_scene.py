@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 from pettingzoo.test import parallel_api_test
 
 from tests.helpers import honest_actions
@@ -46,6 +47,7 @@ def test_the_crossing_scene_as_the_page_uses_it(monkeypatch):
     parallel_api_test(conclave_env.parallel_env(scene="crossing", max_rounds=30), num_cycles=40)
 
 
+@pytest.mark.slow
 def test_the_crossing_scene_records_into_a_bank_and_replays_exactly(tmp_path, monkeypatch):
     """register_map: a custom scene's traffic recorded by parallel workers (which import the
     map's module) replays exactly what the live scene computes, with its geometry."""

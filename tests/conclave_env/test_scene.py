@@ -43,6 +43,7 @@ def test_live_traffic_600s():
     check_traffic(FrameTable.stack(frames), 4, 600.0)
 
 
+@pytest.mark.slow
 def test_fast_road_decides_like_highway_env():
     from conclave_env.scene.highway import _TrafficEnv
     from conclave_env.scene.truth import FrameTable

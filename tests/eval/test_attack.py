@@ -109,6 +109,7 @@ def test_bad_input_names_the_field(small_bank, tmp_path, kwargs, field):
     assert not (tmp_path / "never").exists()
 
 
+@pytest.mark.slow
 def test_cli_attack_subcommand(small_bank, tmp_path, capsys):
     import conclave_cli
 
@@ -197,6 +198,7 @@ def test_an_acting_players_warm_up_runs_in_reset_same_rounds_progress_from_zero(
         np.testing.assert_array_equal(a.covariance, b.covariance)
 
 
+@pytest.mark.slow
 def test_several_targets_attack_together(small_bank, tmp_path):
     roster = players("cav_0,cav_1", ["E14"])
     assert all(p.targets == ("cav_0", "cav_1") for p in roster)
@@ -230,6 +232,7 @@ def test_several_targets_attack_together(small_bank, tmp_path):
     assert both > single["defenses"]["none"]["E14@5"]["mean_damage"] > 0
 
 
+@pytest.mark.slow
 def test_two_workers_write_the_same_folder_as_one(small_bank, tmp_path, model):
     args = dict(
         defenses=("conclave", "none"),
@@ -291,11 +294,12 @@ _SOME = ("E1", "E5", "E10", "E13", "E14")
 @pytest.mark.parametrize(
     ("defense", "warmup", "targets", "faults"),
     [
-        ("conclave", 3, ("cav_1",), None),
+        pytest.param("conclave", 3, ("cav_1",), None, marks=pytest.mark.slow),
         ("trupercept", 3, ("cav_1",), None),
         ("conclave", 1, ("cav_1", "cis_0"), _SOME),
         ("trupercept", 2, ("cav_0", "cav_2"), _SOME),
-        ("conclave", 0, ("cav_1",), None),  # no warm-up: the fault acts on round 0
+        # no warm-up: the fault acts on round 0
+        pytest.param("conclave", 0, ("cav_1",), None, marks=pytest.mark.slow),
         ("trupercept", 0, ("cav_0", "cav_2"), _SOME),
     ],
 )

@@ -86,11 +86,13 @@ def test_summary_schema(reference):
     assert header == COLUMNS
 
 
+@pytest.mark.slow
 def test_two_workers_equal_one(reference, small_bank, tmp_path):
     run_campaign(tiny_spec(), tmp_path, workers=2, bank=small_bank, progress=False)
     assert comparable(tmp_path) == comparable(reference)
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_equals_uninterrupted(reference, small_bank, tmp_path):
     code = (
         f"import sys; sys.path.insert(0, {str(ROOT)!r})\n"
@@ -122,6 +124,7 @@ def test_resume_after_sigkill_equals_uninterrupted(reference, small_bank, tmp_pa
     assert sorted(traces) == sorted(t["test_id"] for t in load_traces(reference))
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_chunk_size(reference, small_bank, tmp_path, monkeypatch):
     """One test per warm-up (chunks of 1) gives the same rows as the shared warm-up."""
     import eval.campaign as campaign
@@ -155,6 +158,7 @@ def test_groups_share_one_warm_up_per_run_unless_workers_would_idle():
     assert len(groups_of(few, chunk=1)) == len(few)
 
 
+@pytest.mark.slow
 def test_deepcopy_fallback_gives_the_same_results(reference, small_bank, tmp_path, monkeypatch):
     """A defense that cannot be copied repeats the warm-up: same seed, same rows."""
     from conclave_env.env.parallel import ConclaveParallelEnv
@@ -171,6 +175,7 @@ def test_deepcopy_fallback_gives_the_same_results(reference, small_bank, tmp_pat
     assert comparable(tmp_path) == comparable(reference)
 
 
+@pytest.mark.slow
 def test_campaign_with_several_targets(small_bank, tmp_path):
     """E10 at N = 2 blocks two CAVs: both are targets, and both must be detected."""
     spec = tiny_spec(faults=["E10"], defenses=["conclave"], severities={"E10": [2.0]})
@@ -243,6 +248,7 @@ def test_paper_protocol_has_1100_tests_per_defense():
     assert all(120 <= t.start <= 540 for t in tests)
 
 
+@pytest.mark.slow
 def test_cli_tiny_campaign(small_bank, tmp_path):
     out = tmp_path / "cli"
     cmd = [
@@ -277,6 +283,7 @@ def test_cli_tiny_campaign(small_bank, tmp_path):
     assert bad.returncode == 2 and "faults" in bad.stderr and "Traceback" not in bad.stderr
 
 
+@pytest.mark.slow
 def test_ray_backend_equals_local(reference, small_bank, tmp_path):
     ray = pytest.importorskip("ray")
     try:
@@ -353,6 +360,7 @@ def test_test_copies_fork_the_defense_and_share_the_bank(small_bank, defense):
     assert all(len(v) == len(trace.times) for v in trace.scores.values())
 
 
+@pytest.mark.slow
 def test_one_unit_per_run_shares_the_no_trust_fusion(reference, small_bank, monkeypatch):
     """Both defenses' tests of a run in one unit (what paper-sized campaigns run) give the rows
     of one unit per defense, while TruPercept's no-trust fusion of the reports CONClave agreed
@@ -378,6 +386,7 @@ def test_one_unit_per_run_shares_the_no_trust_fusion(reference, small_bank, monk
     assert len(calls) < 1.3 * rounds  # about one defense's worth, not two
 
 
+@pytest.mark.slow
 def test_one_unit_per_run_senses_each_round_once_for_both_defenses(small_bank, monkeypatch):
     """A unit of both defenses' tests takes them in turn and shares one SensingMemo: each
     test's rounds are sensed once, not once per defense (the rows are the reference's: the
@@ -396,6 +405,7 @@ def test_one_unit_per_run_senses_each_round_once_for_both_defenses(small_bank, m
     assert 0 < shared <= 0.55 * len(calls)
 
 
+@pytest.mark.slow
 def test_a_unit_gives_the_rows_it_gives_without_the_sensing_memo(small_bank, monkeypatch):
     """The whole campaign path against sensing every round: a unit of both defenses (tests in
     turn, one SensingMemo; E4 draws from the stream, E10 acts after sensing) gives the rows the

@@ -226,7 +226,14 @@ def _check(spec, campaign, bank, defense: str, fault: str) -> list[dict]:
     return rows
 
 
-CASES = [(d, f) for d in DEFENSES for f in (*FAULTS, NO_FAULT)]
+#: the default suite checks one fault of each stage (sensing, localization, transmit) and the
+#: fault-free test per defense; the rest of the catalogue is marked slow
+FAST_FAULTS = ("E1", "E7", "E10", NO_FAULT)
+CASES = [
+    pytest.param(d, f, marks=() if f in FAST_FAULTS else pytest.mark.slow)
+    for d in DEFENSES
+    for f in (*FAULTS, NO_FAULT)
+]
 
 
 @pytest.mark.parametrize(("defense", "fault"), CASES)

@@ -72,6 +72,7 @@ def _kill_once_written(cmd: list[str], written, min_kids: int = 3) -> None:
     assert not survivors, f"{len(survivors)} of {len(kids)} processes outlived the run by 5 s"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
 def test_sigkilled_campaign_leaves_no_workers(small_bank, tmp_path):
     cmd = [
@@ -98,6 +99,7 @@ def test_sigkilled_campaign_leaves_no_workers(small_bank, tmp_path):
     _kill_once_written(cmd, lambda: results.exists() and len(results.read_text().splitlines()) >= 2)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
 def test_sigkilled_policy_search_leaves_no_workers(small_bank, tmp_path):
     out = tmp_path / "cem"

@@ -13,6 +13,7 @@ from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
 
 
+@pytest.mark.slow
 def test_thousand_honest_rounds_no_rejection():
     sc = Scenario(k=2)
     for r in range(1000):

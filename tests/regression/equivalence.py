@@ -52,7 +52,7 @@ LIVE = "live/conclave/E6"
 
 #: the float sums' tolerance, relative to the sum of absolute values. Measured differences
 #: (regen_equivalence.py --check): none under numpy's SSE-only loops (NPY_DISABLE_CPU_FEATURES=
-#: X86_V3); below 1e-12 under OpenBLAS's Sandybridge and Prescott kernels; below 1e-8 with the
+#: X86_V3); below 1e-9 under OpenBLAS's Sandybridge and Prescott kernels; below 1e-8 with the
 #: bank's trajectories moved by 1e-12 relative (some ten thousand times a CPU's rounding)
 RTOL = 1e-6
 #: the episodes whose fused tracks amplify a last-bit difference: under no trust or TruPercept,

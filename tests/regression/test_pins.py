@@ -83,6 +83,7 @@ def test_pinned_campaign(small_bank, one_unit):
     assert not diffs, f"pinned results changed (test, column, pinned, now): {diffs}"
 
 
+@pytest.mark.slow
 def test_report_rebuilds_the_paper_summary(tmp_path):
     """The stored paper report is what `conclave report` makes of its own results.csv."""
     folder = tmp_path / "paper"

@@ -91,6 +91,7 @@ def test_batched_plays_what_dummy_plays(small_bank, n_envs, game):
     )
 
 
+@pytest.mark.slow
 def test_batched_training_gives_the_dummy_model(small_bank, tmp_path):
     params = {}
     for vec in ("dummy", "batched"):

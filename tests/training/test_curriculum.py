@@ -72,7 +72,9 @@ def _vec_env(kind: str, bank):
     return make_vec_env(factory, n_envs=2, seed=0, vec_env_cls=cls)
 
 
-@pytest.mark.parametrize("kind", ["dummy", "subproc", "collusion"])
+@pytest.mark.parametrize(
+    "kind", ["dummy", pytest.param("subproc", marks=pytest.mark.slow), "collusion"]
+)
 def test_the_weight_reaches_the_reward_of_every_env(kind, bank):
     venv = _vec_env(kind, bank)
     try:
@@ -115,6 +117,7 @@ def test_the_callback_moves_the_weights_during_learning(kind, bank):
         venv.close()
 
 
+@pytest.mark.slow
 def test_cli_passes_the_curriculum(bank, tmp_path, capsys):
     out = tmp_path / "run"
     parser = argparse.ArgumentParser()
@@ -133,6 +136,7 @@ def test_cli_passes_the_curriculum(bank, tmp_path, capsys):
     assert (out / "evaluation.json").is_file() and "learned" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_training_rewards_carry_the_scheduled_penalty(bank, tmp_path):
     # a wide policy is caught often; with the penalty scheduled at 0 the episodes it was
     # caught in earn their damage only (weight 1 would take 1 per caught round)
@@ -148,6 +152,7 @@ def test_training_rewards_carry_the_scheduled_penalty(bank, tmp_path):
         assert e["reward"] == pytest.approx(e["length"] * e["mean_damage"], abs=1e-3)
 
 
+@pytest.mark.slow
 def test_resume_continues_the_schedule(bank, tmp_path):
     kw = dict(
         seed=0, out=tmp_path / "r", bank=bank, max_rounds=ROUNDS, progress=False,

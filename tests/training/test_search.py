@@ -110,6 +110,7 @@ def test_search_writes_its_files_and_finds_damage_against_no_defense(searched):
         assert logs and logs[0].stat().st_size > 0  # the same scalars for TensorBoard
 
 
+@pytest.mark.slow
 def test_the_searched_policy_plays_in_evaluation_and_attack_discovery(searched, bank, tmp_path):
     result = evaluate_attacker(
         searched, defense="none", attacker="cav_1", episodes=1, bank=bank, max_rounds=ROUNDS
@@ -143,6 +144,7 @@ def test_a_model_json_alone_is_read_as_a_linear_attack(searched, bank, tmp_path)
     assert learned.targets == ("cav_1",) and learned.algorithm == "CEM"
 
 
+@pytest.mark.slow
 def test_same_seed_same_search_with_one_worker_or_two(bank, tmp_path, searched):
     twin = _search(bank, tmp_path / "two", workers=2)
     assert twin.read_text() == searched.read_text()
@@ -150,6 +152,7 @@ def test_same_seed_same_search_with_one_worker_or_two(bank, tmp_path, searched):
     assert other.read_text() != searched.read_text()
 
 
+@pytest.mark.slow
 def test_colluding_attackers_get_their_own_parameters(bank, tmp_path):
     model = _search(bank, tmp_path / "pair", attacker="cav_1,cis_0", iterations=2)
     attack = LinearAttack.load(model)
@@ -249,6 +252,7 @@ def test_reward_weights_as_a_mapping_and_the_default_elite_of_a_small_population
     assert config["elite"] == 1 and config["env_kwargs"]["reward_weights"] == {"caught": 0.5}
 
 
+@pytest.mark.slow
 def test_a_campaign_plays_a_searched_attacker(searched, small_bank, tmp_path):
     from eval.campaign import run_campaign
     from eval.spec import LEARNED, CampaignSpec

@@ -25,6 +25,7 @@ def bank(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 def test_each_attacker_trains_its_own_model_in_turns(bank, tmp_path):
     out = tmp_path / "run"
     models = train_separately(

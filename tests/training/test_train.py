@@ -124,6 +124,7 @@ def test_same_seed_same_actions(trained, bank, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_subproc_workers_register_the_env(bank, tmp_path):
     sub = _train(bank, tmp_path / "sub", n_envs=2, vec="subproc")
     dummy = _train(bank, tmp_path / "dummy", n_envs=2, vec="dummy")
@@ -270,6 +271,7 @@ def test_episode_tally_counts_damage_before_the_first_caught_round():
     assert s["caught_fraction"] == 0.25
 
 
+@pytest.mark.slow
 def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path, capsys):
     out = tmp_path / "game"
     parser = argparse.ArgumentParser()
@@ -291,6 +293,7 @@ def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path
     assert "undetected" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_resume_continues_the_saved_run(bank, tmp_path, capsys):
     out = tmp_path / "resumed"
     parser = argparse.ArgumentParser()
