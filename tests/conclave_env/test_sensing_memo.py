@@ -33,7 +33,14 @@ def _faults(fid, severity, start):
 
 
 @pytest.mark.parametrize("sensing", ["imperfect", "ideal"])
-@pytest.mark.parametrize(("fid", "severity"), [("E4", 0.5), ("E14", 5.0), ("E2", 5.0)])
+@pytest.mark.parametrize(
+    ("fid", "severity"),
+    [
+        ("E4", 0.5),
+        pytest.param("E14", 5.0, marks=pytest.mark.slow),
+        pytest.param("E2", 5.0, marks=pytest.mark.slow),
+    ],
+)
 def test_two_defenses_share_every_round_and_get_what_they_get_alone(
     small_bank, fid, severity, sensing
 ):

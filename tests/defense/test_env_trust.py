@@ -45,7 +45,14 @@ def test_fault_free_flags_nobody_and_scores_are_comparable(small_bank, defense):
     assert np.all(np.std(scored, axis=0) < 0.15 * med)  # stable over time
 
 
-@pytest.mark.parametrize(("fault_id", "severity"), [("E2", 2.0), ("E14", 5.0), ("E1", 4.0)])
+@pytest.mark.parametrize(
+    ("fault_id", "severity"),
+    [
+        ("E2", 2.0),
+        pytest.param("E14", 5.0, marks=pytest.mark.slow),
+        pytest.param("E1", 4.0, marks=pytest.mark.slow),
+    ],
+)
 def test_conclave_catches_small_sensor_faults(small_bank, fault_id, severity):
     fault = attacks.make(fault_id, "cav_1", severity, START)
     # E2 and E14 are caught under the default imperfect sensing too; E1 at 4 degrees reaches

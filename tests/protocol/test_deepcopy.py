@@ -155,7 +155,9 @@ def _steps(env, zeros, faults, rounds) -> list:
     return out
 
 
-@pytest.mark.parametrize("fid", FAULTS)
+@pytest.mark.parametrize(
+    "fid", [f if f in (None, "E11") else pytest.param(f, marks=pytest.mark.slow) for f in FAULTS]
+)
 def test_env_copy_continues_identically(bank, fid):
     env = conclave_env.parallel_env(info_level="full", defense="conclave", bank=bank, max_rounds=70)
     env.reset(seed=0)

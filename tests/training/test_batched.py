@@ -64,7 +64,9 @@ def _mixed(rows) -> bool:
 
 
 @pytest.mark.parametrize(
-    "n_envs, game", [(2, {}), (3, {"end_on_caught": True})], ids=["fixed-ends", "caught-ends"]
+    "n_envs, game",
+    [(2, {}), pytest.param(3, {"end_on_caught": True}, marks=pytest.mark.slow)],
+    ids=["fixed-ends", "caught-ends"],
 )
 def test_batched_plays_what_dummy_plays(small_bank, n_envs, game):
     steps = 3 * ROUNDS + 1  # three episode ends per game: the autoreset path runs
