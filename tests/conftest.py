@@ -34,3 +34,19 @@ def small_bank(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("bank")
     record_bank(SMALL_BANK, folder, show_progress=False)
     return folder
+
+
+@pytest.fixture(scope="session")
+def short_bank(tmp_path_factory):
+    """``short_bank(duration_s)``: one recorded scene of that many seconds, recorded once per
+    session for every test module that asks for the same duration."""
+    banks: dict[float, Path] = {}
+
+    def get(duration_s: float) -> Path:
+        if duration_s not in banks:
+            folder = tmp_path_factory.mktemp("short-bank")
+            spec = BankSpec(scenes=1, duration_s=duration_s)
+            banks[duration_s] = record_bank(spec, folder, show_progress=False)
+        return banks[duration_s]
+
+    return get

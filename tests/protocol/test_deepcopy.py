@@ -17,7 +17,6 @@ import pytest
 import attacks
 import conclave_env
 from conclave_env.protocol.codec import report_digest
-from conclave_env.scene.bank import BankSpec, record_bank
 from tests.protocol.conftest import Scenario, make_reports
 
 FAULTS = (None, "E10", "E11", "E12", "E13")
@@ -139,10 +138,8 @@ def _same(x, y) -> bool:
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("deepcopy-bank")
-    record_bank(BankSpec(scenes=1, duration_s=80.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(80.0)
 
 
 def _steps(env, zeros, faults, rounds) -> list:

@@ -44,7 +44,6 @@ sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor  # noqa: E402
 
-from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training import cli  # noqa: E402
 from training.curriculum import curriculum_callback  # noqa: E402
 from training.envs import collusion_vec_env, make_attacker_env, make_colluding_game  # noqa: E402
@@ -55,10 +54,8 @@ REPLAY[9] = 1.0  # replaying a peer's report: CONClave flags it from the second 
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("curriculum-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 5.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 5.0)
 
 
 def _vec_env(kind: str, bank):

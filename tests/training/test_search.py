@@ -13,7 +13,6 @@ from agents.learned import LearnedPolicy
 from agents.linear import PROGRESS_INDEX, LinearAttack
 from conclave_env.env.actions import ACTION_SIZE, gate
 from conclave_env.errors import ConfigError
-from conclave_env.scene.bank import BankSpec, record_bank
 from eval.attack import players, run_attack
 from training import cli, search
 from training.evaluation import evaluate_attacker
@@ -24,10 +23,8 @@ ROUNDS = 12
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("search-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 10.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 10.0)
 
 
 def _search(bank, out, **kw):

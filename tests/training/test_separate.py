@@ -10,7 +10,6 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from conclave_env.errors import ConfigError  # noqa: E402
-from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training.files import MODEL_FILE, TRAINING_JSON  # noqa: E402
 from training.separate import CurrentPolicy, evaluate_separately, train_separately  # noqa: E402
 
@@ -19,10 +18,8 @@ TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("separate-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 5.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 5.0)
 
 
 @pytest.mark.slow

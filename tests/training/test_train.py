@@ -13,7 +13,6 @@ import torch  # noqa: E402
 
 from agents.learned import LearnedPolicy  # noqa: E402
 from conclave_env.errors import ConfigError  # noqa: E402
-from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training import cli  # noqa: E402
 from training.train import (  # noqa: E402
     BEST_MODEL_FILE,
@@ -32,10 +31,8 @@ TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 2}
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("train-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 5.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 5.0)
 
 
 def _train(bank, out, **kw):
