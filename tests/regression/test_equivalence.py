@@ -36,16 +36,19 @@ FAST_CASE = "E6"
 
 @pytest.mark.parametrize("defense", eq.DEFENSES)
 def test_one_faulty_episode_per_defense_as_recorded(small_bank, defense):
+    """E6 under each defense: verdicts and counts exactly, float sums to the tolerance."""
     _check(small_bank, defense, [FAST_CASE])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("defense", eq.DEFENSES)
 def test_every_case_as_recorded(small_bank, defense):
+    """Every other case (fault-free, random actions, E1-E14) likewise."""
     _check(small_bank, defense, [c for c in eq.CASES if c != FAST_CASE])
 
 
 def test_live_episode_as_recorded():
+    """Live highway-env traffic, simulated by the CPU that runs the test: likewise."""
     got = eq.episode_record(None, "conclave", "E6")
     assert not eq.mismatches(got, eq.load()[eq.LIVE])
 

@@ -4,7 +4,9 @@ For each defense and fault, one severity the defense catches in every run (or 8-
 paper-protocol campaign (docs/results/paper/results.csv) is played in one seeded quick-protocol
 run on the test bank; the target must be detected (E7: see its comment below). The severities
 are ones at which the paper campaign saw no false alarm for that defense, so under CONClave no
-honest participant may be flagged either, including in the run's fault-free test.
+honest participant may be flagged either, including in the run's fault-free test. Only
+verdicts are asserted (detected, false alarms, honest count): the seeded runs are far from the
+detection thresholds, so they are the same on every x86-64 or arm64 CPU.
 
 Left out, on purpose:
 - TruPercept on E7-E12: the paper campaign shows it misses them (0-2 of 10 at every severity:
@@ -22,10 +24,10 @@ import pytest
 from eval.runner import run_group
 from eval.spec import CampaignSpec
 
-# After imperfect honest sensing became the default (7a784ef) and E4/E5 moved before local
-# fusion (0364a87), E1 at 5 deg and E4 at 0.5 are missed in the test-bank run (E1 and E4 are
-# asserted at their highest severity), and E5 is missed even at 1.0 (peak 1.19x): left out
-# until the paper campaign is re-run and says what CONClave catches now.
+# With imperfect honest sensing (the default) and E4/E5 acting before local fusion, E1 at 5 deg
+# and E4 at 0.5 are missed in the test-bank run (E1 and E4 are asserted at their highest
+# severity), and E5 is missed even at 1.0 (peak 1.19x): left out until the paper campaign
+# says what CONClave catches of it.
 CONCLAVE = {
     "E1": 10.0,
     "E2": 10.0,
@@ -43,13 +45,12 @@ CONCLAVE = {
     "E13": 1.0,
     "E14": 5.0,
 }
-# TruPercept as re-implemented for issue 9 (commit 0a25d91, after docs/results/paper was
-# computed): the faults it catches at the highest severity in the test-bank run. It misses E1,
-# E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), and E14 since it
-# became own-location only (0364a87), unlike the TruPercept of results.csv; checked against the
-# paper campaign re-run in session 22 (E3, E4, E13 at these severities: 8-10 of 10). E5 at
-# 1.0 is missed in the test-bank run since the campaign's sensing-stage faults act from the
-# round ending at their start (session 22; the paper campaign: 9 of 10 at 1.0, was 10 of 10).
+# TruPercept: the faults it catches at the highest severity in the test-bank run. It misses E1,
+# E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), and E14, as it
+# scores own locations only (the TruPercept behind docs/results/paper/results.csv scored more);
+# the paper-protocol campaign with this TruPercept catches E3, E4 and E13 at these severities
+# in 8-10 of 10 runs. E5 at 1.0 is missed in the test-bank run as the campaign's sensing-stage
+# faults act from the round ending at their start (the paper campaign: 9 of 10 at 1.0).
 TRUPERCEPT = {
     "E3": 10.0,
     "E4": 1.0,
