@@ -44,7 +44,6 @@ sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor  # noqa: E402
 
-from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training import cli  # noqa: E402
 from training.curriculum import curriculum_callback  # noqa: E402
 from training.envs import collusion_vec_env, make_attacker_env, make_colluding_game  # noqa: E402
@@ -55,10 +54,8 @@ REPLAY[9] = 1.0  # replaying a peer's report: CONClave flags it from the second 
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("curriculum-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 5.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 5.0)
 
 
 def _vec_env(kind: str, bank):
@@ -72,7 +69,9 @@ def _vec_env(kind: str, bank):
     return make_vec_env(factory, n_envs=2, seed=0, vec_env_cls=cls)
 
 
-@pytest.mark.parametrize("kind", ["dummy", "subproc", "collusion"])
+@pytest.mark.parametrize(
+    "kind", ["dummy", pytest.param("subproc", marks=pytest.mark.slow), "collusion"]
+)
 def test_the_weight_reaches_the_reward_of_every_env(kind, bank):
     venv = _vec_env(kind, bank)
     try:
@@ -115,6 +114,7 @@ def test_the_callback_moves_the_weights_during_learning(kind, bank):
         venv.close()
 
 
+@pytest.mark.slow
 def test_cli_passes_the_curriculum(bank, tmp_path, capsys):
     out = tmp_path / "run"
     parser = argparse.ArgumentParser()
@@ -133,6 +133,7 @@ def test_cli_passes_the_curriculum(bank, tmp_path, capsys):
     assert (out / "evaluation.json").is_file() and "learned" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_training_rewards_carry_the_scheduled_penalty(bank, tmp_path):
     # a wide policy is caught often; with the penalty scheduled at 0 the episodes it was
     # caught in earn their damage only (weight 1 would take 1 per caught round)
@@ -148,6 +149,7 @@ def test_training_rewards_carry_the_scheduled_penalty(bank, tmp_path):
         assert e["reward"] == pytest.approx(e["length"] * e["mean_damage"], abs=1e-3)
 
 
+@pytest.mark.slow
 def test_resume_continues_the_schedule(bank, tmp_path):
     kw = dict(
         seed=0, out=tmp_path / "r", bank=bank, max_rounds=ROUNDS, progress=False,

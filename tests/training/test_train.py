@@ -13,7 +13,6 @@ import torch  # noqa: E402
 
 from agents.learned import LearnedPolicy  # noqa: E402
 from conclave_env.errors import ConfigError  # noqa: E402
-from conclave_env.scene.bank import BankSpec, record_bank  # noqa: E402
 from training import cli  # noqa: E402
 from training.train import (  # noqa: E402
     BEST_MODEL_FILE,
@@ -32,10 +31,8 @@ TINY = {"n_steps": 32, "batch_size": 32, "n_epochs": 2}
 
 
 @pytest.fixture(scope="module")
-def bank(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("train-bank")
-    record_bank(BankSpec(scenes=1, duration_s=ROUNDS + 5.0), folder, show_progress=False)
-    return folder
+def bank(short_bank):
+    return short_bank(ROUNDS + 5.0)
 
 
 def _train(bank, out, **kw):
@@ -124,6 +121,7 @@ def test_same_seed_same_actions(trained, bank, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_subproc_workers_register_the_env(bank, tmp_path):
     sub = _train(bank, tmp_path / "sub", n_envs=2, vec="subproc")
     dummy = _train(bank, tmp_path / "dummy", n_envs=2, vec="dummy")
@@ -271,6 +269,7 @@ def test_episode_tally_counts_damage_before_the_first_caught_round():
     assert s["caught_fraction"] == 0.25
 
 
+@pytest.mark.slow
 def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path, capsys):
     out = tmp_path / "game"
     parser = argparse.ArgumentParser()
@@ -292,6 +291,7 @@ def test_cli_trains_with_a_warmup_and_episodes_ending_when_caught(bank, tmp_path
     assert "undetected" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_resume_continues_the_saved_run(bank, tmp_path, capsys):
     out = tmp_path / "resumed"
     parser = argparse.ArgumentParser()
