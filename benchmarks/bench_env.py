@@ -1,6 +1,6 @@
 """Environment throughput: rounds/s (bank and live) vs raw highway-env.
 
-Measured on bank scenes with every registered pipeline of issue 12's targets: defense="conclave"
+Measured on bank scenes with every pipeline that has a target: defense="conclave"
 (the full CONClave round: protocol, trust, JPDA/UKF fusion), "trupercept", "none" (the JPDA/UKF
 fusion of every report, no trust) and "plain" (gated information fusion); live scenes with "none".
 Rounds are timed after ``--warmup`` rounds (TruPercept scores nothing during its warm-up).
@@ -12,7 +12,11 @@ Prints JSON. Raw highway-env is ``intersection-v0`` with policy frequency 1 (one
 simulated time, like one round), reset on termination as a user would. Peak RSS is the
 process's maximum resident set size.
 
-    python benchmarks/bench_env.py [--rounds 200]
+    python benchmarks/bench_env.py [--rounds 200] [--kernels compiled|reference]
+
+``--kernels`` chooses the implementation of the numeric stages (conclave_env/kernels; default:
+the CONCLAVE_KERNELS environment variable, else compiled). The compiled kernels are loaded (or
+compiled, once per install) before anything is timed.
 """
 
 from __future__ import annotations
@@ -61,10 +65,12 @@ def conclave_rounds(
     defense: str = "none",
     warmup: int = 0,
     acting: bool = False,
+    kernels: str = "auto",
 ) -> dict:
     import conclave_env
 
     kwargs = {"bank": bank} if bank else {}
+    kwargs["kernels"] = kernels
     env = conclave_env.parallel_env(
         scene=scene, defense=defense, max_rounds=warmup + rounds + 1, **kwargs
     )
@@ -92,11 +98,11 @@ def conclave_rounds(
     }
 
 
-#: bank pipelines timed, and issue 12's targets for them (rounds/s; x raw highway-env steps/s)
+#: bank pipelines timed, and their targets (x raw highway-env steps/s in the same run)
 BANK_TARGETS = {
-    "conclave": {"rounds_per_s": 350, "speedup_vs_raw": 15},
-    "trupercept": {"rounds_per_s": 500},
-    "none": {},
+    "conclave": {"speedup_vs_raw": 15},
+    "trupercept": {"speedup_vs_raw": 25},
+    "none": {"speedup_vs_raw": 20},
     "plain": {},
 }
 
@@ -112,19 +118,26 @@ def main() -> None:
     parser.add_argument(
         "--defenses", default=",".join(BANK_TARGETS), help="bank pipelines to time, comma-separated"
     )
+    parser.add_argument(
+        "--kernels", default="auto", help="compiled, reference or auto (conclave_env/kernels)"
+    )
     args = parser.parse_args()
+    from conclave_env import kernels
+
+    kernels_run = kernels.resolve(args.kernels)  # compiles or loads them before any timing
     raw = raw_highway(args.raw_steps)
     bank = {}
+    k = kernels_run
     for defense in [d.strip() for d in args.defenses.split(",") if d.strip()]:
-        row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup)
+        row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup, False, k)
         row["targets"] = BANK_TARGETS.get(defense, {})
         bank[defense] = row
     acting = {}
     for defense in ("conclave", "trupercept"):
         acting[defense] = conclave_rounds(
-            "bank", args.rounds, args.bank, defense, args.warmup, acting=True
+            "bank", args.rounds, args.bank, defense, args.warmup, True, k
         )
-    live = conclave_rounds("live", min(args.rounds, 100), args.bank)
+    live = conclave_rounds("live", min(args.rounds, 100), args.bank, kernels=k)
     raw_after = raw_highway(args.raw_steps)  # the machine's speed may drift: raw around the rest
     raw_ms = (raw["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
     raw_steps_per_s = 1000 / raw_ms  # every ratio below: to raw timed before and after the rest
@@ -132,6 +145,7 @@ def main() -> None:
         row["speedup_vs_raw"] = row["rounds_per_s"] / raw_steps_per_s
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     out = {
+        "kernels": kernels_run,
         "load_average_1min": round(os.getloadavg()[0], 2),
         "raw_highway_env": raw,
         "raw_highway_env_after": raw_after,

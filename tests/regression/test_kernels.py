@@ -196,3 +196,20 @@ def test_visible_fraction_kernel(seed):
         sensors, center, length, width, heading, valid, own, 8, _CULL_MARGIN
     )
     np.testing.assert_array_equal(got, ref)
+
+
+def test_without_numba_the_reference_runs_and_says_so(tmp_path):
+    """With numba not importable, "compiled" resolves to the reference, with a message."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['numba'] = None\n"
+        "from conclave_env import kernels\n"
+        "print(kernels.resolve('compiled'), kernels.resolve('auto'))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.split() == ["reference", "reference"]
+    assert out.stderr.count("numba is not importable") == 1
