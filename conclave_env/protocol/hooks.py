@@ -25,10 +25,12 @@ class PacketHistory:
     # last round's transcript: a sequence of (round, sender, receiver, bytes) (a WireLog)
     previous: Sequence[tuple[int, str, str, bytes]]
     peers: tuple[str, ...]  # the round's participants, sorted
-    reseal: Callable[[Message], bytes]  # re-sign a SensingMessage with the sender's own key
+    # re-sign a SensingMessage with the sender's own key (None: no frame can carry it)
+    reseal: Callable[[Message], bytes | None]
     # re-encode an echo, vote or BA frame to ``msg.receiver`` under the sender's own link key
-    # (a Byzantine participant holds its keys: it can MAC whatever it likes)
-    relink: Callable[[Message], bytes] | None = None
+    # (a Byzantine participant holds its keys: it can MAC whatever it likes); None when no
+    # frame can carry the message
+    relink: Callable[[Message], bytes | None] | None = None
 
     @staticmethod
     def decode(data: bytes) -> Message:

@@ -35,6 +35,8 @@ if TYPE_CHECKING:
     from conclave_env.protocol.wirelog import WireLog
 
 
+# what encoding a message an insider's hook made may raise: no frame can carry it
+_UNENCODABLE = (ProtocolError, TypeError, ValueError, AttributeError, OverflowError, KeyError)
 _IMMUTABLE = frozenset((str, bytes, bool, int, type(None)))
 
 
@@ -133,25 +135,31 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
         if h is None:
             key = self.p.members[sender].sign_key
 
-            def reseal(msg: Message) -> bytes:
-                return seal(msg, lambda d: sign(key, b"sensing", d))[0]
+            def reseal(msg: Message) -> bytes | None:
+                try:
+                    return seal(msg, lambda d: sign(key, b"sensing", d))[0]
+                except _UNENCODABLE:
+                    return None  # no frame can carry it: nothing is sent
 
             tag_for = self.tag_for(sender)
             commons: dict[tuple, tuple] = {}
 
-            def relink(msg: Message) -> bytes:
+            def relink(msg: Message) -> bytes | None:
                 # one encoding of an insider's common part for all its receivers (a padded
-                # frame sent to every peer is encoded once, not once per peer)
-                key = _relink_key(msg)
-                hit = commons.get(key) if key is not None else None
-                if hit is None or hit[0] is not msg.entries:
-                    hit = (msg.entries, link_common(msg))
-                    if key is not None and _immutable(msg.entries):
-                        commons[key] = hit
-                code, common = hit[1]
-                head = link_head(code, name_bytes(msg.receiver), common)
-                tag = tag_for(msg.receiver, head)
-                return head + tag
+                # frame sent to every peer is encoded once, not once per peer); None when
+                # no frame can carry the message (nothing is sent)
+                try:
+                    key = _relink_key(msg)
+                    hit = commons.get(key) if key is not None else None
+                    if hit is None or hit[0] is not msg.entries:
+                        hit = (msg.entries, link_common(msg))
+                        if key is not None and _immutable(msg.entries):
+                            commons[key] = hit
+                    code, common = hit[1]
+                    head = link_head(code, name_bytes(msg.receiver), common)
+                    return head + tag_for(msg.receiver, head)
+                except _UNENCODABLE:
+                    return None
 
             h = self._hist[sender] = PacketHistory(
                 self.round, self.time, self.p.last_transcript, self.names, reseal, relink
