@@ -6,8 +6,11 @@ default t = floor((n - 1) / 3) and with the one-step t = floor((n - 1) / 5), los
 rounds, the default-t rounds (6-48) and the phase-king ones among them (12-48, where n <= 5t).
 Also: the honest-views-agree rate at loss 0 / 1 / 5 / 10 / 20 % (no attacker, and
 with a Byzantine participant that votes "undecided" to force phase king every round), the
-round time when one participant sends hostile contents, and per-message authentication by
-Ed25519 signature against a keyed-BLAKE2b link MAC (the numbers behind docs/protocol.md).
+round time when one participant sends hostile contents, the insider attacks on the agreement
+(the last phase king over one slow honest link and over lossy links without retransmission;
+an insider padding every link frame to the wire's list limit), and per-message authentication
+by Ed25519 signature against a keyed-BLAKE2b link MAC (the numbers behind docs/protocol.md).
+``--quick`` keeps the scenarios of up to 12 participants.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import numpy as np
 from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol import ChannelConfig, ConclaveProtocol, TransmitHooks, decode
 from conclave_env.protocol.crypto import mac, sign
-from conclave_env.protocol.messages import VoteMessage
+from conclave_env.protocol.messages import BaMessage, VoteMessage
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.stages import Fault, Stage
 
@@ -120,6 +123,126 @@ class Undecided(Fault, TransmitHooks):
         msg = decode(packet)
         entries = tuple((a, v, False) for a, v, _ in msg.entries)
         return history.relink(VoteMessage(msg.round, msg.sender, msg.receiver, entries, msg.tag))
+
+
+class LastKing(Fault, TransmitHooks):
+    """Votes "undecided", omits its BA step-2 proposal, and as king sends "none" everywhere."""
+
+    stage = Stage.TRANSMIT
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        if packet[3] not in (3, 5):
+            return packet
+        msg = decode(packet)
+        if isinstance(msg, VoteMessage):
+            entries = tuple((a, v, False) for a, v, _ in msg.entries)
+        elif msg.step == 2:
+            entries = ()
+        elif msg.step == 3:
+            entries = tuple((a, None) for a, _ in msg.entries)
+        else:
+            return packet
+        return history.relink(_with_entries(msg, entries))
+
+
+class Padder(Fault, TransmitHooks):
+    """Pads every echo, vote and BA frame it sends to the wire's list limit (4096 entries)."""
+
+    stage = Stage.TRANSMIT
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        if packet[3] not in (2, 3, 5):
+            return packet
+        msg = decode(packet)
+        vote = isinstance(msg, VoteMessage)
+        return history.relink(
+            _with_entries(msg, msg.entries + _junk(4096 - len(msg.entries), vote))
+        )
+
+
+_JUNK: dict[tuple[int, bool], tuple] = {}
+
+
+def _junk(count: int, flagged: bool) -> tuple:
+    """Junk entries (slots of no participant, holding nothing), built once per size."""
+    hit = _JUNK.get((count, flagged))
+    if hit is None:
+        flag = (False,) if flagged else ()
+        hit = _JUNK[count, flagged] = tuple((f"j{i:04d}", None, *flag) for i in range(count))
+    return hit
+
+
+def _with_entries(msg, entries):
+    if isinstance(msg, BaMessage):
+        return BaMessage(msg.round, msg.sender, msg.receiver, msg.phase, msg.step, entries, b"")
+    return type(msg)(msg.round, msg.sender, msg.receiver, entries, b"")
+
+
+def last_king(rounds: int) -> list[dict]:
+    """The king of the last phase (n = 6, t = 1) against one slow honest link and against
+    lossy links without retransmission: split rounds, dropped honest reports, who is named."""
+    rows = []
+    configs = [
+        ("one honest link 30 ms", ChannelConfig(links={("cav_2", "cav_3"): (0.03, 0.0)})),
+        ("one honest link 55 ms (beyond)", ChannelConfig(links={("cav_2", "cav_3"): (0.055, 0.0)})),
+        ("loss 10 %, attempts 1 (beyond)", ChannelConfig(loss=0.1, attempts=1)),
+        ("loss 20 %, attempts 1 (beyond)", ChannelConfig(loss=0.2, attempts=1)),
+    ]
+    for label, cc in configs:
+        ps = roster(4, 2)
+        names = [p.name for p in ps]
+        proto = ConclaveProtocol(channel_config=cc)
+        proto.reset(ps, np.random.default_rng(0))
+        rng = np.random.default_rng(1)
+        faults = (LastKing("K", ("cav_1",), 0.0, 0.0),)
+        honest = [n for n in names if n != "cav_1"]
+        split = dropped = 0
+        named: set[str] = set()
+        for r in range(rounds):
+            out = proto.run_round(r, float(r), reports(names, r, rng, k=3), faults)
+            split += len({out.views[q] for q in honest}) > 1
+            dropped += sum(q not in out.agreed for q in honest)
+            assert set(out.rejected) <= {"cav_1"}
+            named |= set(out.rejected.values())
+        rows.append(
+            {
+                "channel": label,
+                "within_bound": cc.within_bound(tuple(names)),
+                "rounds": rounds,
+                "honest_views_split": split,
+                "honest_reports_dropped": dropped,
+                "king_reasons": sorted(named),
+            }
+        )
+    return rows
+
+
+def padding(rounds: int) -> dict:
+    """Protocol round time with one insider padding every link frame, against the honest
+    round (n = 6); the padder is rejected in its first round and revoked after."""
+    ps = roster(4, 2)
+    names = [p.name for p in ps]
+    out = {}
+    for label, faults in (("honest", ()), ("padder", (Padder("P", ("cav_1",), 0.0, 0.0),))):
+        proto = ConclaveProtocol()
+        proto.reset(ps, np.random.default_rng(0))
+        rng = np.random.default_rng(1)
+        data = [reports(names, r, rng) for r in range(rounds)]
+        times, wire, first = [], [], None
+        for r in range(rounds):
+            t0 = time.perf_counter()
+            res = proto.run_round(r, float(r), data[r], faults)
+            times.append((time.perf_counter() - t0) * 1e3)
+            wire.append(sum(len(d) for *_, d in res.transcript))
+            first = dict(res.rejected) if first is None else first
+        out[label] = {
+            "first_round_ms": round(times[0], 3),
+            "median_ms": round(float(np.median(times)), 3),
+            "mean_ms": round(float(np.mean(times)), 3),
+            "first_round_wire_bytes": wire[0],
+            "rejected_first_round": first,
+        }
+    return out
 
 
 def views_agree(loss: float, rounds: int, byzantine: bool) -> dict:
@@ -238,11 +361,12 @@ def main() -> None:
     ap.add_argument(
         "--env-only", action="store_true", help="only the protocol's share of the env round"
     )
+    ap.add_argument("--quick", action="store_true", help="only scenarios of up to 12")
     args = ap.parse_args()
     if args.env_only:
         print(json.dumps({"env_round": env_share(args.rounds)}, indent=2))
         return
-    scen = [(2, 1), (4, 2), (8, 4), (16, 8), (32, 16)]
+    scen = [(2, 1), (4, 2), (8, 4)] if args.quick else [(2, 1), (4, 2), (8, 4), (16, 8), (32, 16)]
     rows = []
     for c, s in scen:
         n = c + s
@@ -280,6 +404,8 @@ def main() -> None:
                 "growth_exponent_phase_king": exponent(king),
                 "views_agree": agree,
                 "hostile_contents": hostile_round(),
+                "last_king": last_king(min(args.rounds, 40)),
+                "padding": padding(min(args.rounds, 30)),
                 "auth_choice": auth_choice(),
                 "env_round": env_share(args.rounds),
                 "target": {"n6_median_ms_max": 2.0, "hostile_round_ms_max": 50.0},

@@ -42,12 +42,17 @@ _IMMUTABLE = frozenset((str, bytes, bool, int, type(None)))
 
 def _relink_key(msg: Message) -> tuple | None:
     """What a link frame's common part is a function of (its type, round, sender, phase,
-    step and entries object), or None if a field is not a plain value."""
+    step and entries), or None if that is not a hashable plain value."""
     fields = (msg.round, msg.sender, getattr(msg, "phase", None), getattr(msg, "step", None))
     entries = getattr(msg, "entries", None)
     if type(entries) is not tuple or not {type(x) for x in fields} <= _IMMUTABLE:
         return None
-    return (type(msg), *fields, id(entries))
+    key = (type(msg), *fields, entries)
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key
 
 
 def _immutable(entries: tuple) -> bool:
@@ -151,11 +156,11 @@ class RoundRunner(SensingPhase, VotingPhases, AgreementPhase, LinkAuth):
                 try:
                     key = _relink_key(msg)
                     hit = commons.get(key) if key is not None else None
-                    if hit is None or hit[0] is not msg.entries:
-                        hit = (msg.entries, link_common(msg))
+                    if hit is None:
+                        hit = link_common(msg)
                         if key is not None and _immutable(msg.entries):
                             commons[key] = hit
-                    code, common = hit[1]
+                    code, common = hit
                     head = link_head(code, name_bytes(msg.receiver), common)
                     return head + tag_for(msg.receiver, head)
                 except _UNENCODABLE:
