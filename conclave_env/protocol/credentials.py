@@ -147,11 +147,19 @@ class Minter:
     def __init__(self, mnf: Stakeholder, gov: Stakeholder) -> None:
         self._mnf, self._gov = mnf, gov
 
-    def mint(self, public: PublicCredential, *, with_mnf: bool, with_gov: bool) -> Credential:
-        seed = hashlib.sha256(b"impostor" + public.uuid).digest()
-        mnf = self._mnf if with_mnf else Stakeholder(MNF, hkdf(seed, b"mnf"))
-        gov = self._gov if with_gov else Stakeholder(GOV, hkdf(seed, b"gov"))
-        return enroll(public.uuid, public.sign_pub, public.kx_pub, mnf, gov)
+    def mint(
+        self, public: PublicCredential, *, with_mnf: bool, with_gov: bool
+    ) -> Credential | None:
+        """A credential for ``public``'s identity; None when no enrollment accepts it (keys
+        that are not valid prime-order points or not bytes, a UUID that is not bytes): a
+        hook minting from such input gets no credential, and so sends nothing."""
+        try:
+            seed = hashlib.sha256(b"impostor" + public.uuid).digest()
+            mnf = self._mnf if with_mnf else Stakeholder(MNF, hkdf(seed, b"mnf"))
+            gov = self._gov if with_gov else Stakeholder(GOV, hkdf(seed, b"gov"))
+            return enroll(public.uuid, public.sign_pub, public.kx_pub, mnf, gov)
+        except (ConfigError, TypeError, ValueError, AttributeError, OverflowError):
+            return None
 
 
 def round_private_key(sig_r: bytes, epoch: int) -> Ed25519PrivateKey:

@@ -104,3 +104,33 @@ def test_whatever_tamper_outgoing_returns_never_raises(code, output):
             assert "cav_2" not in out.rejected
         else:
             assert "cav_2" in out.rejected
+
+
+_HOSTILE_PUBLICS = {
+    "small-order key": lambda p: replace(p, sign_pub=bytes([1]) + bytes(31)),
+    "key not bytes": lambda p: replace(p, sign_pub=list(p.sign_pub)),
+    "uuid not bytes": lambda p: replace(p, uuid="uuid"),
+    "no public part": lambda p: None,
+}
+
+
+@pytest.mark.parametrize("variant", sorted(_HOSTILE_PUBLICS))
+def test_a_hook_minting_from_hostile_keys_gets_no_credential_and_sends_nothing(variant):
+    """Enrollment through the hook's Minter: input no enrollment accepts gives no credential
+    (never an exception out of the hook or the round); the insider is missing, nobody else."""
+    seen = []
+
+    @dataclass
+    class Mint(Fault, TransmitHooks):
+        stage = Stage.TRANSMIT
+
+        def tamper_credential(self, agent, credential, minter):
+            public = _HOSTILE_PUBLICS[variant](credential.public)
+            seen.append(minter.mint(public, with_mnf=True, with_gov=True))
+            return seen[-1]
+
+    sc = Scenario(k=2, revocation="none")
+    for r in range(2):
+        out = sc.step(r, (Mint("M", ("cav_2",), 0.0, 0.0),))
+        assert out.rejected == {"cav_2": "missing"}, (r, out.rejected)
+    assert seen and all(c is None for c in seen)
