@@ -249,12 +249,23 @@ def _done(folder: Path, key: dict) -> bool:
         return False
 
 
-def _mark_done(folder: Path, key: dict) -> None:
-    atomic_write_text(folder / DONE_JSON, json.dumps(key, indent=1, sort_keys=True) + "\n")
+def _finish(out: str, key: dict | None, result: dict) -> dict:
+    """Mark a job's folder finished (done.json: the spec's fingerprint, the job's times, its
+    model's file name); returns ``result``."""
+    if key is not None:
+        entry = {k: round(v, 2) for k, v in result.items() if isinstance(v, float)}
+        if "model" in result:
+            entry["model"] = Path(result["model"]).name
+        text = json.dumps({**key, **entry}, indent=1, sort_keys=True) + "\n"
+        atomic_write_text(Path(out) / DONE_JSON, text)
+    return result
 
 
-def search_job(out: str, defense: str, family: str, spec: dict, bank: str | None) -> dict[str, Any]:
-    """One cross-entropy search of ``family`` against ``defense`` (one process): model.json."""
+def search_job(
+    out: str, defense: str, family: str, spec: dict, bank: str | None, key: dict | None = None
+) -> dict[str, Any]:
+    """One cross-entropy search of ``family`` against ``defense`` (one process): model.json;
+    with ``key``, done.json marks the folder finished as soon as it is."""
     from agents.adaptive import AdaptiveAttack
     from agents.linear import LinearAttack
     from training.search import search_attacker
@@ -279,14 +290,13 @@ def search_job(out: str, defense: str, family: str, spec: dict, bank: str | None
         family={"linear": LinearAttack, "adaptive": AdaptiveAttack}[family],
         warmup_rounds=spec["warmup"],
     )
-    return {
-        "model": str(model),
-        "wall_s": time.perf_counter() - t0,
-        "cpu_s": time.process_time() - c0,
-    }
+    times = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return _finish(out, key, {"model": str(model), **times})
 
 
-def rl_job(out: str, defense: str, spec: dict, bank: str | None) -> dict[str, Any]:
+def rl_job(
+    out: str, defense: str, spec: dict, bank: str | None, key: dict | None = None
+) -> dict[str, Any]:
     """PPO against ``defense`` for the spec's timesteps (the full preset): model.zip."""
     from training import train_attacker
 
@@ -305,15 +315,17 @@ def rl_job(out: str, defense: str, spec: dict, bank: str | None) -> dict[str, An
         torch_threads=1,
         warmup_rounds=spec["warmup"],
     )
-    return {
-        "model": str(model),
-        "wall_s": time.perf_counter() - t0,
-        "cpu_s": time.process_time() - c0,
-    }
+    times = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return _finish(out, key, {"model": str(model), **times})
 
 
 def attack_job(
-    out: str, defense: str, models: list[str], spec: dict, bank: str | None
+    out: str,
+    defense: str,
+    models: list[str],
+    spec: dict,
+    bank: str | None,
+    key: dict | None = None,
 ) -> dict[str, Any]:
     """Attack discovery against ``defense`` on the held-out seeds, its learned models in."""
     from eval.attack import run_attack
@@ -333,7 +345,9 @@ def attack_job(
         progress=False,
         workers=1,
     )
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return _finish(
+        out, key, {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    )
 
 
 def _call(job: tuple[Callable, tuple]) -> Any:
@@ -449,6 +463,7 @@ def _check_run(workers: Any, backend: str, address: str | None) -> None:
 
 
 def _open(out: Path, spec: BenchmarkSpec, resume: bool) -> dict:
+    """The record of the benchmark ``out`` holds (resumed), or {} for a new one."""
     path = out / BENCHMARK_JSON
     if path.exists():
         if not resume:
@@ -461,7 +476,7 @@ def _open(out: Path, spec: BenchmarkSpec, resume: bool) -> dict:
             old = {}
         if old.get("fingerprint") != spec.fingerprint():
             raise ConfigError("resume", f"{out} holds another benchmark (different spec)")
-        return old.get("parts", {})
+        return old
     if out.exists() and any(out.iterdir()) and not resume:
         raise ConfigError("out", f"{out} is not empty and holds no benchmark: use another --out")
     return {}
@@ -485,7 +500,8 @@ def run_benchmark(
     workers = (os.cpu_count() or 1) if workers is None else workers
     _check_run(workers, backend, address)
     out = Path(out)
-    parts = _open(out, spec, resume)
+    old = _open(out, spec, resume)
+    parts = old.get("parts", {})
     out.mkdir(parents=True, exist_ok=True)
     if bank is None:
         from conclave_env.scene.bank import SceneBank
@@ -497,7 +513,9 @@ def run_benchmark(
     record = {
         "fingerprint": spec.fingerprint(),
         "spec": sj,
-        "command": list(command) if command is not None else None,
+        # every command that ran into the folder, the first one first (then its resumes)
+        "commands": old.get("commands", [old["command"]] if "command" in old else [])
+        + [list(command) if command is not None else None],
         "bank": bank_s,
         "seeds": _seeds(spec),
         "parts": parts,
@@ -540,12 +558,10 @@ def run_benchmark(
             folder = out / "search" / d / f
             search_dirs.append(folder)
             if not _done(folder, key):
-                search_jobs.append((search_job, (str(folder), d, f, sj, bank_s)))
+                search_jobs.append((search_job, (str(folder), d, f, sj, bank_s, key)))
 
     def searches():
-        results = run_jobs(search_jobs, workers, backend, address, "search", progress)
-        for (_, args), result in zip(search_jobs, results, strict=True):
-            _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
+        run_jobs(search_jobs, workers, backend, address, "search", progress)
 
     timed("search", searches, work=bool(search_jobs))
     rl_dirs = []
@@ -555,12 +571,10 @@ def run_benchmark(
             folder = out / "rl" / d
             rl_dirs.append(folder)
             if not _done(folder, key):
-                rl_jobs.append((rl_job, (str(folder), d, sj, bank_s)))
+                rl_jobs.append((rl_job, (str(folder), d, sj, bank_s, key)))
 
         def rls():
-            results = run_jobs(rl_jobs, workers, backend, address, "rl", progress)
-            for (_, args), result in zip(rl_jobs, results, strict=True):
-                _mark_done(Path(args[0]), {**key, **_rounded(result, keep=("model",))})
+            run_jobs(rl_jobs, workers, backend, address, "rl", progress)
 
         timed("rl", rls, work=bool(rl_jobs))
     # 3. attack discovery per defense, its learned attackers included, on held-out seeds
@@ -570,12 +584,10 @@ def run_benchmark(
         models = [str(out / "search" / d / f / "model.json") for f in spec.families]
         models += [str(out / "rl" / d / "model.zip")] if spec.rl_timesteps else []
         if not _done(folder, key):
-            attack_jobs.append((attack_job, (str(folder), d, models, sj, bank_s)))
+            attack_jobs.append((attack_job, (str(folder), d, models, sj, bank_s, key)))
 
     def attacks_():
-        results = run_jobs(attack_jobs, workers, backend, address, "attack", progress)
-        for (_, args), result in zip(attack_jobs, results, strict=True):
-            _mark_done(Path(args[0]), {**key, **_rounded(result)})
+        run_jobs(attack_jobs, workers, backend, address, "attack", progress)
 
     timed("attack", attacks_, work=bool(attack_jobs))
     # 4. the cost, in this process, one defense after the other
@@ -596,14 +608,6 @@ def _campaign_todo(folder: Path, cs) -> bool:
 
     done = {r["test_id"] for r in load_rows(folder)} if (folder / "results.csv").exists() else set()
     return any(t.test_id not in done for t in cs.tests())
-
-
-def _rounded(result: dict, keep: Sequence[str] = ()) -> dict:
-    """A job's result for done.json: its times rounded (the model path is relative to out)."""
-    out = {k: round(v, 2) for k, v in result.items() if isinstance(v, float)}
-    for k in keep:
-        out[k] = Path(result[k]).name
-    return out
 
 
 def _seeds(spec: BenchmarkSpec) -> dict[str, Any]:
