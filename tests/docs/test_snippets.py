@@ -176,8 +176,20 @@ def test_installs_and_the_suite_itself_are_left_to_their_stages():
     assert "true && conclave eval" in script
 
 
+@pytest.fixture(scope="session")
+def docs_bank(tmp_path_factory) -> None:
+    """The default scene bank in the pages' cache, recorded before the first block if missing, so
+    that no block's time limit includes a first-use recording."""
+    env = environment(workspace(tmp_path_factory.mktemp("bank")))
+    code = "from conclave_env.scene.bank import SceneBank; SceneBank.default(show_progress=False)"
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=3600
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
 @pytest.mark.parametrize("block", params())
-def test_block_runs(block: Block, tmp_path: Path):
+def test_block_runs(block: Block, tmp_path: Path, docs_bank: None):
     bin_dir = workspace(tmp_path)
     slow = "slow" in block.flags
     if block.language == "python":
