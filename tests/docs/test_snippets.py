@@ -8,9 +8,11 @@ user runs it, so no snippet can drift from the code:
 - ``bash`` / ``shell``: run by bash in a subprocess with ``set -e``, with ``conclave`` on the
   PATH as ``python -m conclave_cli`` and this interpreter's folder first on the PATH.
 
-The working folder is a fresh temporary folder holding links to every top-level entry of the
-repository, so a block may read ``examples/...`` or ``docs/...`` as from a clone, and what it
-writes (``results/...``, ``runs/...``) lands in the temporary folder. The blocks use the scene
+The blocks of one page share one working folder and run in the page's order, as a reader runs
+them (a later step may use what an earlier one wrote, such as a trained model). The folder is a
+temporary one holding links to every top-level entry of the repository, so a block may read
+``examples/...`` or ``docs/...`` as from a clone, and what it writes (``results/...``,
+``runs/...``) lands in the temporary folder. The blocks use the scene
 bank the pages speak of (``~/.cache/conclave-env``; ``CONCLAVE_DOCS_CACHE`` names another), not
 the test suite's throwaway cache.
 
@@ -188,9 +190,18 @@ def docs_bank(tmp_path_factory) -> None:
     assert done.returncode == 0, done.stderr[-3000:]
 
 
+@pytest.fixture(scope="session")
+def page_folders(tmp_path_factory) -> dict[str, tuple[Path, Path]]:
+    """Per page, its working folder and the folder of the ``conclave`` shim, made on first use."""
+    return {}
+
+
 @pytest.mark.parametrize("block", params())
-def test_block_runs(block: Block, tmp_path: Path, docs_bank: None):
-    bin_dir = workspace(tmp_path)
+def test_block_runs(block: Block, docs_bank: None, page_folders, tmp_path_factory):
+    if block.page not in page_folders:
+        folder = tmp_path_factory.mktemp(re.sub(r"\W+", "-", block.page))
+        page_folders[block.page] = (folder, workspace(folder))
+    tmp_path, bin_dir = page_folders[block.page]
     slow = "slow" in block.flags
     if block.language == "python":
         script = tmp_path / "snippet.py"
