@@ -100,6 +100,7 @@ def _unregistered_live(spec):
     raise AssertionError("only the workers record this map, and they do not know it")
 
 
+@pytest.mark.slow
 def test_a_failed_recording_worker_is_reported_and_leaves_the_bank_incomplete(
     tmp_path, monkeypatch
 ):
