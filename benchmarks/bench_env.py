@@ -12,7 +12,7 @@ Prints JSON. Raw highway-env is ``intersection-v0`` with policy frequency 1 (one
 simulated time, like one round), reset on termination as a user would. Peak RSS is the
 process's maximum resident set size.
 
-    python benchmarks/bench_env.py [--rounds 200] [--kernels compiled|reference]
+    python benchmarks/bench_env.py [--rounds 200] [--kernels compiled|reference|reference,compiled]
 
 ``--kernels`` chooses the implementation of the numeric stages (conclave_env/kernels; default:
 the CONCLAVE_KERNELS environment variable, else compiled). The compiled kernels are loaded (or
@@ -119,25 +119,35 @@ def main() -> None:
         "--defenses", default=",".join(BANK_TARGETS), help="bank pipelines to time, comma-separated"
     )
     parser.add_argument(
-        "--kernels", default="auto", help="compiled, reference or auto (conclave_env/kernels)"
+        "--kernels",
+        default="auto",
+        help="compiled, reference or auto (conclave_env/kernels); several, comma-separated, "
+        "time each pipeline with each in turn (rows named pipeline/kernels)",
     )
     args = parser.parse_args()
     from conclave_env import kernels
 
-    kernels_run = kernels.resolve(args.kernels)  # compiles or loads them before any timing
+    # resolved (and the compiled ones loaded or compiled) before any timing
+    runs = [kernels.resolve(k.strip()) for k in args.kernels.split(",") if k.strip()]
+    kernels_run = runs[0] if len(runs) == 1 else ",".join(runs)
+
+    def name(defense: str, k: str) -> str:
+        return defense if len(runs) == 1 else f"{defense}/{k}"
+
     raw = raw_highway(args.raw_steps)
     bank = {}
-    k = kernels_run
     for defense in [d.strip() for d in args.defenses.split(",") if d.strip()]:
-        row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup, False, k)
-        row["targets"] = BANK_TARGETS.get(defense, {})
-        bank[defense] = row
+        for k in runs:  # each pipeline under each implementation, one after the other
+            row = conclave_rounds("bank", args.rounds, args.bank, defense, args.warmup, False, k)
+            row["targets"] = BANK_TARGETS.get(defense, {})
+            bank[name(defense, k)] = row
     acting = {}
     for defense in ("conclave", "trupercept"):
-        acting[defense] = conclave_rounds(
-            "bank", args.rounds, args.bank, defense, args.warmup, True, k
-        )
-    live = conclave_rounds("live", min(args.rounds, 100), args.bank, kernels=k)
+        for k in runs:
+            acting[name(defense, k)] = conclave_rounds(
+                "bank", args.rounds, args.bank, defense, args.warmup, True, k
+            )
+    live = conclave_rounds("live", min(args.rounds, 100), args.bank, kernels=runs[-1])
     raw_after = raw_highway(args.raw_steps)  # the machine's speed may drift: raw around the rest
     raw_ms = (raw["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
     raw_steps_per_s = 1000 / raw_ms  # every ratio below: to raw timed before and after the rest

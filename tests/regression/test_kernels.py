@@ -21,13 +21,16 @@ from conclave_env import kernels
 
 RTOL = 1e-9
 ATOL = 1e-12
-#: fused tracks (positions, covariances, velocities): the information-form combination of
+#: fused tracks (positions, covariances, velocities) and the distances measured on them (the
+#: attacker's position damage, the picture's RMSE): the information-form combination of
 #: reporters' gains over a diffuse prior amplifies the last bits' rounding by its condition
 #: number, so a fused value may differ by a few parts in 1e8 without any association changing
 FUSED_RTOL = 1e-6
-#: float32 observations: one unit in the last place (a float64 differing by 1e-12 may round to
-#: the neighbouring float32)
-F32_RTOL = 2.0**-23
+FUSED_PATHS = ("fused", "reward_position_m", "rmse_m")
+#: float32 observations: two units in the last place (a float64 differing by 1e-12 may round
+#: to a neighbouring float32), and 1e-9 absolute for values near 0 that are differences
+F32_RTOL = 2.0**-22
+F32_ATOL = 1e-9
 
 pytestmark = pytest.mark.skipif(
     kernels.kernels() is None, reason="numba is not importable: no compiled kernels to compare"
@@ -76,7 +79,8 @@ def play(bank, defense: str, case: str, kernel: str, rounds: int, seed: int = 7)
 
 def differences(ref, got, path: str = "") -> list[str]:
     """Where ``got`` departs from ``ref``: exact for everything but floats, RTOL for floats
-    (FUSED_RTOL under a ``fused`` path, F32_RTOL for float32 arrays)."""
+    (FUSED_RTOL under ``FUSED_PATHS``, F32_RTOL for float32 arrays)."""
+    fused = any(k in path for k in FUSED_PATHS)
     if isinstance(ref, dict):
         if not isinstance(got, dict) or set(ref) != set(got):
             return [f"{path}: keys {sorted(map(str, ref))} != {sorted(map(str, got or {}))}"]
@@ -91,8 +95,10 @@ def differences(ref, got, path: str = "") -> list[str]:
         if a.shape != b.shape or a.dtype.kind != b.dtype.kind:
             return [f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"]
         if a.dtype.kind == "f":
-            rtol = FUSED_RTOL if "fused" in path else F32_RTOL if a.dtype == np.float32 else RTOL
-            bad = ~np.isclose(a, b, rtol=rtol, atol=ATOL, equal_nan=True)
+            f32 = a.dtype == np.float32
+            rtol = FUSED_RTOL if fused else F32_RTOL if f32 else RTOL
+            atol = F32_ATOL if f32 else ATOL
+            bad = ~np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True)
             if bad.any():
                 i = tuple(np.argwhere(bad)[0])
                 return [f"{path}{list(i)}: {a[i]!r} != {b[i]!r} ({int(bad.sum())} elements)"]
@@ -101,7 +107,8 @@ def differences(ref, got, path: str = "") -> list[str]:
     if isinstance(ref, float) and isinstance(got, float):
         if math.isnan(ref) and math.isnan(got):
             return []
-        return [] if math.isclose(ref, got, rel_tol=RTOL, abs_tol=ATOL) else [
+        rtol = FUSED_RTOL if fused else RTOL
+        return [] if math.isclose(ref, got, rel_tol=rtol, abs_tol=ATOL) else [
             f"{path}: {ref!r} != {got!r}"
         ]  # fmt: skip
     return [] if type(ref) is type(got) and ref == got else [f"{path}: {ref!r} != {got!r}"]
