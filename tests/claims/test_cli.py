@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -42,6 +44,7 @@ def test_simulate(small_bank):
     assert "Traceback" not in missing.stderr
 
 
+@pytest.mark.slow
 def test_record(tmp_path):
     out = tmp_path / "bank"
     done = conclave("record", "--scenes", "1", "--duration", "6", "--out", str(out))

@@ -13,7 +13,9 @@ from tests.conclave_env.test_determinism import run, same
 ROUNDS = 75  # trust scores exist after about 35-60 s
 
 
-@pytest.mark.parametrize("defense", ["conclave", "trupercept"])
+@pytest.mark.parametrize(
+    "defense", ["conclave", pytest.param("trupercept", marks=pytest.mark.slow)]
+)
 def test_same_seed_same_episode_with_trust(small_bank, defense):
     def episode(seed):
         faults = [attacks.make("E2", "cav_1", 5.0, 50.0)]  # a fault, so scores move

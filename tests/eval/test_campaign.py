@@ -187,6 +187,7 @@ def test_campaign_with_several_targets(small_bank, tmp_path):
     assert row["honest"] == "4" and row["false_alarms"] == "0"
 
 
+@pytest.mark.slow
 def test_too_short_bank_is_refused_before_work(tmp_path):
     from conclave_env.scene.bank import BankSpec, record_bank
 
