@@ -1,8 +1,8 @@
 """The paper campaign's wall time, against raw highway-env timed before and after it, and its
 results against the committed ones.
 
-Runs ``conclave eval --protocol paper --defenses conclave,trupercept --workers 2`` (issue 12's
-target: at most 5 minutes on the 2-core machine, the same detection results) as a user would, in
+Runs ``conclave eval --protocol paper --defenses conclave,trupercept --workers 2`` (the
+target: at most 4 minutes on the 2-core machine, the same detection results) as a user would, in
 a child process, into a temporary folder. Prints one JSON object: the campaign's wall and CPU
 seconds, the largest process's peak RSS (``ru_maxrss`` of the waited-for children: the largest
 of them, the ``conclave eval`` parent or one of its workers), raw highway-env's steps/s before
@@ -112,7 +112,7 @@ def main() -> None:
                 "raw_steps_per_s_from_mean_ms": 1000 / raw_ms,
                 "wall_in_raw_steps": round(wall * 1000 / raw_ms),
                 "results": result,
-                "targets": {"wall_s": "<= 300", "rows_equal": "all"},
+                "targets": {"wall_s": "<= 240", "rows_equal": "all"},
             },
             indent=2,
         )

@@ -125,7 +125,11 @@ def main() -> None:
         "cases": cases,
         "growth_exponents": exponents(cases, defenses),
         "max_peak_rss_mb": max(c["peak_rss_mb"] for c in cases),
-        "targets": {"peak_rss_mb": "<= 300"},
+        "targets": {
+            "peak_rss_mb": "<= 300",
+            "conclave_48_participants_median_ms": "<= 100",
+            "growth_exponent_participants": "<= 2",
+        },
     }
     print(json.dumps(result, indent=2))
 

@@ -9,7 +9,7 @@ Also times the UKF update of one round's hypotheses, vectorized vs filterpy (doc
 Wall-clock and thread CPU time are both reported: on a shared machine the CPU time is the
 stage's own cost. Run: ``PYTHONPATH=. python benchmarks/bench_trust.py [--rounds N] [--quick]``;
 ``--bank`` times instead every stage on rounds recorded from the default bank's scenes (6
-participants, the environment's own sensing and protocol), the issue-12 target case.
+participants, the environment's own sensing and protocol), the case of the round's targets.
 """
 
 from __future__ import annotations

@@ -171,7 +171,7 @@ class ComposedDefense(Defense):
             agreement = outcome.status
         else:
             agreed = dict(round_input.reports)
-            # hostile contents never reach fusion (issue 10): the same checks as the protocol's
+            # hostile contents never reach fusion: the same checks as the protocol's
             for name in self.validator.problems(agreed):
                 rejected[name] = "invalid-report"
                 del agreed[name]

@@ -10,11 +10,11 @@ Constants, with their sources or reasoning:
 
 - ``NOISE_SCALE = (0.7, 1.4)``: each sensor's (and each CAV's localization) actual standard
   deviations are the registered ones times a factor drawn uniformly in this range, once per
-  episode (issue 9's specification). Reasoning: the parameterized covariance is a linear fit per
+  episode. Reasoning: the parameterized covariance is a linear fit per
   pipeline [PC]; a unit, a weather, a calibration differs from the fit by tens of percent, and
   worse more than better (the fit is made on a good day), hence the asymmetric range.
 - ``EXTRINSIC_YAW_DEG = 0.5``: a static mounting yaw error per sensor, uniform within +-0.5
-  degrees (issue 9). Reasoning: target-based extrinsic calibration of automotive LIDAR and
+  degrees. Reasoning: target-based extrinsic calibration of automotive LIDAR and
   cameras is typically good to a few tenths of a degree; 0.5 degree is 0.26 m at 30 m.
 - ``OUTLIER_P = 0.03``, ``OUTLIER_SCALE = 3.0``: heavy tails as a contamination mixture: a
   detection's error is drawn at 3x its (actual) standard deviation with probability 3 %
