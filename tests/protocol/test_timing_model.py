@@ -54,6 +54,8 @@ def play(sc: Scenario, insiders, rounds: int):
 
 
 def assert_holds(sc, honest, outs, insiders):
+    # the omitted proposal and the king's "none" are provable: named in the round
+    assert outs[0].rejected == dict.fromkeys(insiders, "deviation"), outs[0].evidence
     for r, out in enumerate(outs):
         assert set(out.rejected) <= set(insiders), (r, out.rejected)
         assert len({out.views[q] for q in honest}) == 1, (r, out.views)
