@@ -354,8 +354,8 @@ def _token_for(sc: Scenario, cred, round_key) -> RoundToken:
 
 
 def test_no_single_stakeholder_authorizes():
-    """Issue 10, finding 3: with a round key from one stakeholder's view, a token for a
-    credential the authority never took part in was accepted by every peer."""
+    """A token for a credential one stakeholder never took part in is accepted by no peer,
+    whichever single party (a stakeholder or the RSU) made it."""
     sc = Scenario()
     sc.step(0)
     sc.step(1)

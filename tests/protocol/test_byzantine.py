@@ -1,4 +1,4 @@
-"""Attacks by a Byzantine participant that holds its own keys (issue 10, "What was found").
+"""Attacks by a Byzantine participant that holds its own keys.
 
 Each attacker acts only through ``tamper_outgoing``: it rewrites its own echo, vote and BA
 frames and re-MACs them with its own link keys (``history.relink``), as a real participant

@@ -1,4 +1,4 @@
-"""Hostile but validly signed report contents (issue 10, finding 5): rejected with a reason,
+"""Hostile but validly signed report contents: rejected with a reason,
 never an exception out of the round or out of env.step, on the protocol and on TruPercept's
 unauthenticated wire."""
 

@@ -1,5 +1,5 @@
 """Hypothesis: agreement and validity of whole protocol rounds under random Byzantine schedules
-and lossy links (issue 10). One participant (t = 1 at n = 6) misbehaves at random, frame by
+and lossy links. One participant (t = 1 at n = 6) misbehaves at random, frame by
 frame, with everything its own keys allow; the channel loses up to 10 % of the frames."""
 
 from __future__ import annotations

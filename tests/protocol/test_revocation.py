@@ -1,5 +1,5 @@
-"""Revocation (issue 10, finding 7): a provable offence keeps its author out for the rest of the
-epoch at least and blocks its token renewal; the policy is configurable."""
+"""Revocation: a provable offence keeps its author out for one epoch's length at least and
+blocks its token renewal meanwhile; the policy is configurable."""
 
 from __future__ import annotations
 
