@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ("population", "search candidates per iteration"),
         ("episodes", "search episodes per candidate"),
         ("attack-rounds", "attacked rounds per episode"),
+        ("warmup", "honest rounds before the attack"),
     ):
         parser.add_argument(
             f"--{name}", type=positive_int, default=None, help=f"{what} (default: the preset's)"
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.faults is not None:
         overrides["faults"] = _names(args.faults)
-    for key in ("iterations", "population", "episodes", "attack_rounds"):
+    for key in ("iterations", "population", "episodes", "attack_rounds", "warmup"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
     if args.target is not None:
