@@ -523,7 +523,8 @@ def run_benchmark(
 
     def timed(name: str, fn: Callable[[], Any], work: bool = True) -> Any:
         """Run a part; record its wall and CPU time when it had work (a resumed part that
-        had none keeps the times of the run that did it)."""
+        had none keeps the times of the run that did it). CPU: this process and its ended
+        worker processes; Ray's workers are not this process's children and not counted."""
         t0, c0 = time.perf_counter(), _cpu_s()
         result = fn()
         if not work:
