@@ -1,24 +1,15 @@
 """Training callbacks: the run's record, progress bar, checkpoints, TensorBoard scalars and the
-best model by periodic evaluation (stable-baselines3 BaseCallback subclasses, built lazily so
-importing this module needs no SB3)."""
+best model by periodic evaluation.
+
+The callback class, TrainingRecorder, is in training/sb3/callbacks.py (it subclasses SB3's
+BaseCallback); ``recorder`` imports it when a run needs it, so importing this module needs no
+SB3. The progress bar's format is here for the policy search too."""
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
-
-import numpy as np
-
-from training.files import (
-    BEST_JSON,
-    BEST_MODEL_FILE,
-    CHECKPOINT_DIR,
-    CONFIG_JSON,
-    TRAINING_JSON,
-    save_model_atomic,
-    write_json_atomic,
-)
+from typing import Any
 
 #: tqdm's line with the time left spelled out: ``PPO cav_1 vs conclave: 40%|... 8192/20000 steps
 #: [01:40 elapsed, 02:24 left, 81.2 steps/s, reward=0.12]``
@@ -38,120 +29,10 @@ def recorder(
     record: dict,
     checkpoint_every: int,
     progress: bool,
-    evaluate: Callable[[object], float] | None = None,
+    evaluate: Callable[[Any], float] | None = None,
     eval_every: int = 0,
 ):
-    """The callback of a run: see TrainingRecorder's docstring."""
-    from stable_baselines3.common.callbacks import BaseCallback
+    """The callback of a run, a TrainingRecorder (training/sb3/callbacks.py: needs SB3)."""
+    from training.sb3.callbacks import TrainingRecorder
 
-    class TrainingRecorder(BaseCallback):
-        """Episode-reward curve, tqdm progress bar, atomic checkpoints, training.json, steps/s
-        and attack statistics in TensorBoard, and every ``eval_every`` timesteps a
-        deterministic evaluation (``evaluate(model) -> mean episode reward``) that keeps the
-        best model as best_model.zip, with best_model.json and config.json beside it."""
-
-        def __init__(self) -> None:
-            super().__init__(verbose=0)
-            self.bar = None
-            self.start = time.perf_counter()
-            self.last_checkpoint = 0
-            self.last_eval = 0
-            self.eval_s = 0.0  # wall time of periodic evaluations, left out of steps/s
-            self.start_steps = 0
-            self.best = -np.inf
-
-        def _on_training_start(self) -> None:
-            self.start = time.perf_counter()
-            # a resumed run starts past 0: rates and periods count from here
-            self.start_steps = self.last_checkpoint = self.last_eval = int(self.num_timesteps)
-            write_json_atomic(record["config"], out / CONFIG_JSON)
-            if progress:
-                from tqdm.auto import tqdm
-
-                self.bar = tqdm(
-                    total=record["config"]["timesteps"],
-                    unit="step",
-                    desc=progress_label(record["config"]),
-                    bar_format=BAR_FORMAT,
-                    dynamic_ncols=True,
-                )
-
-        def _on_step(self) -> bool:
-            for info in self.locals.get("infos", []):
-                ep = info.get("episode")
-                if ep is None:
-                    continue
-                row = {
-                    "timesteps": int(self.num_timesteps),
-                    "episode": len(record["episodes"]),
-                    "reward": float(ep["r"]),
-                    "length": int(ep["l"]),
-                    "wall_s": round(time.perf_counter() - self.start, 3),
-                }
-                row.update(info.get("attack", {}))
-                record["episodes"].append(row)
-                for key in ("caught_fraction", "mean_damage", "damage_before_detection"):
-                    if key in row:
-                        self.logger.record_mean(f"attack/{key}", row[key])
-            wall = time.perf_counter() - self.start - self.eval_s
-            if wall > 0:
-                steps = self.num_timesteps - self.start_steps
-                self.logger.record("time/env_steps_per_s", steps / wall)
-            if self.bar is not None:
-                self.bar.update(self.training_env.num_envs)
-                if record["episodes"]:
-                    recent = [e["reward"] for e in record["episodes"][-10:]]
-                    self.bar.set_postfix(reward=f"{np.mean(recent):.2f}", refresh=False)
-            if self.num_timesteps - self.last_checkpoint >= checkpoint_every:
-                self.last_checkpoint = self.num_timesteps
-                self.save_checkpoint()
-            if evaluate is not None and self.num_timesteps - self.last_eval >= eval_every:
-                self.last_eval = self.num_timesteps
-                self.run_evaluation()
-            return True
-
-        def run_evaluation(self) -> None:
-            t0 = time.perf_counter()
-            score = float(evaluate(self.model))
-            self.eval_s += time.perf_counter() - t0
-            row = {"timesteps": int(self.num_timesteps), "mean_reward": score}
-            record["evaluations"].append(row)
-            self.logger.record("eval/mean_reward", score)
-            if score > self.best:
-                self.best = score
-                save_model_atomic(self.model, out / BEST_MODEL_FILE)
-                write_json_atomic({**row, "config": CONFIG_JSON}, out / BEST_JSON)
-                record["best"] = row
-            self.write(status="running")
-
-        def save_checkpoint(self) -> None:
-            folder = out / CHECKPOINT_DIR
-            folder.mkdir(exist_ok=True)
-            path = save_model_atomic(self.model, folder / f"model_{self.num_timesteps}_steps.zip")
-            record["checkpoints"].append(
-                {"timesteps": int(self.num_timesteps), "path": str(path.relative_to(out))}
-            )
-            self.write(status="running")
-
-        def write(self, status: str) -> None:
-            wall = time.perf_counter() - self.start
-            train_s = wall - self.eval_s
-            record.update(
-                status=status,
-                timesteps_done=int(self.num_timesteps),
-                wall_s=round(wall, 3),
-                eval_s=round(self.eval_s, 3),
-                steps_per_s=(
-                    round((self.num_timesteps - self.start_steps) / train_s, 2)
-                    if train_s > 0
-                    else None
-                ),
-            )
-            write_json_atomic(record, out / TRAINING_JSON)
-
-        def _on_training_end(self) -> None:
-            if self.bar is not None:
-                self.bar.close()
-                self.bar = None
-
-    return TrainingRecorder()
+    return TrainingRecorder(out, record, checkpoint_every, progress, evaluate, eval_every)

@@ -274,30 +274,38 @@ def run(args: argparse.Namespace) -> int:
         return _run_sb3(args, vec)
 
 
+def train_spec(args: argparse.Namespace, vec: str):
+    """The TrainSpec of a stable-baselines3 run from the parsed options (ConfigError on bad
+    input)."""
+    from training.spec import TrainSpec
+
+    return TrainSpec.create(
+        defense=args.defense,
+        attacker=args.attacker,
+        algorithm=args.algorithm,
+        timesteps=args.timesteps,
+        n_envs=args.envs,
+        vec=vec,
+        seed=args.seed,
+        out=args.out,
+        bank=args.bank,
+        max_rounds=args.max_rounds,
+        progress=not args.no_progress,
+        eval_every=args.eval_every,
+        tensorboard=not args.no_tensorboard,
+        torch_threads=args.torch_threads,
+        curriculum=args.curriculum,
+        resume=args.resume,
+        **_game(args),
+    )
+
+
 def _run_sb3(args: argparse.Namespace, vec: str) -> int:
     """Train with stable-baselines3, evaluate, print the table."""
     from training.train import train_attacker
 
     try:
-        model = train_attacker(
-            defense=args.defense,
-            attacker=args.attacker,
-            algorithm=args.algorithm,
-            timesteps=args.timesteps,
-            n_envs=args.envs,
-            vec=vec,
-            seed=args.seed,
-            out=args.out,
-            bank=args.bank,
-            max_rounds=args.max_rounds,
-            progress=not args.no_progress,
-            eval_every=args.eval_every,
-            tensorboard=not args.no_tensorboard,
-            torch_threads=args.torch_threads,
-            curriculum=args.curriculum,
-            resume=args.resume,
-            **_game(args),
-        )
+        model = train_attacker(train_spec(args, vec))
         result = _evaluate(args, model, args.algorithm)
     except ConclaveError as exc:
         return _failed(exc)

@@ -11,12 +11,12 @@ commas. FIELD is a RewardWeights field (``position``, ``ghost``, ``dropped``, ``
 FRACTION (default 0.75) of the run's timesteps, then stays at END. Example:
 ``caught:0.1->1.0@0.8``.
 
-``curriculum_callback`` is an SB3 callback that applies the weights at every rollout start
-through ``VecEnv.env_method("set_reward_weights", ...)``; DummyVecEnv and SubprocVecEnv reach
-``AttackStats.set_reward_weights`` through the Gymnasium wrappers, the colluding adapter
-(training/envs.py, CollusionVecEnv) reaches its games' ``set_reward_weights``. Periodic and
-final evaluations build their own environments with the standard weights, so results compare
-with runs trained without a curriculum.
+``curriculum_callback`` builds the SB3 callback (training/sb3/curriculum.py) that applies the
+weights at every rollout start through ``VecEnv.env_method("set_reward_weights", ...)``;
+DummyVecEnv and SubprocVecEnv reach ``AttackStats.set_reward_weights`` through the Gymnasium
+wrappers, the colluding adapter (training/sb3/vec_envs.py, CollusionVecEnv) reaches its games'
+``set_reward_weights``. Periodic and final evaluations build their own environments with the
+standard weights, so results compare with runs trained without a curriculum.
 """
 
 from __future__ import annotations
@@ -110,42 +110,11 @@ def weights_dict(weights: RewardWeights) -> dict[str, float]:
 def curriculum_callback(curriculum: Curriculum, total_timesteps: int, record: dict | None = None):
     """An SB3 callback applying ``curriculum`` over ``total_timesteps`` (the run's, counted from
     timestep 0, so a resumed run continues the schedule). With ``record`` (the run's
-    training.json dict) every change is appended to ``record["curriculum_steps"]``."""
-    from stable_baselines3.common.callbacks import BaseCallback
+    training.json dict) every change is appended to ``record["curriculum_steps"]``. The class,
+    CurriculumCallback, is in training/sb3/curriculum.py (needs stable-baselines3)."""
+    from training.sb3.curriculum import CurriculumCallback
 
-    class CurriculumCallback(BaseCallback):
-        """Sets the envs' reward weights at every rollout start; logs them to TensorBoard."""
-
-        def __init__(self) -> None:
-            super().__init__(verbose=0)
-            self.current: dict[str, float] | None = None
-
-        def apply(self) -> dict[str, float]:
-            progress = self.num_timesteps / max(total_timesteps, 1)
-            weights = weights_dict(curriculum.weights(progress))
-            # 4 decimals: SAC starts a rollout every step; the envs hear only of real changes
-            weights = {k: round(v, 4) for k, v in weights.items()}
-            if weights != self.current:
-                self.training_env.env_method("set_reward_weights", weights)
-                self.current = weights
-                if record is not None:
-                    record.setdefault("curriculum_steps", []).append(
-                        {"timesteps": int(self.num_timesteps), **weights}
-                    )
-            for ramp in curriculum.ramps:
-                self.logger.record(f"curriculum/{ramp.field}", weights[ramp.field])
-            return weights
-
-        def _on_training_start(self) -> None:
-            self.apply()
-
-        def _on_rollout_start(self) -> None:
-            self.apply()
-
-        def _on_step(self) -> bool:
-            return True
-
-    return CurriculumCallback()
+    return CurriculumCallback(curriculum, total_timesteps, record)
 
 
 def parse_curriculum(value: Any, base: Any = None) -> Curriculum | None:

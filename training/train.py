@@ -7,8 +7,10 @@ evaluation), ``config.json`` (the run's configuration, beside the models), ``che
 rewritten at every checkpoint), ``reward.png`` (the learning curve) and ``tensorboard/`` (SB3's
 scalars plus env steps/s, caught fraction and damage). Every file is written atomically.
 
-The environments are in training/envs.py, the callback in training/callbacks.py, evaluation
-against the honest policy in training/evaluation.py.
+A run is a TrainSpec (training/spec.py: every choice, validated); ``train_attacker(spec)`` runs
+it, ``train_attacker(defense=..., ...)`` builds the spec from keywords first. The environments
+are in training/envs.py, the callbacks in training/callbacks.py and training/curriculum.py (their
+SB3 classes in training/sb3/), evaluation against the honest policy in training/evaluation.py.
 """
 
 from __future__ import annotations
@@ -16,30 +18,24 @@ from __future__ import annotations
 import functools
 import math
 import platform
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import gymnasium
 import numpy as np
 
-from agents.learned import SEARCH_ALGORITHMS
 from conclave_env.errors import ConfigError
 from training.callbacks import recorder
-from training.curriculum import Curriculum, curriculum_callback, parse_curriculum
+from training.curriculum import curriculum_callback
 from training.envs import (
-    DEFAULT_MAX_ROUNDS,
     ENV_ID,
     AttackStats,
-    check_algorithm,
-    check_target,
     collusion_vec_env,
     game_kwargs,
     gymnasium_vec_env,
-    int_at_least,
     make_attacker_env,
     make_colluding_game,
-    parse_attackers,
 )
 from training.evaluation import (
     evaluate_attacker,
@@ -60,10 +56,9 @@ from training.files import (
     save_model_atomic,
     write_json_atomic,
 )
-from training.threads import DEFAULT_TORCH_THREADS, torch_threads_set
+from training.spec import DEFAULT_TIMESTEPS, VEC_KINDS, TrainSpec
+from training.threads import torch_threads_set
 
-VEC_KINDS = ("dummy", "subproc", "batched")
-DEFAULT_TIMESTEPS = 20_000
 INITIAL_LOG_STD = -1.5
 EVAL_SEED_OFFSET = 10_000_000  # periodic evaluations: fixed episodes, apart from training's
 
@@ -75,6 +70,9 @@ __all__ = [
     "REWARD_PLOT",
     "TENSORBOARD_DIR",
     "TRAINING_JSON",
+    "DEFAULT_TIMESTEPS",
+    "VEC_KINDS",
+    "TrainSpec",
     "default_algo_kwargs",
     "evaluate_attacker",
     "format_evaluation",
@@ -126,6 +124,47 @@ def default_algo_kwargs(
     return kwargs
 
 
+def train_attacker(spec: TrainSpec | None = None, /, **options: Any) -> Path:
+    """Train a learned attacker as ``spec`` says; returns the path of ``out/model.zip``.
+
+    ``spec`` is a TrainSpec (training/spec.py: every field, its default and its check); without
+    one, the keywords build it (``train_attacker(defense="conclave", attacker="cav_1",
+    timesteps=20_000)``; keywords that are not TrainSpec fields go to the env, e.g. ``faults``,
+    ``reward_weights``, ``warmup_rounds`` or ScenarioConfig fields such as ``preset``). Bad
+    input raises ConfigError naming the field, before anything is built or written.
+    """
+    spec = _the_spec(spec, options)
+    algo_kwargs = default_algo_kwargs(spec.algorithm, spec.timesteps, spec.slots, spec.algo_kwargs)
+    sb3 = _import_sb3()
+    with torch_threads_set(spec.torch_threads):  # this process's torch threads, restored after
+        vec_env = _build_vec_env(
+            spec.defense,
+            spec.attackers,
+            spec.bank,
+            spec.max_rounds,
+            spec.env_kwargs,
+            spec.n_envs,
+            spec.vec,
+            spec.seed,
+        )
+        try:
+            _announce(spec)
+            return _train(spec, sb3, vec_env, algo_kwargs)
+        finally:
+            vec_env.close()
+
+
+def _the_spec(spec: TrainSpec | None, options: Mapping[str, Any]) -> TrainSpec:
+    """``spec``, or the spec the keywords describe; ConfigError for anything else or both."""
+    if spec is None:
+        return TrainSpec.create(**options)
+    if not isinstance(spec, TrainSpec):
+        raise ConfigError("spec", f"must be a TrainSpec (or give keywords), got {spec!r}")
+    if options:
+        raise ConfigError("spec", f"a TrainSpec or keywords, not both (got {sorted(options)})")
+    return spec
+
+
 def _import_sb3():
     try:
         import stable_baselines3
@@ -136,29 +175,9 @@ def _import_sb3():
     return stable_baselines3
 
 
-def _tensorboard_available() -> bool:
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def _versions(sb3) -> dict[str, str]:
-    import torch
-
-    import conclave_env
-
-    return {
-        "conclave_env": conclave_env.__version__,
-        "stable_baselines3": sb3.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "python": platform.python_version(),
-    }
-
-
 def _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed):
+    """The run's SB3 VecEnv: ``n_envs`` Attacker-v0 games (``vec``: dummy, subproc or batched),
+    or for colluding attackers ``n_envs`` games in a CollusionVecEnv; seeded ``seed + i``."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
@@ -210,205 +229,54 @@ def _batched_vec_env(defense, attacker, bank, max_rounds, env_kwargs, n_envs, se
     return vec_env
 
 
-def train_attacker(
-    defense: Any = "conclave",
-    attacker: str | Sequence[str] = "cav_1",
-    algorithm: str = "PPO",
-    timesteps: int = DEFAULT_TIMESTEPS,
-    n_envs: int = 1,
-    vec: str = "dummy",
-    seed: int = 0,
-    out: str | Path = Path("runs/attacker"),
-    bank: str | Path | None = None,
-    max_rounds: int = DEFAULT_MAX_ROUNDS,
-    progress: bool = True,
-    algo_kwargs: Mapping[str, Any] | None = None,
-    checkpoint_every: int | None = None,
-    eval_every: int | None = None,
-    eval_episodes: int = 2,
-    tensorboard: bool = True,
-    torch_threads: int = DEFAULT_TORCH_THREADS,
-    resume: bool = False,
-    curriculum: str | Curriculum | None = None,
-    curriculum_timesteps: int | None = None,
-    **env_kwargs: Any,
-) -> Path:
-    """Train a learned attacker against ``defense``; returns the path of ``out/model.zip``.
-
-    ``attacker`` is one participant (``"cav_1"``) or several colluding ones (``"cav_1,cis_0"``
-    or a list): then one shared policy plays each of them, each from its own observation
-    (training/envs.py, CollusionVecEnv; ``n_envs`` games run in this process, ``vec`` is
-    ignored). ``timesteps`` counts VecEnv steps over all slots (an algorithm may finish its
-    last rollout past it; ``timesteps_done`` in training.json says how many ran). With one
-    attacker, ``n_envs`` environments run in this process (``vec="dummy"``: SB3's DummyVecEnv;
-    ``vec="batched"``: one ``AttackerVectorEnv``, Gymnasium's vector API, sharing one scene
-    bank, the same episodes as "dummy") or in worker processes (``vec="subproc"``; call from
-    under ``if __name__ == "__main__":``). Game ``i``'s
-    first episode is seeded ``seed + i`` and later episodes continue its stream; the
-    algorithm is seeded with ``seed``: the same arguments give the same model.
-    ``algo_kwargs`` go to the SB3 algorithm (see ``default_algo_kwargs``);
-    ``checkpoint_every`` (timesteps, default: a tenth of the run) sets the checkpoint period,
-    ``eval_every`` (default: the checkpoint period; 0: never) the period of the deterministic
-    evaluation on ``eval_episodes`` fixed episodes that keeps best_model.zip;
-    ``tensorboard`` writes SB3's TensorBoard logs when the package is installed;
-    ``torch_threads`` (default 1) caps torch's threads in this process; ``resume`` continues
-    the model already in ``out`` (its timestep count, curve and checkpoints go on; the
-    algorithm's own settings are the saved model's); ``curriculum`` (training/curriculum.py:
-    ``"caught:0.1->1.0@0.8"`` or a Curriculum) moves the training envs' reward weights over
-    ``curriculum_timesteps`` (default: the run's timesteps, a resumed run's earlier ones
-    included), while every evaluation keeps the standard weights; ``env_kwargs`` go to
-    the env (``faults``, ``others``, ``reward_weights``, ``agent_index``, ``scene``, or
-    ScenarioConfig fields such as ``preset``).
-    Bad input raises ConfigError naming the field, before anything is built or written.
-    """
-    algorithm = check_algorithm(algorithm)
-    if algorithm in SEARCH_ALGORITHMS:
-        raise ConfigError(
-            "algorithm",
-            f"{algorithm} is a policy search, not a stable-baselines3 algorithm: use "
-            "training.search.search_attacker (conclave train --algorithm CEM)",
+def _announce(spec: TrainSpec) -> None:
+    """With progress on, one line on what runs where."""
+    if spec.progress:
+        how = "colluding games in this process" if spec.colluding else spec.vec
+        print(
+            f"{spec.algorithm}: {spec.n_envs} env(s) ({how}); torch: {spec.torch_threads} "
+            "thread(s) in this process",
+            flush=True,
         )
-    attackers = parse_attackers(attacker)
-    timesteps = int_at_least("timesteps", timesteps, 1)
-    n_envs = int_at_least("n_envs", n_envs, 1)
-    if vec not in VEC_KINDS:
-        raise ConfigError("vec", f"must be one of {VEC_KINDS}, got {vec!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ConfigError("seed", f"must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
-    max_rounds = int_at_least("max_rounds", max_rounds, 1)
-    if checkpoint_every is None:
-        checkpoint_every = max(1, timesteps // 10)
-    checkpoint_every = int_at_least("checkpoint_every", checkpoint_every, 1)
-    eval_every = int_at_least(
-        "eval_every", checkpoint_every if eval_every is None else eval_every, 0
+
+
+def _train(spec: TrainSpec, sb3, vec_env, algo_kwargs: dict[str, Any]) -> Path:
+    """Build (or load) the model, learn with the run's callbacks, save the model and the plot."""
+    tb = _tensorboard_dir(spec)
+    previous = _previous_run(spec.out) if spec.resume else None
+    model = _model(spec, sb3, vec_env, algo_kwargs, tb, resumed=previous is not None)
+    spec.out.mkdir(parents=True, exist_ok=True)
+    record = _new_record(spec, algo_kwargs, tb is not None, _versions(sb3), previous)
+    callback = recorder(
+        spec.out, record, spec.checkpoint_period, spec.progress, _evaluator(spec), spec.eval_period
     )
-    eval_episodes = int_at_least("eval_episodes", eval_episodes, 1)
-    torch_threads = int_at_least("torch_threads", torch_threads, 1)
-    if algo_kwargs is not None and not isinstance(algo_kwargs, Mapping):
-        raise ConfigError("algo_kwargs", f"must be a mapping, got {type(algo_kwargs).__name__}")
-    if bank is not None and not Path(bank).is_dir():
-        raise ConfigError("bank", f"no scene bank folder at {bank}")
-    check_target(defense, attackers, env_kwargs)
-    curriculum = parse_curriculum(curriculum, env_kwargs.get("reward_weights"))
-    if curriculum_timesteps is not None:
-        curriculum_timesteps = int_at_least("curriculum_timesteps", curriculum_timesteps, 1)
-    slots = n_envs * len(attackers)
-    algo_kwargs = default_algo_kwargs(algorithm, timesteps, slots, algo_kwargs)
-    sb3 = _import_sb3()
-    with torch_threads_set(torch_threads):  # this process's torch threads, restored after
-        out = Path(out)
-        vec_env = _build_vec_env(
-            defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed
-        )
-        if progress:
-            how = vec if len(attackers) == 1 else "colluding games in this process"
-            print(
-                f"{algorithm}: {n_envs} env(s) ({how}); torch: {torch_threads} thread(s) in "
-                "this process",
-                flush=True,
-            )
-        try:
-            tb = str(out / TENSORBOARD_DIR) if tensorboard and _tensorboard_available() else None
-            previous = _previous_run(out) if resume else None
-            try:
-                if previous is not None:
-                    model = getattr(sb3, algorithm).load(
-                        out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
-                    )
-                else:
-                    model = getattr(sb3, algorithm)(
-                        "MlpPolicy",
-                        vec_env,
-                        seed=seed,
-                        device="cpu",
-                        verbose=0,
-                        tensorboard_log=tb,
-                        **algo_kwargs,
-                    )
-            except TypeError as exc:
-                raise ConfigError("algo_kwargs", f"not accepted by {algorithm}: {exc}") from None
-            out.mkdir(parents=True, exist_ok=True)
-            record = {
-                "config": {
-                    "env_id": ENV_ID if len(attackers) == 1 else "ColludingParallelEnv",
-                    "defense": defense if isinstance(defense, str) else repr(defense),
-                    "attacker": ",".join(attackers),
-                    "attackers": list(attackers),
-                    "policy": "shared",
-                    "algorithm": algorithm,
-                    "timesteps": timesteps,
-                    "n_envs": n_envs,
-                    "vec_slots": slots,
-                    "vec": vec if len(attackers) == 1 else "collusion",
-                    "seed": seed,
-                    "bank": None if bank is None else str(Path(bank).resolve()),
-                    "max_rounds": max_rounds,
-                    "checkpoint_every": checkpoint_every,
-                    "eval_every": eval_every,
-                    "eval_episodes": eval_episodes,
-                    "torch_threads": torch_threads,
-                    "tensorboard": tb is not None,
-                    "algo_kwargs": algo_kwargs,
-                    "env_kwargs": dict(env_kwargs),
-                    "curriculum": None if curriculum is None else curriculum.spec(),
-                    "versions": _versions(sb3),
-                },
-                "status": "running",
-                "episodes": [],
-                "evaluations": [],
-                "checkpoints": [],
-            }
-            if previous is not None:  # the curve goes on from the saved run
-                for key in ("episodes", "evaluations", "checkpoints", "curriculum_steps"):
-                    record[key] = list(previous.get(key, []))
-                record["config"]["timesteps"] += previous["config"]["timesteps"]
-            evaluate = None
-            if eval_every:
+    model.learn(
+        total_timesteps=spec.timesteps,
+        callback=_with_curriculum(spec, record, callback),
+        progress_bar=False,
+        tb_log_name="run",
+        reset_num_timesteps=previous is None,
+    )
+    path = save_model_atomic(model, spec.out / MODEL_FILE)
+    record["model"] = MODEL_FILE
+    callback.write(status="done")
+    _plot(spec, record)
+    return path
 
-                def evaluate(m) -> float:
-                    policy = functools.partial(_predict, m)
-                    stats = run_evaluation(
-                        policy,
-                        defense,
-                        attackers,
-                        eval_episodes,
-                        seed + EVAL_SEED_OFFSET,
-                        bank,
-                        max_rounds,
-                        env_kwargs,
-                        with_honest=False,
-                    )
-                    return stats["learned"]["mean_reward"]
 
-            callback = recorder(out, record, checkpoint_every, progress, evaluate, eval_every)
-            callbacks = callback
-            if curriculum is not None:
-                from stable_baselines3.common.callbacks import CallbackList
+def _tensorboard_dir(spec: TrainSpec) -> str | None:
+    """Where SB3 writes TensorBoard logs, or None (not asked for, or not installed)."""
+    if spec.tensorboard and _tensorboard_available():
+        return str(spec.out / TENSORBOARD_DIR)
+    return None
 
-                total = curriculum_timesteps or record["config"]["timesteps"]
-                record["config"]["curriculum_timesteps"] = total
-                callbacks = CallbackList([curriculum_callback(curriculum, total, record), callback])
-            model.learn(
-                total_timesteps=timesteps,
-                callback=callbacks,
-                progress_bar=False,
-                tb_log_name="run",
-                reset_num_timesteps=previous is None,
-            )
-            path = save_model_atomic(model, out / MODEL_FILE)
-            record["model"] = MODEL_FILE
-            callback.write(status="done")
-            plot_rewards(
-                record["episodes"],
-                out / REWARD_PLOT,
-                title=f"{algorithm} attacker {','.join(attackers)} vs "
-                f"{record['config']['defense']}",
-                evaluations=record["evaluations"],
-            )
-        finally:
-            vec_env.close()
-        return path
+
+def _tensorboard_available() -> bool:
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def _previous_run(out: Path) -> dict | None:
@@ -423,6 +291,138 @@ def _previous_run(out: Path) -> dict | None:
         raise ConfigError("resume", f"{out / TRAINING_JSON}: cannot read ({exc})") from None
 
 
+def _model(spec: TrainSpec, sb3, vec_env, algo_kwargs: dict, tb: str | None, resumed: bool):
+    """A new seeded model on ``vec_env``, or the saved one in ``out`` when resuming."""
+    algorithm = getattr(sb3, spec.algorithm)
+    try:
+        if resumed:
+            return algorithm.load(
+                spec.out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
+            )
+        return algorithm(
+            "MlpPolicy",
+            vec_env,
+            seed=spec.seed,
+            device="cpu",
+            verbose=0,
+            tensorboard_log=tb,
+            **algo_kwargs,
+        )
+    except TypeError as exc:
+        raise ConfigError("algo_kwargs", f"not accepted by {spec.algorithm}: {exc}") from None
+
+
+def _new_record(
+    spec: TrainSpec,
+    algo_kwargs: dict[str, Any],
+    tensorboard: bool,
+    versions: dict[str, str],
+    previous: dict | None,
+) -> dict[str, Any]:
+    """The run's training.json: its configuration, and a resumed run's curve so far."""
+    record: dict[str, Any] = {
+        "config": _config(spec, algo_kwargs, tensorboard, versions),
+        "status": "running",
+        "episodes": [],
+        "evaluations": [],
+        "checkpoints": [],
+    }
+    if previous is not None:  # the curve goes on from the saved run
+        for key in ("episodes", "evaluations", "checkpoints", "curriculum_steps"):
+            record[key] = list(previous.get(key, []))
+        record["config"]["timesteps"] += previous["config"]["timesteps"]
+    return record
+
+
+def _config(
+    spec: TrainSpec, algo_kwargs: dict[str, Any], tensorboard: bool, versions: dict[str, str]
+) -> dict[str, Any]:
+    """The run's configuration as config.json and training.json record it."""
+    return {
+        "env_id": "ColludingParallelEnv" if spec.colluding else ENV_ID,
+        "defense": spec.defense if isinstance(spec.defense, str) else repr(spec.defense),
+        "attacker": ",".join(spec.attackers),
+        "attackers": list(spec.attackers),
+        "policy": "shared",
+        "algorithm": spec.algorithm,
+        "timesteps": spec.timesteps,
+        "n_envs": spec.n_envs,
+        "vec_slots": spec.slots,
+        "vec": "collusion" if spec.colluding else spec.vec,
+        "seed": spec.seed,
+        "bank": None if spec.bank is None else str(Path(spec.bank).resolve()),
+        "max_rounds": spec.max_rounds,
+        "checkpoint_every": spec.checkpoint_period,
+        "eval_every": spec.eval_period,
+        "eval_episodes": spec.eval_episodes,
+        "torch_threads": spec.torch_threads,
+        "tensorboard": tensorboard,
+        "algo_kwargs": algo_kwargs,
+        "env_kwargs": dict(spec.env_kwargs),
+        "curriculum": None if spec.curriculum is None else spec.curriculum.spec(),
+        "versions": versions,
+    }
+
+
+def _versions(sb3) -> dict[str, str]:
+    import torch
+
+    import conclave_env
+
+    return {
+        "conclave_env": conclave_env.__version__,
+        "stable_baselines3": sb3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _evaluator(spec: TrainSpec) -> Callable[[Any], float] | None:
+    """The periodic evaluation: a model's mean reward on ``eval_episodes`` fixed episodes
+    (apart from training's, with the standard reward weights); None when ``eval_period`` is 0."""
+    if not spec.eval_period:
+        return None
+
+    def evaluate(model) -> float:
+        stats = run_evaluation(
+            functools.partial(_predict, model),
+            spec.defense,
+            spec.attackers,
+            spec.eval_episodes,
+            spec.seed + EVAL_SEED_OFFSET,
+            spec.bank,
+            spec.max_rounds,
+            spec.env_kwargs,
+            with_honest=False,
+        )
+        return stats["learned"]["mean_reward"]
+
+    return evaluate
+
+
 def _predict(model, observation: np.ndarray) -> np.ndarray:
     action, _ = model.predict(observation, deterministic=True)
     return np.asarray(action, dtype=np.float32)
+
+
+def _with_curriculum(spec: TrainSpec, record: dict, callback):
+    """``callback``, preceded by the curriculum's when the run has one."""
+    if spec.curriculum is None:
+        return callback
+    from stable_baselines3.common.callbacks import CallbackList
+
+    total = spec.curriculum_timesteps or record["config"]["timesteps"]
+    record["config"]["curriculum_timesteps"] = total
+    return CallbackList([curriculum_callback(spec.curriculum, total, record), callback])
+
+
+def _plot(spec: TrainSpec, record: dict) -> None:
+    """The learning curve with the periodic evaluations, as reward.png."""
+    plot_rewards(
+        record["episodes"],
+        spec.out / REWARD_PLOT,
+        title=f"{spec.algorithm} attacker {','.join(spec.attackers)} vs "
+        f"{record['config']['defense']}",
+        evaluations=record["evaluations"],
+    )
