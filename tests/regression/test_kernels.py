@@ -138,12 +138,13 @@ def test_compiled_equals_reference(small_bank, defense, case):
 CASES = ("fault-free", "actions") + tuple(f"E{i}" for i in range(1, 15))
 
 #: episodes whose fused picture amplifies rounding far past FUSED_RTOL with no association
-#: changing: TruPercept fusing a silent peer's gap (E12) and a replayed previous round (E13).
-#: The numpy reference itself differs from itself as much there when only the BLAS kernels
-#: change (OPENBLAS_CORETYPE=Sandybridge: 46 and 586 differing values in these 70 rounds, the
-#: largest 3e-6 relative), so for them floats of the picture and observations are compared to
-#: SENSITIVE_RTOL; verdicts, trust scores and rewards keep their tolerances.
-SENSITIVE = {("trupercept", "E12"), ("trupercept", "E13")}
+#: changing: the unauthenticated wire's fusion of a silent peer's gap (E12) and of a replayed
+#: previous round (E13), under TruPercept and none. The numpy reference differs from itself as
+#: much there when only the BLAS kernels change (OPENBLAS_CORETYPE=Sandybridge: 46 and 586
+#: differing values in these 70 rounds, the largest 3e-6 relative), so for them floats of the
+#: picture and observations are compared to SENSITIVE_RTOL; verdicts, trust scores and
+#: rewards keep their tolerances.
+SENSITIVE = {(d, c) for d in ("trupercept", "none") for c in ("E12", "E13")}
 SENSITIVE_RTOL = 1e-4
 
 
