@@ -65,7 +65,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "target": "cav_1",
         "attack_seeds": (0, 1),
         "attack_rounds": 30,
-        "warmup": 60,
+        "warmup": 20,
         "steps": 1,
         "families": FAMILIES,
         "iterations": 3,
