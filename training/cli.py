@@ -16,7 +16,7 @@ from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConclaveError
 from training.threads import torch_threads_set
 
-HELP = "train a learned attacker against a defense (needs conclave-env[train])"
+HELP = "train a learned attacker against a defense (PPO, SAC, TD3, A2C need conclave-env[train])"
 DESCRIPTION = (
     "Train an attacker: one participant (--attacker cav_1) or several colluding ones "
     "(--attacker cav_1,cis_0) perturb their own reports through the gated 10-dim action "
