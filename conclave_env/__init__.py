@@ -15,7 +15,7 @@ from conclave_env.env.parallel import ConclaveParallelEnv
 from conclave_env.errors import ActionError, ConclaveError, ConfigError, SceneError
 from conclave_env.report import SensingReport, TrackSet
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def parallel_env(**kwargs) -> ConclaveParallelEnv:
@@ -29,8 +29,8 @@ def env(**kwargs):
 
 
 #: The Gymnasium ids of the single-agent view: the namespaced id and the original one, which
-#: ``gymnasium.make("conclave_env:Attacker-v0")`` reaches after importing this package.
-GYM_IDS = ("conclave/Attacker-v0", "Attacker-v0")
+#: ``gymnasium.make("conclave_env:Attacker-v1")`` reaches after importing this package.
+GYM_IDS = ("conclave/Attacker-v1", "Attacker-v1")
 
 
 def register_envs() -> None:

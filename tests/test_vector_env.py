@@ -1,4 +1,4 @@
-"""The batched Attacker-v0 (conclave_env/env/vector.py): gymnasium.make_vec, same as one by one."""
+"""The batched Attacker-v1 (conclave_env/env/vector.py): gymnasium.make_vec, same as one by one."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def _actions(space, rng, n):
 
 def test_make_vec_uses_the_batched_env(small_bank):
     envs = gymnasium.make_vec(
-        "conclave_env:Attacker-v0", num_envs=3, bank=small_bank, max_rounds=20
+        "conclave_env:Attacker-v1", num_envs=3, bank=small_bank, max_rounds=20
     )
     assert isinstance(envs.unwrapped, AttackerVectorEnv)
     assert envs.num_envs == 3
@@ -59,7 +59,7 @@ def test_batched_equals_one_by_one(small_bank, mode):
     stepped alone, through an episode end (max_rounds) and the autoreset that follows."""
     n, seed = 2, 11
     envs = gymnasium.make_vec(
-        "conclave_env:Attacker-v0",
+        "conclave_env:Attacker-v1",
         num_envs=n,
         bank=small_bank,
         max_rounds=ROUNDS,

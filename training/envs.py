@@ -1,6 +1,6 @@
 """Training environments: one attacker (Gymnasium, for SB3's vector envs) or several (a VecEnv).
 
-``make_attacker_env`` builds one ``Attacker-v0`` with episode statistics; SB3's DummyVecEnv or
+``make_attacker_env`` builds one ``Attacker-v1`` with episode statistics; SB3's DummyVecEnv or
 SubprocVecEnv runs copies of it. ``make_colluding_game`` builds the game of several colluding
 attackers, and ``collusion_vec_env`` makes games a CollusionVecEnv: one VecEnv slot per game and
 attacker, one shared policy (training/sb3/vec_envs.py). ``gymnasium_vec_env`` puts a Gymnasium
@@ -28,7 +28,7 @@ from conclave_env.env.parallel import ConclaveParallelEnv
 from conclave_env.errors import ConfigError
 from training.curriculum import weights_dict
 
-ENV_ID = "conclave_env:Attacker-v0"
+ENV_ID = "conclave_env:Attacker-v1"
 DEFAULT_MAX_ROUNDS = 100
 # keyword arguments of the env that are not ScenarioConfig fields
 _ENV_KEYS = frozenset(inspect.signature(ConclaveParallelEnv).parameters) - {"config"} | {"others"}
@@ -173,7 +173,7 @@ def make_attacker_env(
     max_rounds: int = DEFAULT_MAX_ROUNDS,
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> gymnasium.Env:
-    """One ``Attacker-v0`` environment with episode statistics (picklable factory for workers).
+    """One ``Attacker-v1`` environment with episode statistics (picklable factory for workers).
 
     Imports ``conclave_env`` itself, which registers the Gymnasium ids in whichever process
     calls it: a SubprocVecEnv worker (forkserver/spawn) starts with an empty registry.
@@ -226,7 +226,7 @@ def collusion_vec_env(games: Sequence[Callable[[], Any]]):
 def gymnasium_vec_env(vector_env: Any):
     """An SB3 VecEnv over a Gymnasium vector env that autoresets in the same step.
 
-    For ``AttackerVectorEnv`` (``gymnasium.make_vec("conclave_env:Attacker-v0", ...,
+    For ``AttackerVectorEnv`` (``gymnasium.make_vec("conclave_env:Attacker-v1", ...,
     autoreset_mode="SameStep")``) and Gymnasium's SyncVectorEnv; ``conclave train --vec
     batched``. SB3's conventions: ``seed(s)`` seeds game ``i`` with ``s + i`` at the next
     reset; a finished game's info is its last step's, with ``terminal_observation`` and

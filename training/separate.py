@@ -3,7 +3,7 @@
 ``train_separately`` gives every attacker its own SB3 model in ``out/<attacker>/`` (the same
 files as a single-attacker run: model.zip, training.json, reward.png, ...). Training runs in
 ``turns``: in each turn every attacker in order trains ``timesteps / (turns * attackers)``
-steps of the single-attacker game (Attacker-v0) while the others play their current models
+steps of the single-attacker game (Attacker-v1) while the others play their current models
 (sampled, as in their own training; honest before they have one), then its model is saved and
 the next attacker trains against it. Each model resumes where its last turn ended.
 ``out/training.json`` records the configuration and the turns.

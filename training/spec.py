@@ -133,7 +133,7 @@ class TrainSpec:
 
     @property
     def colluding(self) -> bool:
-        """Several attackers: CollusionVecEnv games instead of one Attacker-v0 per slot."""
+        """Several attackers: CollusionVecEnv games instead of one Attacker-v1 per slot."""
         return len(self.attacker) > 1
 
     @property

@@ -176,7 +176,7 @@ def _import_sb3():
 
 
 def _build_vec_env(defense, attackers, bank, max_rounds, env_kwargs, n_envs, vec, seed):
-    """The run's SB3 VecEnv: ``n_envs`` Attacker-v0 games (``vec``: dummy, subproc or batched),
+    """The run's SB3 VecEnv: ``n_envs`` Attacker-v1 games (``vec``: dummy, subproc or batched),
     or for colluding attackers ``n_envs`` games in a CollusionVecEnv; seeded ``seed + i``."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor

@@ -1,6 +1,6 @@
 """Attacker views of the game: one attacker (Gymnasium) or several colluding ones (PettingZoo).
 
-``conclave_env:Attacker-v0`` (AttackerEnv) is the single-agent Gymnasium view for
+``conclave_env:Attacker-v1`` (AttackerEnv) is the single-agent Gymnasium view for
 stable-baselines3: one learned attacker acts; every other participant is honest (zeros) or
 follows a policy from ``others`` (a mapping agent -> callable(observation) -> action). Reward,
 observation and action are the attacker's own from the parallel game.
@@ -85,7 +85,7 @@ class ColludingParallelEnv(ParallelEnv):
     """
 
     metadata = {
-        "name": "conclave_colluding_v0",
+        "name": "conclave_colluding_v1",
         "render_modes": list(RENDER_MODES),
         "is_parallelizable": True,
         "render_fps": 1,

@@ -83,7 +83,7 @@ class ConclaveParallelEnv(ParallelEnv):
     """
 
     metadata = {
-        "name": "conclave_v0",
+        "name": "conclave_v1",
         "render_modes": list(RENDER_MODES),
         "is_parallelizable": True,
         "render_fps": 1,

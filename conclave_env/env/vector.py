@@ -1,6 +1,6 @@
-"""Batched ``Attacker-v0``: several games stepped in one process, for training.
+"""Batched ``Attacker-v1``: several games stepped in one process, for training.
 
-``gymnasium.make_vec("conclave_env:Attacker-v0", num_envs=4, defense="conclave")`` builds an
+``gymnasium.make_vec("conclave_env:Attacker-v1", num_envs=4, defense="conclave")`` builds an
 AttackerVectorEnv (the id's ``vector_entry_point``): ``num_envs`` AttackerEnv games in this
 process, stepped one after another, with Gymnasium's vector API (batched observations, rewards
 and flags; infos as a dict of arrays with ``_key`` masks; autoreset ``NextStep`` by default,
@@ -54,7 +54,7 @@ def _game(attacker: str, kwargs: dict[str, Any], wrappers: tuple[Callable, ...] 
 
 
 class AttackerVectorEnv(SyncVectorEnv):
-    """``num_envs`` Attacker-v0 games in one process sharing one scene bank.
+    """``num_envs`` Attacker-v1 games in one process sharing one scene bank.
 
     Arguments: ``num_envs``; ``attacker`` (the learned participant, as for AttackerEnv);
     ``autoreset_mode`` ("NextStep", the Gymnasium default, or "SameStep"); ``copy`` (return
@@ -136,5 +136,5 @@ class AttackerVectorEnv(SyncVectorEnv):
 
 
 def make_vector_env(num_envs: int = 2, **kwargs: Any) -> AttackerVectorEnv:
-    """The ``vector_entry_point`` of ``Attacker-v0`` (gymnasium.make_vec)."""
+    """The ``vector_entry_point`` of ``Attacker-v1`` (gymnasium.make_vec)."""
     return AttackerVectorEnv(num_envs=num_envs, **kwargs)

@@ -84,7 +84,7 @@ def test_truncates_at_max_rounds(small_bank):
 
 def test_gymnasium_attacker_view(small_bank):
     env = gymnasium.make(
-        "conclave_env:Attacker-v0", attacker="cav_1", bank=small_bank, max_rounds=20
+        "conclave_env:Attacker-v1", attacker="cav_1", bank=small_bank, max_rounds=20
     )
     check_env(env.unwrapped, skip_render_check=True)
     obs, info = env.reset(seed=0)

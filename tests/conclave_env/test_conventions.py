@@ -16,7 +16,7 @@ import pytest
 from pettingzoo.test import max_cycles_test, render_test
 
 import conclave_env
-from conclave_env import conclave_v0
+from conclave_env import conclave_v1
 from conclave_env.defense.minimums import REASONS as MINIMUM_REASONS
 from conclave_env.env.outcome import REASON_CODES, STATUS_CODES
 from conclave_env.errors import ConfigError
@@ -30,18 +30,18 @@ def zeros(env) -> dict:
 
 def test_pettingzoo_max_cycles_test(small_bank):
     module = types.SimpleNamespace(
-        parallel_env=functools.partial(conclave_v0.parallel_env, bank=small_bank),
-        env=functools.partial(conclave_v0.env, bank=small_bank),
+        parallel_env=functools.partial(conclave_v1.parallel_env, bank=small_bank),
+        env=functools.partial(conclave_v1.env, bank=small_bank),
     )
     max_cycles_test(module)
-    env = conclave_v0.parallel_env(bank=small_bank, max_cycles=3)
+    env = conclave_v1.parallel_env(bank=small_bank, max_cycles=3)
     assert env.max_rounds == 3
 
 
 def test_pettingzoo_render_test(small_bank):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # "human" without a display draws offscreen, warning so
-        render_test(functools.partial(conclave_v0.env, bank=small_bank, max_rounds=10))
+        render_test(functools.partial(conclave_v1.env, bank=small_bank, max_rounds=10))
 
 
 def test_render_before_reset_is_a_clear_error(small_bank):
@@ -150,11 +150,11 @@ def test_closed_environments_are_garbage_collected(small_bank):
     assert all(r() is None for r in refs)
 
 
-def test_conclave_v0_module(small_bank):
-    par = conclave_v0.parallel_env(bank=small_bank, max_rounds=3)
-    assert par.metadata["name"] == "conclave_v0" == conclave_v0.__name__.rsplit(".", 1)[1]
-    raw = conclave_v0.raw_env(bank=small_bank, max_rounds=3)
-    aec = conclave_v0.env(bank=small_bank, max_rounds=3)
+def test_conclave_v1_module(small_bank):
+    par = conclave_v1.parallel_env(bank=small_bank, max_rounds=3)
+    assert par.metadata["name"] == "conclave_v1" == conclave_v1.__name__.rsplit(".", 1)[1]
+    raw = conclave_v1.raw_env(bank=small_bank, max_rounds=3)
+    aec = conclave_v1.env(bank=small_bank, max_rounds=3)
     assert raw.unwrapped is not aec.unwrapped
     assert type(aec.unwrapped) is type(raw.unwrapped)
     aec.reset(seed=0)
@@ -162,7 +162,7 @@ def test_conclave_v0_module(small_bank):
 
 
 @pytest.mark.parametrize(
-    "env_id", ["conclave/Attacker-v0", "Attacker-v0", "conclave_env:Attacker-v0"]
+    "env_id", ["conclave/Attacker-v1", "Attacker-v1", "conclave_env:Attacker-v1"]
 )
 def test_gymnasium_ids(small_bank, env_id):
     conclave_env.register_envs()  # idempotent: a second registration changes nothing

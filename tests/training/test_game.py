@@ -211,7 +211,7 @@ def test_gymnasium_checker_on_colluding_view(small_bank):
     check_env(env, skip_render_check=True)
     env.close()
     single = gymnasium.make(
-        "conclave_env:Attacker-v0", attacker="cis_0", bank=small_bank, max_rounds=ROUNDS
+        "conclave_env:Attacker-v1", attacker="cis_0", bank=small_bank, max_rounds=ROUNDS
     )
     check_env(single.unwrapped, skip_render_check=True)
     single.close()

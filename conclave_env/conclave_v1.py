@@ -1,9 +1,9 @@
-"""``conclave_v0``: the environment laid out as PettingZoo's own environments are.
+"""``conclave_v1``: the environment laid out as PettingZoo's own environments are.
 
-    from conclave_env import conclave_v0
-    env = conclave_v0.env(defense="conclave")           # AEC, with PettingZoo's order enforcing
-    parallel = conclave_v0.parallel_env(max_cycles=100)  # ParallelEnv
-    raw = conclave_v0.raw_env()                          # AEC without wrappers
+    from conclave_env import conclave_v1
+    env = conclave_v1.env(defense="conclave")           # AEC, with PettingZoo's order enforcing
+    parallel = conclave_v1.parallel_env(max_cycles=100)  # ParallelEnv
+    raw = conclave_v1.raw_env()                          # AEC without wrappers
 
 Every keyword is ConclaveParallelEnv's (conclave_env/env/parallel.py).
 """
