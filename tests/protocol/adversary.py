@@ -151,7 +151,7 @@ def within_bound_channel(
     links = {}
     if slow is not None:
         top = base.delay_bound_s - base.worst_arrival_s(0.0, loss)
-        links[slow] = (min(slow_delay, top), loss)
+        links[slow] = (max(0.0, min(slow_delay, top)), loss)
     for link, delay in (insider_delays or {}).items():
         links[link] = (delay, loss)
     return replace(base, links=links)

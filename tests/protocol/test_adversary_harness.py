@@ -12,7 +12,7 @@ from conclave_env.protocol import ChannelConfig
 from tests.protocol.adversary import STRATEGIES, Insider, within_bound_channel
 from tests.protocol.conftest import Scenario, make_reports
 
-ROUNDS = 3
+ROUNDS = 2
 
 
 def _play(sc: Scenario, insiders: list[str], strategies: tuple[str, ...], seed: int):
@@ -34,10 +34,14 @@ def _setting(draw, within: bool):
     names = [f"cav_{i}" for i in range(cavs)] + ["cis_0", "cis_1"]
     t = (len(names) - 1) // 3
     count = draw(st.integers(1, t) if within else st.integers(t + 1, t + 2))
-    insiders = draw(st.lists(st.sampled_from(names), min_size=count, max_size=count, unique=True))
+    # half the time the insiders are kings (the king order is public: index = phase)
+    pool = names[: t + 1] if draw(st.booleans()) and count <= t + 1 else names
+    insiders = draw(st.lists(st.sampled_from(pool), min_size=count, max_size=count, unique=True))
     strategies = tuple(
         draw(st.lists(st.sampled_from(sorted(STRATEGIES)), min_size=1, max_size=4, unique=True))
     )
+    if "undecided" not in strategies and draw(st.booleans()):
+        strategies = ("undecided", *strategies)  # every slot to phase king
     honest = [q for q in names if q not in insiders]
     loss = draw(st.sampled_from([0.0, 0.05, 0.1, 0.2]))
     slow = tuple(draw(st.lists(st.sampled_from(honest), min_size=2, max_size=2, unique=True)))
@@ -59,7 +63,7 @@ def _setting(draw, within: bool):
     return cavs, insiders, strategies, cc
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(_setting(within=True), st.integers(0, 2**31))
 def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
     cavs, insiders, strategies, cc = setting
@@ -74,6 +78,14 @@ def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
             assert s in out.agreed and out.agreed[s].equals(reps[s]), (r, s, strategies)
         for s in insiders:  # an insider's slot: its own report or nothing
             assert s not in out.agreed or out.agreed[s].equals(reps[s])
+            on_time = all(
+                cc.worst_arrival_s(d, p) <= cc.delay_bound_s
+                for (a, _), (d, p) in cc.links.items()
+                if a == s
+            )
+            if s not in out.rejected and on_time:
+                # every honest participant accepted its report in sensing: validity keeps it
+                assert s in out.agreed and out.agreed[s].equals(reps[s]), (r, s, strategies)
         if r == 0 and {"pad", "pad-one"} & set(strategies):
             # padding acts on every echo: the RSU proves it in the round
             assert set(insiders) <= set(out.rejected), (strategies, out.rejected)
