@@ -177,6 +177,12 @@ class BenchmarkSpec:
         from eval.attack import parse_targets
 
         target = ",".join(parse_targets(values["target"]))
+        from conclave_env.config import ScenarioConfig
+
+        known_agents = ScenarioConfig.create().agent_names
+        unknown = [t for t in target.split(",") if t not in known_agents]
+        if unknown:
+            raise ConfigError("target", f"unknown participants {unknown} (known: {known_agents})")
         spec = BenchmarkSpec(
             preset=preset,
             defenses=defenses,
@@ -502,11 +508,12 @@ def run_benchmark(
     out = Path(out)
     old = _open(out, spec, resume)
     parts = old.get("parts", {})
-    out.mkdir(parents=True, exist_ok=True)
-    if bank is None:
-        from conclave_env.scene.bank import SceneBank
+    from conclave_env.scene.bank import SceneBank
 
+    if bank is None:
         bank = SceneBank.default(show_progress=progress).folder
+    SceneBank(Path(bank))  # a folder that is no scene bank: ConfigError before any work
+    out.mkdir(parents=True, exist_ok=True)
     bank_s = str(bank)
     key = {"fingerprint": spec.fingerprint()}
     sj = spec.to_json()

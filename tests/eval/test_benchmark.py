@@ -167,6 +167,7 @@ def test_a_plugin_defense_gets_its_row(plugin, small_bank, tmp_path):
         ({"attack_seeds": "0"}, "attack_seeds"),
         ({"families": ("lstm",)}, "families"),
         ({"target": ""}, "target"),
+        ({"target": "cav_9"}, "target"),
         ({"faults": ["E99"]}, "faults"),
         ({"colour": 1}, "colour"),
         ({"seed": -1}, "seed"),
@@ -188,6 +189,7 @@ def test_bad_input_names_the_field(kwargs, field):
         (["--defenses", "nope"], "defenses"),
         (["--attack-seeds", "a"], "attack_seeds"),
         (["--workers", "2", "--address", "x"], "address"),
+        (["--bank", "/nonexistent-bank"], "not a scene bank"),
     ],
 )
 def test_cli_bad_input_is_one_line_not_a_traceback(argv, message, tmp_path, capsys):
@@ -195,3 +197,4 @@ def test_cli_bad_input_is_one_line_not_a_traceback(argv, message, tmp_path, caps
     err = capsys.readouterr().err
     assert code == 2 and message in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "b").exists()  # nothing written before the input is checked
