@@ -27,6 +27,7 @@ ATOL = 1e-12
 #: reporters' gains over a diffuse prior amplifies the last bits' rounding by its condition
 #: number, so a fused value may differ by a few parts in 1e8 without any association changing
 FUSED_RTOL = 1e-6
+FUSED_ATOL = ATOL
 FUSED_PATHS = ("fused", "reward_position_m", "rmse_m")
 #: float32 observations: two units in the last place (a float64 differing by 1e-12 may round
 #: to a neighbouring float32), and 1e-9 absolute for values near 0 that are differences
@@ -98,7 +99,7 @@ def differences(ref, got, path: str = "") -> list[str]:
         if a.dtype.kind == "f":
             f32 = a.dtype == np.float32
             rtol = FUSED_RTOL if fused else F32_RTOL if f32 else RTOL
-            atol = F32_ATOL if f32 else ATOL
+            atol = FUSED_ATOL if fused else F32_ATOL if f32 else ATOL
             bad = ~np.isclose(a, b, rtol=rtol, atol=atol, equal_nan=True)
             if bad.any():
                 i = tuple(np.argwhere(bad)[0])
@@ -108,8 +109,8 @@ def differences(ref, got, path: str = "") -> list[str]:
     if isinstance(ref, float) and isinstance(got, float):
         if math.isnan(ref) and math.isnan(got):
             return []
-        rtol = FUSED_RTOL if fused else RTOL
-        return [] if math.isclose(ref, got, rel_tol=rtol, abs_tol=ATOL) else [
+        rtol, atol = (FUSED_RTOL, FUSED_ATOL) if fused else (RTOL, ATOL)
+        return [] if math.isclose(ref, got, rel_tol=rtol, abs_tol=atol) else [
             f"{path}: {ref!r} != {got!r}"
         ]  # fmt: skip
     return [] if type(ref) is type(got) and ref == got else [f"{path}: {ref!r} != {got!r}"]
@@ -141,11 +142,13 @@ CASES = ("fault-free", "actions") + tuple(f"E{i}" for i in range(1, 15))
 #: changing: the unauthenticated wire's fusion of a silent peer's gap (E12) and of a replayed
 #: previous round (E13), under TruPercept and none. The numpy reference differs from itself as
 #: much there when only the BLAS kernels change (OPENBLAS_CORETYPE=Sandybridge: 46 and 586
-#: differing values in these 70 rounds, the largest 3e-6 relative), so for them floats of the
-#: picture and observations are compared to SENSITIVE_RTOL; verdicts, trust scores and
-#: rewards keep their tolerances.
+#: differing values in these 70 rounds; under E13 up to 0.4 mm in the fused positions and
+#: 9e-6 in the observations, against 0.6 mm and 1.6e-5 for the compiled kernels), so for them
+#: floats of the picture and observations are compared to SENSITIVE_RTOL or SENSITIVE_ATOL;
+#: verdicts, trust scores and rewards keep their tolerances.
 SENSITIVE = {(d, c) for d in ("trupercept", "none") for c in ("E12", "E13")}
 SENSITIVE_RTOL = 1e-4
+SENSITIVE_ATOL = 1e-3
 
 
 @pytest.mark.slow
@@ -153,8 +156,10 @@ SENSITIVE_RTOL = 1e-4
 @pytest.mark.parametrize("case", CASES)
 def test_compiled_equals_reference_every_fault(small_bank, defense, case, monkeypatch):
     if (defense, case) in SENSITIVE:
-        monkeypatch.setattr(sys.modules[__name__], "FUSED_RTOL", SENSITIVE_RTOL)
-        monkeypatch.setattr(sys.modules[__name__], "F32_RTOL", SENSITIVE_RTOL)
+        for name in ("FUSED_RTOL", "F32_RTOL"):
+            monkeypatch.setattr(sys.modules[__name__], name, SENSITIVE_RTOL)
+        for name in ("FUSED_ATOL", "F32_ATOL"):
+            monkeypatch.setattr(sys.modules[__name__], name, SENSITIVE_ATOL)
     assert compare(small_bank, defense, case, 70) == []
 
 
