@@ -31,6 +31,7 @@ def test_no_command_prints_help():
     assert done.returncode == 0 and "simulate" in done.stdout and "eval" in done.stdout
 
 
+@pytest.mark.slow
 def test_simulate(small_bank):
     done = conclave("simulate", "--rounds", "3", "--bank", str(small_bank))
     assert done.returncode == 0, done.stderr
@@ -59,6 +60,7 @@ def test_record(tmp_path):
     assert json.loads((out / "bank.json").read_text()) == spec
 
 
+@pytest.mark.slow
 def test_report(tmp_path):
     folder = tmp_path / "paper"
     shutil.copytree(ROOT / "docs" / "results" / "paper", folder)

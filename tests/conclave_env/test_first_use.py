@@ -67,6 +67,7 @@ def check_first_use(done: subprocess.CompletedProcess, cache: Path, scenes: int 
     ]
 
 
+@pytest.mark.slow
 def test_an_unguarded_script_records_the_bank_on_first_use(tmp_path):
     script = tmp_path / "first.py"
     script.write_text(SMALL)

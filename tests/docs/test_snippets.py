@@ -16,8 +16,10 @@ temporary one holding links to every top-level entry of the repository, so a blo
 bank the pages speak of (``~/.cache/conclave-env``; ``CONCLAVE_DOCS_CACHE`` names another), not
 the test suite's throwaway cache.
 
-The fence's info string carries the stage: ```` ```bash slow ```` or ```` ```python slow ````
-puts a block (a campaign, a training run, an install) in the slow stage (``pytest -m slow``).
+Every block test carries the ``docs`` marker, so the default ``pytest`` leaves them out and
+``pytest -m docs`` runs the fast ones (``.ci/run`` does). The fence's info string carries the
+stage: ```` ```bash slow ```` or ```` ```python slow ```` puts a block (a campaign, a training
+run, an install) in the slow stage (``pytest -m "docs and slow"``).
 ``pip install`` commands run only in the slow stage and only with ``CONCLAVE_DOCS_PIP=1``
 (elsewhere the environment under test is already installed), and a bare ``pytest`` command is
 the suite this test belongs to, which CI runs as its own step. Blocks that are not meant to run
@@ -103,7 +105,7 @@ def missing_modules(block: Block) -> list[str]:
 def params() -> list:
     out = []
     for b in runnable():
-        marks = [pytest.mark.slow] if "slow" in b.flags else []
+        marks = [pytest.mark.docs] + ([pytest.mark.slow] if "slow" in b.flags else [])
         if missing := missing_modules(b):
             marks.append(pytest.mark.skip(reason=f"needs {', '.join(missing)}"))
         out.append(pytest.param(b, id=b.id, marks=marks))
