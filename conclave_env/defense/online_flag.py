@@ -68,7 +68,8 @@ class OnlineFlag:
         ok = np.isfinite(scores)
         nan = np.full(self.n, np.nan)
         if np.count_nonzero(ok) >= self.min_scored:
-            scores = scores / median(scores[ok])
+            with np.errstate(divide="ignore", invalid="ignore"):  # a fleet median of 0: inf/NaN
+                scores = scores / median(scores[ok])
         else:
             scores = nan  # too few scores for a fleet reference
         slot = self.count % self.lookback
