@@ -67,12 +67,26 @@ SENSITIVE_RTOL = 1e-2
 ATOL = 1e-9
 
 
-def _faults(case: str) -> list:
+def case_faults(case: str) -> list:
+    """The faults of one pinned case: none, or the catalogue fault at its middle severity."""
     if case in ("fault-free", "actions"):
         return []
     entry = attacks.CATALOGUE[case]
     severity = entry.steps[len(entry.steps) // 2]
     return [attacks.make(case, None if entry.severity_is_count else "cav_1", severity)]
+
+
+def case_actions(env, case: str, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One round's actions of a pinned case: honest zeros, and for ``"actions"`` uniform random
+    actions of cav_1 and cis_0 drawn from ``rng``."""
+    actions = {}
+    for a in env.agents:
+        space = env.action_space(a)
+        act = np.zeros(space.shape, np.float32)
+        if case == "actions" and a in ("cav_1", "cis_0"):
+            act = rng.uniform(space.low, space.high).astype(np.float32)
+        actions[a] = act
+    return actions
 
 
 class _Record:
@@ -140,7 +154,7 @@ def episode_record(bank: Path | None, defense: str, case: str) -> dict:
         else {"scene": "live", "max_rounds": LIVE_ROUNDS}
     )
     env = conclave_env.parallel_env(
-        defense=defense, faults=_faults(case), info_level="full", **scene
+        defense=defense, faults=case_faults(case), info_level="full", **scene
     )
     rng = np.random.default_rng(SEED)
     rec = _Record()
@@ -149,13 +163,7 @@ def episode_record(bank: Path | None, defense: str, case: str) -> dict:
     rec.discrete(_walk(rec, "info", list(infos.values())))
     rounds = 0
     while env.agents:
-        actions = {}
-        for a in env.agents:
-            space = env.action_space(a)
-            act = np.zeros(space.shape, np.float32)
-            if case == "actions" and a in ("cav_1", "cis_0"):
-                act = rng.uniform(space.low, space.high).astype(np.float32)
-            actions[a] = act
+        actions = case_actions(env, case, rng)
         obs, rewards, terms, truncs, infos = env.step(actions)
         verdict = env.unwrapped.last_round.verdict
         step = [sorted(terms.items()), sorted(truncs.items())]

@@ -16,9 +16,9 @@ import sys
 import numpy as np
 import pytest
 
-import attacks
 import conclave_env
 from conclave_env import kernels
+from tests.regression.equivalence import case_actions, case_faults
 
 RTOL = 1e-9
 ATOL = 1e-12
@@ -39,20 +39,12 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def _faults(case: str) -> list:
-    if case in ("fault-free", "actions"):
-        return []
-    entry = attacks.CATALOGUE[case]
-    severity = entry.steps[len(entry.steps) // 2]
-    return [attacks.make(case, None if entry.severity_is_count else "cav_1", severity)]
-
-
 def play(bank, defense: str, case: str, kernel: str, rounds: int, seed: int = 7) -> list:
     """Every round's outputs of one seeded episode: (obs, rewards, terms, truncs, infos,
     verdicts, rejected, agreement, fused track ids, fused positions, covariances)."""
     env = conclave_env.parallel_env(
         defense=defense,
-        faults=_faults(case),
+        faults=case_faults(case),
         info_level="full",
         bank=bank,
         max_rounds=rounds,
@@ -61,14 +53,7 @@ def play(bank, defense: str, case: str, kernel: str, rounds: int, seed: int = 7)
     rng = np.random.default_rng(seed)
     out = [env.reset(seed=seed)]
     while env.agents:
-        actions = {}
-        for a in env.agents:
-            space = env.action_space(a)
-            act = np.zeros(space.shape, np.float32)
-            if case == "actions" and a in ("cav_1", "cis_0"):
-                act = rng.uniform(space.low, space.high).astype(np.float32)
-            actions[a] = act
-        step = env.step(actions)
+        step = env.step(case_actions(env, case, rng))
         last = env.unwrapped.last_round
         v = last.verdict
         verdicts = {n: (p.trust, p.flagged, p.status, p.reason) for n, p in v.participants.items()}
