@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from conclave_env.argtypes import positive_int
+from conclave_env.argtypes import non_negative_int, positive_int
 from conclave_env.errors import ConfigError
 
 HELP = "benchmark defenses: detection, learned attackers and cost in one leaderboard"
@@ -49,6 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(
             f"--{name}", type=positive_int, default=None, help=f"{what} (default: the preset's)"
         )
+    parser.add_argument(
+        "--rl-timesteps",
+        type=non_negative_int,
+        default=None,
+        help="PPO steps per defense, 0 for none (default: the preset's; full: 100000)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed, default 0")
     parser.add_argument(
         "--workers", type=positive_int, default=None, help="processes, default: all cores"
@@ -70,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.faults is not None:
         overrides["faults"] = _names(args.faults)
-    for key in ("iterations", "population", "episodes", "attack_rounds", "warmup"):
+    for key in ("iterations", "population", "episodes", "attack_rounds", "warmup", "rl_timesteps"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
     if args.target is not None:
