@@ -190,3 +190,26 @@ def test_module_imports_in_its_own_process(name):
         [sys.executable, "-c", f"import {name}"], capture_output=True, text=True, env=env
     )
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_bank_rounds_do_not_import_highway_env(small_bank):
+    """A process replaying the scene bank never loads highway-env (nor matplotlib or pandas,
+    which it brings): the bank holds the traffic, and the live scene is imported on use."""
+    code = (
+        "import sys, conclave_env\n"
+        f"env = conclave_env.parallel_env(bank={str(small_bank)!r}, max_rounds=5)\n"
+        "env.reset(seed=3)\n"
+        "for _ in range(3):\n"
+        "    env.step({a: env.action_space(a).sample() * 0 for a in env.agents})\n"
+        "print(sorted(m for m in ('highway_env', 'matplotlib', 'pandas') if m in sys.modules))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"

@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from importlib.metadata import version
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
@@ -26,16 +26,18 @@ from tqdm import tqdm
 from conclave_env.errors import ConfigError, SceneError
 from conclave_env.io import atomic_write, atomic_write_text
 from conclave_env.scene.base import Scene, SceneGeometry, register_scene
-from conclave_env.scene.highway import (
+from conclave_env.scene.intersection import (
     DEFAULT_BASE_SEED,
     DEFAULT_SPAWN_PROBABILITY,
     INTERSECTION,
-    LiveScene,
     intersection_road,
     traffic_constants,
 )
 from conclave_env.scene.truth import TABLE_FIELDS, FrameTable
 from conclave_env.workers import FreshJobError, run_fresh
+
+if TYPE_CHECKING:
+    from conclave_env.scene.highway import LiveScene
 
 BANK_FORMAT = 1
 HIGHWAY_ENV_VERSION = version("highway-env")
@@ -141,6 +143,8 @@ def record_scene(spec: BankSpec, index: int) -> FrameTable:
 
 def _live_intersection(spec: BankSpec) -> LiveScene:
     """highway-env's intersection, seeded ``spec.base_seed + k`` for scene ``k``."""
+    from conclave_env.scene.highway import LiveScene
+
     return LiveScene(
         spec.n_cavs,
         spec.frame_hz,

@@ -17,7 +17,16 @@ import warnings
 import gymnasium
 import numpy as np
 
-from conclave_env.scene.base import Scene, SceneGeometry, register_scene
+from conclave_env.scene.base import Scene
+from conclave_env.scene.intersection import (
+    CAV_ENTRY_LONGITUDINAL,
+    DEFAULT_SPAWN_PROBABILITY,
+    IDM_SETTINGS,
+    INTERSECTION,
+    LIVE_SCENES,
+    SIMULATION_HZ,
+    STALL_LIMIT_S,
+)
 from conclave_env.scene.regulation import FastRegulatedRoad, FastRoadNetwork
 from conclave_env.scene.truth import FrameTable
 
@@ -25,22 +34,6 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from highway_env.envs.intersection_env import IntersectionEnv
     from highway_env.vehicle.behavior import IDMVehicle
-
-#: highway-env's intersection: the centre is the origin, approaches are 100 m long; the
-#: renderer draws the 150 m square around the centre.
-INTERSECTION = SceneGeometry(center=(0.0, 0.0), radius=20.0, extent=75.0)
-SIMULATION_HZ = 15
-#: Distinct live scenes: scene k runs highway-env with seed ``base_seed + k``.
-LIVE_SCENES = 2**31 - 1
-DEFAULT_SPAWN_PROBABILITY = 0.6
-#: the seed of scene 0 of the default bank and of live scenes (scene k: this + k)
-DEFAULT_BASE_SEED = 20240623
-#: IDM distance wanted (m) and comfort accelerations (m/s^2), set as intersection-v0 does.
-IDM_SETTINGS = (7, 6, -3)
-#: Longitudinal position on the incoming lane where a (re-)entering CAV starts, metres.
-CAV_ENTRY_LONGITUDINAL = 25.0
-#: Seconds a vehicle may stand still inside the junction before it is towed away.
-STALL_LIMIT_S = 5
 
 
 class _TrafficEnv(IntersectionEnv):
@@ -189,16 +182,6 @@ class _TrafficEnv(IntersectionEnv):
         )
 
 
-def traffic_constants() -> dict:
-    """Everything in this module that shapes recorded traffic (a bank's cache key covers it)."""
-    return {
-        "simulation_hz": SIMULATION_HZ,
-        "cav_entry_longitudinal": CAV_ENTRY_LONGITUDINAL,
-        "stall_limit_s": STALL_LIMIT_S,
-        "idm": list(IDM_SETTINGS),
-    }
-
-
 def intersection_road():
     """highway-env's intersection road (lanes only, no vehicles), for drawing."""
     env = _TrafficEnv(0, 1, 0.0)
@@ -297,11 +280,3 @@ class LiveScene(Scene):
 
     def close(self) -> None:
         self._env.close()
-
-
-@register_scene("live")
-def _live(config, bank) -> LiveScene:
-    """``scene="live"``: highway-env steps inside the environment, seeded like the bank."""
-    return LiveScene(
-        config.n_cavs, config.frame_hz, config.max_vehicles, base_seed=DEFAULT_BASE_SEED
-    )
