@@ -1,23 +1,23 @@
-"""``conclave attack``: attack discovery (the options and the run are eval/attack.py's)."""
+"""``conclave attack``: attack discovery (the options and the run are eval/attack/cli.py's)."""
 
 from __future__ import annotations
 
 import argparse
 
-from eval.attack import DESCRIPTION, HELP
+from eval.attack.cli import DESCRIPTION, HELP
 
 __all__ = ["DESCRIPTION", "HELP", "add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The subcommand's options."""
-    from eval import attack
+    from eval.attack import cli
 
-    attack.add_arguments(parser)
+    cli.add_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     """Play every defense against every attacker, write the folder, print the fronts."""
-    from eval import attack
+    from eval.attack import cli
 
-    return attack.run(args)
+    return cli.run(args)

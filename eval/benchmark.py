@@ -11,7 +11,7 @@ project's own parts, each run once per defense on the same scenes and seeds:
    family: ``linear`` (open loop: reads only the round progress, agents/linear.py) and
    ``adaptive`` (reads what the defense publishes, agents/adaptive.py). The full preset adds
    PPO (``rl/<defense>/``, training.train_attacker).
-3. ``attack/<defense>/``: attack discovery (eval/attack.py, ``conclave attack``) on held-out
+3. ``attack/<defense>/``: attack discovery (eval/attack/, ``conclave attack``) on held-out
    episode seeds: honest, random, every fault and scripted attacker, and that defense's
    learned attackers, each measured as damage before the first detection, mean damage per
    round, caught fraction and time to first detection.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -82,7 +83,11 @@ def test_attack_run_writes_report_and_honest_scores_zero(small_bank, tmp_path, m
     e6 = summary["defenses"]["none"]["E6@0.6"]
     assert e6["mean_damage"] > 0 and e6["caught_fraction"] == 0.0
     assert any(b["pareto"] for b in summary["defenses"]["none"].values())
-    assert json.loads((out / "summary.json").read_text())["config"]["rounds"] == ROUNDS
+    config = json.loads((out / "summary.json").read_text())["config"]
+    assert config["rounds"] == ROUNDS
+    # the models' paths are relative to the folder, so the folder moves with its models
+    assert [(out / m).resolve() for m in config["models"]] == [model.resolve()]
+    assert not Path(config["models"][0]).is_absolute()
     assert "## conclave" in (out / "report.md").read_text()
 
 
@@ -125,7 +130,7 @@ def test_cli_attack_subcommand(small_bank, tmp_path, capsys):
 def test_a_separate_runs_model_plays_with_its_partners_models(model, tmp_path):
     import shutil
 
-    from eval.attack import _policies
+    from eval.attack import policies
 
     run = tmp_path / "pair"
     for a in ("cav_1", "cis_0"):
@@ -142,8 +147,8 @@ def test_a_separate_runs_model_plays_with_its_partners_models(model, tmp_path):
     for p in learned:
         assert p.targets == ("cav_1", "cis_0")
         assert p.models == (str(run / "cav_1" / "model.zip"), str(run / "cis_0" / "model.zip"))
-    policies = _policies(learned[0], seed=0)
-    assert set(policies) == {"cav_1", "cis_0"} and policies["cav_1"] is not policies["cis_0"]
+    playing = policies(learned[0], seed=0)
+    assert set(playing) == {"cav_1", "cis_0"} and playing["cav_1"] is not playing["cis_0"]
     # a plain model (no separate run above it) plays its own attackers only
     plain = [p for p in players("cav_1", ["E6"], models=[model]) if p.kind == "learned"]
     assert plain[0].targets == ("cav_1",) and plain[0].models == ()
@@ -163,6 +168,7 @@ def test_an_acting_players_warm_up_runs_in_reset_same_rounds_progress_from_zero(
     import conclave_env
     from agents.scripted import make_scripted
     from eval import attack
+    from eval.attack import play
 
     warmup, seen = 3, []
     scripted = make_scripted("E6", 1.0, seed=0)
@@ -171,7 +177,7 @@ def test_an_acting_players_warm_up_runs_in_reset_same_rounds_progress_from_zero(
         seen.append(obs.copy())
         return scripted(obs)
 
-    monkeypatch.setattr(attack, "_policies", lambda player, seed: {"cav_1": record})
+    monkeypatch.setattr(play, "policies", lambda player, seed: {"cav_1": record})
     player = attack.Player("scripted-E6@1", "scripted", ("cav_1",), fault="E6", severity=1.0)
     ep = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, warmup)
     assert len(seen) == ROUNDS
@@ -268,17 +274,17 @@ def test_an_action_player_from_a_kept_start_plays_the_episode_a_reset_plays(smal
     not played again): the very episode a fresh reset gives; a fault player keeps its own."""
     from eval import attack
 
-    attack._STARTS.clear()
+    attack.STARTS.clear()
     player = attack.Player("scripted-E14@5", "scripted", ("cav_1",), fault="E14", severity=5.0)
     fault = attack.Player("E14@1", "fault", ("cav_1",), fault="E14", severity=1.0)
     first = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
-    assert len(attack._STARTS) == 1
+    assert len(attack.STARTS) == 1
     attack.play_episode("conclave", fault, 0, ROUNDS, small_bank, 3)
-    assert len(attack._STARTS) == 2  # a fault's start is not an action player's
+    assert len(attack.STARTS) == 2  # a fault's start is not an action player's
     kept = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
-    attack._STARTS.clear()
+    attack.STARTS.clear()
     fresh = attack.play_episode("conclave", player, 0, ROUNDS, small_bank, 3)
-    attack._STARTS.clear()
+    attack.STARTS.clear()
     for ep in (kept, fresh):
         assert ep.caught == first.caught and ep.cf_damage == first.cf_damage
         assert ep.reward == first.reward and ep.times == first.times
@@ -341,14 +347,14 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
         return ep
 
     entries = [e for e in attacks.catalogue() if faults is None or e.fault_id in faults]
-    attack._STARTS.clear()
+    attack.STARTS.clear()
     played = []
     try:
         for entry in entries:
             severity = max(entry.steps)
             player = attack.Player(entry.fault_id, "fault", targets, entry.fault_id, severity)
             ep = attack.play_episode(defense, player, 0, ROUNDS, small_bank, warmup)
-            assert len(attack._STARTS) == (1 if warmup else 0)  # one kept start, if any
+            assert len(attack.STARTS) == (1 if warmup else 0)  # one kept start, if any
             ref = reference(entry.fault_id, severity)
             assert ep.times == ref.times and ep.caught == ref.caught, entry.fault_id
             for a, b in zip(ep.fused, ref.fused, strict=True):
@@ -358,7 +364,7 @@ def test_a_fault_player_from_a_kept_start_plays_the_rounds_of_a_fault_set_at_res
         honest_player = attack.Player("honest", "honest", targets)
         honest = attack.play_episode(defense, honest_player, 0, ROUNDS, small_bank, warmup)
     finally:
-        attack._STARTS.clear()
+        attack.STARTS.clear()
     # the faults acted: most change the picture or are caught
     differs = sum(
         ep.caught != honest.caught
