@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.families import register_family
 from conclave_env.config import ScenarioConfig
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE
 from conclave_env.env.observation import TRACK_FEATURES
@@ -85,6 +86,7 @@ def last_action(observation: np.ndarray, n_participants: int) -> np.ndarray:
     return obs[end - ACTION_SIZE : end]
 
 
+@register_family(FAMILY)
 @dataclass(frozen=True)
 class AdaptiveAttack:
     """Per attacker: raw action ``weights @ features(obs) + echo * last_action(obs)``."""

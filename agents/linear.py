@@ -24,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.families import FAMILIES, register_family
 from conclave_env.env.actions import ACTION_FIELDS, ACTION_SIZE
 from conclave_env.errors import ConfigError
 
 PROGRESS_INDEX = 4  # the observation's round progress (conclave_env/env/observation.py)
 
 
+@register_family("linear")
 @dataclass(frozen=True)
 class LinearAttack:
     """Per attacker: raw action ``base + ramp * progress`` (arrays of shape (A, 10))."""
@@ -87,11 +89,10 @@ class LinearAttack:
     @staticmethod
     def from_json(data: Mapping) -> LinearAttack:
         """Parse the JSON form; ConfigError naming what is wrong. A model of the adaptive
-        family (``"family": "adaptive"``, agents/adaptive.py) is read by its own class."""
+        family (``"family": "adaptive"``, agents/adaptive.py, or any registered family's name,
+        agents/families.py) is read by its own class."""
         if isinstance(data, Mapping) and data.get("family", "linear") != "linear":
-            from agents.adaptive import AdaptiveAttack
-
-            return AdaptiveAttack.from_json(data)
+            return FAMILIES.lookup(data["family"]).from_json(data)
         fields = data.get("fields") if isinstance(data, Mapping) else None
         if not isinstance(fields, list) or fields != list(ACTION_FIELDS):
             raise ConfigError("model", "not a linear attack of this action schema")

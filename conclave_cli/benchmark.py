@@ -13,10 +13,11 @@ HELP = "benchmark defenses: detection, learned attackers and cost in one leaderb
 DESCRIPTION = (
     "For each defense (default: every registered one), run the detection campaign, attack "
     "discovery with the best fault and scripted attacker, learned attackers searched against "
-    "that defense (open-loop and adaptive families; PPO too with --preset full), measured on "
-    "held-out seeds, and its rounds per second; write leaderboard.md, leaderboard.json, plots "
-    "and benchmark.json (the command and every seed) into --out. --preset quick is budgeted "
-    "for 10 minutes on two cores; --preset full is the paper-scale answer."
+    "that defense (one per registered policy family, open-loop and adaptive; PPO too with "
+    "--preset full), measured on held-out seeds, and its rounds per second; write "
+    "leaderboard.md, leaderboard.json, plots and benchmark.json (the command and every seed) "
+    "into --out. --preset quick is budgeted for 10 minutes on two cores; --preset full is the "
+    "paper-scale answer."
 )
 
 
@@ -35,6 +36,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated registered defenses (default: every registered one)",
     )
     parser.add_argument("--faults", default=None, help="comma-separated faults (default: all)")
+    from agents.families import family_names
+
+    parser.add_argument(
+        "--families",
+        default=None,
+        help="comma-separated policy families searched against each defense, of "
+        f"{', '.join(family_names())} (default: every registered one)",
+    )
     parser.add_argument("--target", default=None, help="attacking participant (default cav_1)")
     parser.add_argument(
         "--attack-seeds", default=None, help="held-out episode seeds, comma-separated"
@@ -76,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {}
     if args.faults is not None:
         overrides["faults"] = _names(args.faults)
+    if args.families is not None:
+        overrides["families"] = tuple(_names(args.families))
     for key in ("iterations", "population", "episodes", "attack_rounds", "warmup", "rl_timesteps"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)

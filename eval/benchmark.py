@@ -8,8 +8,9 @@ project's own parts, each run once per defense on the same scenes and seeds:
    under a fault.
 2. ``search/<defense>/<family>/``: learned attackers found against that defense by the
    cross-entropy search (training/search.py) within the preset's budget, one per policy
-   family: ``linear`` (open loop: reads only the round progress, agents/linear.py) and
-   ``adaptive`` (reads what the defense publishes, agents/adaptive.py). The full preset adds
+   family, by default every registered one (agents/families.py): ``linear`` (open loop: reads
+   only the round progress, agents/linear.py), ``adaptive`` (reads what the defense
+   publishes, agents/adaptive.py) and any plug-in's. The full preset adds
    PPO (``rl/<defense>/``, training.train_attacker).
 3. ``attack/<defense>/``: attack discovery (eval/attack/, ``conclave attack``) on held-out
    episode seeds: honest, random, every fault and scripted attacker, and that defense's
@@ -48,7 +49,6 @@ import numpy as np
 from conclave_env.errors import ConfigError
 from conclave_env.io import atomic_write_text
 
-FAMILIES = ("linear", "adaptive")
 PARTS = ("campaign", "search", "rl", "attack", "cost")
 BENCHMARK_JSON = "benchmark.json"
 DONE_JSON = "done.json"
@@ -67,7 +67,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "attack_rounds": 30,
         "warmup": 20,
         "steps": 1,
-        "families": FAMILIES,
+        "families": None,  # every registered family (agents/families.py)
         "iterations": 3,
         "population": 8,
         "episodes": 1,
@@ -84,7 +84,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "attack_rounds": 100,
         "warmup": 60,
         "steps": 3,
-        "families": FAMILIES,
+        "families": None,  # every registered family (agents/families.py)
         "iterations": 10,
         "population": 16,
         "episodes": 2,
@@ -100,6 +100,13 @@ def default_defenses() -> tuple[str, ...]:
     from conclave_env.defense import DEFENSES
 
     return tuple(DEFENSES)
+
+
+def default_families() -> tuple[str, ...]:
+    """Every registered policy family (agents/families.py): linear, adaptive, any plug-in's."""
+    from agents.families import family_names
+
+    return family_names()
 
 
 def _int(field: str, value: Any, low: int) -> int:
@@ -170,10 +177,14 @@ class BenchmarkSpec:
             or any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in seeds)
         ):
             raise ConfigError("attack_seeds", f"must be non-negative integers, got {seeds!r}")
-        families = tuple(values["families"])
+        families = values["families"]
+        known_families = default_families()
+        families = known_families if families is None else tuple(families)
+        if not families or len(set(families)) != len(families):
+            raise ConfigError("families", f"need distinct policy families, got {families!r}")
         for f in families:
-            if f not in FAMILIES:
-                raise ConfigError("families", f"unknown family {f!r} (known: {FAMILIES})")
+            if f not in known_families:
+                raise ConfigError("families", f"unknown family {f!r} (known: {known_families})")
         from eval.attack import parse_targets
 
         target = ",".join(parse_targets(values["target"]))
@@ -272,8 +283,6 @@ def search_job(
 ) -> dict[str, Any]:
     """One cross-entropy search of ``family`` against ``defense`` (one process): model.json;
     with ``key``, done.json marks the folder finished as soon as it is."""
-    from agents.adaptive import AdaptiveAttack
-    from agents.linear import LinearAttack
     from training.search import search_attacker
 
     folder = Path(out)
@@ -293,7 +302,7 @@ def search_job(
         workers=1,
         progress=False,
         tensorboard=False,
-        family={"linear": LinearAttack, "adaptive": AdaptiveAttack}[family],
+        family=family,
         warmup_rounds=spec["warmup"],
     )
     times = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
@@ -638,10 +647,10 @@ def _seeds(spec: BenchmarkSpec) -> dict[str, Any]:
 
 
 __all__ = [
-    "FAMILIES",
     "PRESETS",
     "BenchmarkSpec",
     "default_defenses",
+    "default_families",
     "measure_cost",
     "run_benchmark",
     "run_jobs",

@@ -4,10 +4,11 @@ Why beside PPO and SAC: against CONClave the attacks that stay hidden longest ar
 ones (a constant pose offset: the scripted E14), and a per-round Gaussian exploration seldom
 plays the same perturbation for many rounds: PPO stays honest at 20,000 steps and is caught in
 a fifth of the rounds at 100,000 (docs/results/attackers/README.md). A search over whole
-open-loop attacks explores consistent attacks directly. The family is agents/linear.py: per attacker
-a raw action ``base + ramp * progress`` (20 numbers per attacker, one set per colluding
-attacker), through the env's gate: a component acts only once its value leaves the dead zone
-(|a| > 0.5).
+open-loop attacks explores consistent attacks directly. The default family is agents/linear.py:
+per attacker a raw action ``base + ramp * progress`` (20 numbers per attacker, one set per
+colluding attacker), through the env's gate: a component acts only once its value leaves the
+dead zone (|a| > 0.5). ``family`` names any registered family (agents/families.py: ``linear``,
+``adaptive``, a plug-in's).
 
 The method (Rubinstein's cross-entropy method, with the decaying extra noise of Szita and
 Lorincz 2006 so the search does not collapse early):
@@ -44,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.families import family_class
 from agents.linear import LinearAttack
 from conclave_env.env.actions import ACTION_SIZE
 from conclave_env.env.starts import EpisodeStarts
@@ -141,17 +143,18 @@ def search_attacker(
     workers: int = 1,
     progress: bool = True,
     tensorboard: bool = True,
-    family: type = LinearAttack,
+    family: str | type = "linear",
     **env_kwargs: Any,
 ) -> Path:
-    """Search a linear attack by the cross-entropy method; returns the path of model.json.
+    """Search an attack of ``family`` by the cross-entropy method; returns model.json's path.
 
     ``env_kwargs`` go to the game (``warmup_rounds``, ``end_on_caught``, ``reward_weights``,
     ...). ``tensorboard``: the curve's scalars also as TensorBoard logs in ``out/tensorboard``
-    (when the package is installed). ``family``: the policy family searched (LinearAttack, or
-    agents/adaptive.py's AdaptiveAttack). The module docstring says what is searched and how."""
+    (when the package is installed). ``family``: the policy family searched, a registered
+    name (agents/families.py) or a family class. The module docstring says what and how."""
     if not isinstance(defense, str):
         raise ConfigError("defense", "the search plays a defense by its registered name")
+    family = family_class(family)
     attackers = parse_attackers(attacker)
     check_target(defense, attackers, env_kwargs)
     iterations = int_at_least("iterations", iterations, 1)
