@@ -44,7 +44,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated policy families searched against each defense, of "
         f"{', '.join(family_names())} (default: every registered one)",
     )
-    parser.add_argument("--target", default=None, help="attacking participant (default cav_1)")
+    parser.add_argument(
+        "--targets",
+        "--target",
+        dest="targets",
+        default=None,
+        help="comma-separated targets, each a participant or colluders joined by + (e.g. "
+        "cav_1,cis_0,cav_3,cav_1+cav_2; default: the preset's, quick cav_1, full those four)",
+    )
     parser.add_argument(
         "--attack-seeds", default=None, help="held-out episode seeds, comma-separated"
     )
@@ -90,8 +97,8 @@ def run(args: argparse.Namespace) -> int:
     for key in ("iterations", "population", "episodes", "attack_rounds", "warmup", "rl_timesteps"):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
-    if args.target is not None:
-        overrides["target"] = args.target
+    if args.targets is not None:
+        overrides["targets"] = args.targets
     if args.attack_seeds is not None:
         seeds = []
         for s in _names(args.attack_seeds):
@@ -118,10 +125,12 @@ def run(args: argparse.Namespace) -> int:
         if len(sys.argv) > 1 and sys.argv[1] == "benchmark"
         else None,
     )
+    several = len(board["targets"]) > 1
     for r in board["rows"]:
         w = r["worst_case"]
+        name = f"{r['defense']} / {r['target']}" if several else r["defense"]
         print(
-            f"{r['defense']}: detection {r['detection']['all']}, worst attacker {w['player']} "
+            f"{name}: detection {r['detection']['all']}, worst attacker {w['player']} "
             f"({w['damage_before_detection']} damage before detection), "
             f"{r['cost']['rounds_per_s']} rounds/s"
         )

@@ -6,13 +6,16 @@ project's own parts, each run once per defense on the same scenes and seeds:
 1. ``campaign/``: the detection campaign (eval/campaign.py, ``conclave eval``; the quick or the
    paper protocol): per-class detection, mean time to detection, false alarms fault-free and
    under a fault.
-2. ``search/<defense>/<family>/``: learned attackers found against that defense by the
+Every attacker part runs once per target of the spec (``targets``: a participant such as
+``cav_1``, a CIS, or colluders joined by ``+`` such as ``cav_1+cav_2``), in a folder of its own.
+
+2. ``search/<defense>/<target>/<family>/``: learned attackers found against that defense by the
    cross-entropy search (training/search.py) within the preset's budget, one per policy
    family, by default every registered one (agents/families.py): ``linear`` (open loop: reads
    only the round progress, agents/linear.py), ``adaptive`` (reads what the defense
    publishes, agents/adaptive.py) and any plug-in's. The full preset adds
-   PPO (``rl/<defense>/``, training.train_attacker).
-3. ``attack/<defense>/``: attack discovery (eval/attack/, ``conclave attack``) on held-out
+   PPO (``rl/<defense>/<target>/``, training.train_attacker).
+3. ``attack/<defense>/<target>/``: attack discovery (eval/attack/, ``conclave attack``) on held-out
    episode seeds: honest, random, every fault and scripted attacker, and that defense's
    learned attackers, each measured as damage before the first detection, mean damage per
    round, caught fraction and time to first detection.
@@ -20,13 +23,13 @@ project's own parts, each run once per defense on the same scenes and seeds:
    timed in this process one defense after the other), with raw highway-env's steps per
    second measured alongside (the ratio, as benchmarks/bench_env.py reports it).
 
-Then ``leaderboard.json`` / ``leaderboard.md`` (one row per defense), the plots
+Then ``leaderboard.json`` / ``leaderboard.md`` (one row per defense and target), the plots
 (``detection.png``: per-class detection per defense; ``pareto.png``: damage against caught
 fraction, every defense's Pareto front on one figure; ``adaptivity.png``: what adaptivity buys)
 and ``benchmark.json`` (the spec, the command, every seed, the parts' wall and CPU time).
 
-Every part is a pure function of the spec: a job's result depends on its defense, family and
-seeds only, so the folder is the same with 1 worker, N workers or Ray (tested; the cost's
+Every part is a pure function of the spec: a job's result depends on its defense, target,
+family and seeds only, so the folder is the same with 1 worker, N workers or Ray (tested; the cost's
 timings aside). ``resume``: parts whose ``done.json`` matches the spec are not recomputed,
 and the campaign resumes test by test.
 """
@@ -56,13 +59,20 @@ COST_JSON = "cost.json"
 #: untimed honest rounds before the cost is timed (TruPercept scores nobody in its first 25 s)
 COST_WARMUP = 30
 
+#: the full preset's targets: a CAV (cav_1), a CIS (cis_0, the first roadside unit; both are
+#: camera-only), the CAV that leaves the junction first (cav_3: on the default bank it reaches
+#: its exit first on every held-out seed 0-4, at rounds 11-21, tied with cav_1 on seed 4, and
+#: most often: 5-7 times in 160 rounds; a CAV that leaves re-enters on another approach as the
+#: same participant) and a colluding pair
+FULL_TARGETS = ("cav_1", "cis_0", "cav_3", "cav_1+cav_2")
+
 #: what each preset runs; ``BenchmarkSpec.create`` takes any of these keys as an override
 PRESETS: dict[str, dict[str, Any]] = {
     # budgeted for 10 minutes on two cores (docs/results/benchmark/quick: the measured times)
     "quick": {
         "protocol": "quick",
         "runs": 1,
-        "target": "cav_1",
+        "targets": ("cav_1",),
         "attack_seeds": (0, 1),
         "attack_rounds": 30,
         "warmup": 20,
@@ -79,7 +89,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "full": {
         "protocol": "paper",
         "runs": None,
-        "target": "cav_1",
+        "targets": FULL_TARGETS,
         "attack_seeds": (0, 1, 2, 3, 4),
         "attack_rounds": 100,
         "warmup": 60,
@@ -109,6 +119,39 @@ def default_families() -> tuple[str, ...]:
     return family_names()
 
 
+def parse_target_specs(value: str | Sequence[str]) -> tuple[str, ...]:
+    """The benchmark's targets from "cav_1,cis_0,cav_1+cav_2" or a sequence of such specs: each
+    a participant, or colluders joined by ``+``; ConfigError naming ``targets`` if one is
+    unknown, empty or repeated."""
+    from conclave_env.config import ScenarioConfig
+    from eval.attack import parse_targets
+
+    items = value.split(",") if isinstance(value, str) else value
+    if isinstance(items, bytes) or not isinstance(items, Sequence) or not items:
+        raise ConfigError("targets", f"must name participants, got {value!r}")
+    known = ScenarioConfig.create().agent_names
+    out = []
+    for item in items:
+        if not isinstance(item, str):
+            raise ConfigError("targets", f"a target is a participant's name, got {item!r}")
+        try:
+            names = parse_targets(item.split("+"))
+        except ConfigError as exc:
+            raise ConfigError("targets", exc.message) from None
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise ConfigError("targets", f"unknown participants {unknown} (known: {known})")
+        out.append("+".join(names))
+    if len(set(out)) != len(out):
+        raise ConfigError("targets", f"a target is listed twice: {out}")
+    return tuple(out)
+
+
+def attackers_of(target: str) -> tuple[str, ...]:
+    """The participants a target spec names ("cav_1+cav_2": both, colluding)."""
+    return tuple(target.split("+"))
+
+
 def _int(field: str, value: Any, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise ConfigError(field, f"must be an integer >= {low}, got {value!r}")
@@ -124,7 +167,7 @@ class BenchmarkSpec:
     seed: int
     protocol: str
     runs: int | None
-    target: str
+    targets: tuple[str, ...]
     attack_seeds: tuple[int, ...]
     attack_rounds: int
     warmup: int
@@ -185,22 +228,14 @@ class BenchmarkSpec:
         for f in families:
             if f not in known_families:
                 raise ConfigError("families", f"unknown family {f!r} (known: {known_families})")
-        from eval.attack import parse_targets
-
-        target = ",".join(parse_targets(values["target"]))
-        from conclave_env.config import ScenarioConfig
-
-        known_agents = ScenarioConfig.create().agent_names
-        unknown = [t for t in target.split(",") if t not in known_agents]
-        if unknown:
-            raise ConfigError("target", f"unknown participants {unknown} (known: {known_agents})")
+        targets = parse_target_specs(values["targets"])
         spec = BenchmarkSpec(
             preset=preset,
             defenses=defenses,
             seed=seed,
             protocol=values["protocol"],
             runs=values["runs"],
-            target=target,
+            targets=targets,
             attack_seeds=tuple(seeds),
             attack_rounds=values["attack_rounds"],
             warmup=values["warmup"],
@@ -279,10 +314,16 @@ def _finish(out: str, key: dict | None, result: dict) -> dict:
 
 
 def search_job(
-    out: str, defense: str, family: str, spec: dict, bank: str | None, key: dict | None = None
+    out: str,
+    defense: str,
+    target: str,
+    family: str,
+    spec: dict,
+    bank: str | None,
+    key: dict | None = None,
 ) -> dict[str, Any]:
-    """One cross-entropy search of ``family`` against ``defense`` (one process): model.json;
-    with ``key``, done.json marks the folder finished as soon as it is."""
+    """One cross-entropy search of ``family`` for ``target`` against ``defense`` (one
+    process): model.json; with ``key``, done.json marks the folder finished as soon as it is."""
     from training.search import search_attacker
 
     folder = Path(out)
@@ -291,7 +332,7 @@ def search_job(
     t0, c0 = time.perf_counter(), time.process_time()
     model = search_attacker(
         defense,
-        spec["target"],
+        attackers_of(target),
         iterations=spec["iterations"],
         population=spec["population"],
         episodes=spec["episodes"],
@@ -310,46 +351,56 @@ def search_job(
 
 
 def rl_job(
-    out: str, defense: str, spec: dict, bank: str | None, key: dict | None = None
+    out: str, defense: str, target: str, spec: dict, bank: str | None, key: dict | None = None
 ) -> dict[str, Any]:
-    """PPO against ``defense`` for the spec's timesteps (the full preset): model.zip."""
+    """PPO for ``target`` against ``defense`` for the spec's timesteps (the full preset):
+    model.zip."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    model = _train_rl(Path(out), defense, attackers_of(target), spec, bank)
+    times = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+    return _finish(out, key, {"model": str(model), **times})
+
+
+def _train_rl(
+    out: Path, defense: str, attackers: tuple[str, ...], spec: dict, bank: str | None
+) -> Path:
+    """The RL attacker of one job: PPO with one shared policy for ``attackers``."""
     from training import train_attacker
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    model = train_attacker(
-        defense,
-        spec["target"],
-        "PPO",
+    return train_attacker(
+        defense=defense,
+        attacker=attackers,
+        algorithm="PPO",
         timesteps=spec["rl_timesteps"],
         seed=spec["seed"],
-        out=Path(out),
+        out=out,
         bank=bank,
         max_rounds=spec["attack_rounds"],
         progress=False,
         tensorboard=False,
         torch_threads=1,
-        warmup_rounds=spec["warmup"],
+        env_kwargs={"warmup_rounds": spec["warmup"]},
     )
-    times = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
-    return _finish(out, key, {"model": str(model), **times})
 
 
 def attack_job(
     out: str,
     defense: str,
+    target: str,
     models: list[str],
     spec: dict,
     bank: str | None,
     key: dict | None = None,
 ) -> dict[str, Any]:
-    """Attack discovery against ``defense`` on the held-out seeds, its learned models in."""
+    """Attack discovery of ``target`` against ``defense`` on the held-out seeds, its learned
+    models in."""
     from eval.attack import run_attack
 
     t0, c0 = time.perf_counter(), time.process_time()
     run_attack(
         out,
         defenses=[defense],
-        target=spec["target"],
+        target=attackers_of(target),
         faults=None if spec["faults"] is None else list(spec["faults"]),
         n_steps=spec["steps"],
         seeds=list(spec["attack_seeds"]),
@@ -568,40 +619,40 @@ def run_benchmark(
         ),
         work=_campaign_todo(out / "campaign", cs),
     )
-    # 2. the searches, one job per (defense, family); PPO in the full preset
-    search_jobs, search_dirs = [], []
+    # 2. the searches, one job per (defense, target, family); PPO in the full preset
+    search_jobs = []
     for d in spec.defenses:
-        for f in spec.families:
-            folder = out / "search" / d / f
-            search_dirs.append(folder)
-            if not _done(folder, key):
-                search_jobs.append((search_job, (str(folder), d, f, sj, bank_s, key)))
+        for t in spec.targets:
+            for f in spec.families:
+                folder = part_dir(out, "search", d, t) / f
+                if not _done(folder, key):
+                    search_jobs.append((search_job, (str(folder), d, t, f, sj, bank_s, key)))
 
     def searches():
         run_jobs(search_jobs, workers, backend, address, "search", progress)
 
     timed("search", searches, work=bool(search_jobs))
-    rl_dirs = []
     if spec.rl_timesteps:
         rl_jobs = []
         for d in spec.defenses:
-            folder = out / "rl" / d
-            rl_dirs.append(folder)
-            if not _done(folder, key):
-                rl_jobs.append((rl_job, (str(folder), d, sj, bank_s, key)))
+            for t in spec.targets:
+                folder = part_dir(out, "rl", d, t)
+                if not _done(folder, key):
+                    rl_jobs.append((rl_job, (str(folder), d, t, sj, bank_s, key)))
 
         def rls():
             run_jobs(rl_jobs, workers, backend, address, "rl", progress)
 
         timed("rl", rls, work=bool(rl_jobs))
-    # 3. attack discovery per defense, its learned attackers included, on held-out seeds
+    # 3. attack discovery per defense and target, its learned attackers in, on held-out seeds
     attack_jobs = []
     for d in spec.defenses:
-        folder = out / "attack" / d
-        models = [str(out / "search" / d / f / "model.json") for f in spec.families]
-        models += [str(out / "rl" / d / "model.zip")] if spec.rl_timesteps else []
-        if not _done(folder, key):
-            attack_jobs.append((attack_job, (str(folder), d, models, sj, bank_s, key)))
+        for t in spec.targets:
+            folder = part_dir(out, "attack", d, t)
+            models = [str(part_dir(out, "search", d, t) / f / "model.json") for f in spec.families]
+            models += [str(part_dir(out, "rl", d, t) / "model.zip")] if spec.rl_timesteps else []
+            if not _done(folder, key):
+                attack_jobs.append((attack_job, (str(folder), d, t, models, sj, bank_s, key)))
 
     def attacks_():
         run_jobs(attack_jobs, workers, backend, address, "attack", progress)
@@ -617,6 +668,11 @@ def run_benchmark(
     board = write_leaderboard(out, spec)
     atomic_write_text(out / BENCHMARK_JSON, json.dumps(record, indent=1) + "\n")
     return board
+
+
+def part_dir(out: Path, part: str, defense: str, target: str) -> Path:
+    """The folder of one job of an attacker part: ``<part>/<defense>/<target>``."""
+    return Path(out) / part / defense / target
 
 
 def _campaign_todo(folder: Path, cs) -> bool:
@@ -651,6 +707,8 @@ __all__ = [
     "BenchmarkSpec",
     "default_defenses",
     "default_families",
+    "parse_target_specs",
+    "part_dir",
     "measure_cost",
     "run_benchmark",
     "run_jobs",

@@ -1,11 +1,14 @@
 """The benchmark's leaderboard and plots, read from the parts' own files in its folder.
 
-``leaderboard.json``: one row per defense with the campaign's detection (per class, all, MTTD,
-false alarms fault-free and under a fault), each attacker's measures on the held-out seeds
+``leaderboard.json``: one row per defense and target with the campaign's detection (the
+defense's: per class, all, MTTD, false alarms fault-free and under a fault, the same in each of
+its rows), each attacker's measures of that target on the held-out seeds
 (the best fault and the best scripted attacker by damage before detection, every learned
 attacker), the worst of them, what the adaptive family gains over the open-loop one, and the
-cost. ``leaderboard.md`` shows the same as tables; ``detection.png``, ``pareto.png`` and
-``adaptivity.png`` plot them.
+cost (the defense's). ``leaderboard.md`` shows the same as tables (detection and cost per
+defense, the attackers per defense and target, a target column only when there are several;
+a leaderboard of one target, written before targets were a list, renders as it did);
+``detection.png``, ``pareto.png`` and ``adaptivity.png`` plot them.
 """
 
 from __future__ import annotations
@@ -15,11 +18,14 @@ from pathlib import Path
 from typing import Any
 
 from conclave_env.io import atomic_write_text
+from eval.benchmark import part_dir
 
 CLASSES = ("sensor_extrinsics", "injection_removal", "software", "communication")
 MEASURES = ("damage_before_detection", "mean_damage", "caught_fraction", "time_to_detection_s")
 LEADERBOARD_JSON = "leaderboard.json"
 LEADERBOARD_MD = "leaderboard.md"
+#: line styles of the Pareto fronts, one per target (colours: one per defense)
+FRONT_STYLES = ("-o", "--s", ":^", "-.D", "-v")
 
 
 def _r(x: Any, nd: int = 4) -> Any:
@@ -44,18 +50,23 @@ def _learned_names(spec) -> list[str]:
     return list(spec.families) + (["ppo"] if spec.rl_timesteps else [])
 
 
+def _attack_block(out: Path, defense: str, target: str) -> dict:
+    """Attack discovery's summary of ``defense`` for ``target``, per player."""
+    path = part_dir(out, "attack", defense, target) / "summary.json"
+    return json.loads(path.read_text())["defenses"][defense]
+
+
 def leaderboard(out: Path, spec) -> dict[str, Any]:
     """The leaderboard's content from ``out``'s campaign, attack, search and cost files."""
     campaign = json.loads((out / "campaign" / "summary.json").read_text())["defenses"]
     cost = json.loads((out / "cost.json").read_text())
     raw = (cost.get("raw_highway") or {}).get("steps_per_s")
     rows = []
-    for d in spec.defenses:
+    for d, t in ((d, t) for d in spec.defenses for t in spec.targets):
         det = campaign.get(d, {})
         classes = det.get("classes", {})
         every = det.get("all", {})
-        attack = json.loads((out / "attack" / d / "summary.json").read_text())
-        block = attack["defenses"][d]
+        block = _attack_block(out, d, t)
         learned = {}
         for i, label in enumerate(_learned_names(spec)):
             names = [n for n in block if n.startswith(f"learned-{i}-") and "sampled" not in n]
@@ -63,7 +74,7 @@ def leaderboard(out: Path, spec) -> dict[str, Any]:
                 learned[label] = _attacker(names[0], block[names[0]])
         search = {}
         for f in spec.families:
-            record = json.loads((out / "search" / d / f / "training.json").read_text())
+            record = json.loads((part_dir(out, "search", d, t) / f / "training.json").read_text())
             last = record["iterations"][-1]
             search[f] = {
                 "iterations": len(record["iterations"]),
@@ -83,6 +94,7 @@ def leaderboard(out: Path, spec) -> dict[str, Any]:
         rows.append(
             {
                 "defense": d,
+                "target": t,
                 "detection": {
                     "classes": {k: _r(classes.get(k, {}).get("detection_rate")) for k in CLASSES},
                     "all": _r(every.get("detection_rate")),
@@ -108,7 +120,7 @@ def leaderboard(out: Path, spec) -> dict[str, Any]:
         )
     return {
         "preset": spec.preset,
-        "target": spec.target,
+        "targets": list(spec.targets),
         "held_out_seeds": list(spec.attack_seeds),
         "attack_rounds": spec.attack_rounds,
         "warmup_rounds": spec.warmup,
@@ -136,16 +148,34 @@ def _cell(a: dict | None) -> str:
     )
 
 
+def _targets(board: dict) -> list[str]:
+    """The board's targets (a board written before targets were a list names one)."""
+    return list(board["targets"]) if "targets" in board else [board["target"]]
+
+
+def _per_defense(rows: list[dict]) -> list[dict]:
+    """The first row of each defense, in order (detection and cost are the defense's)."""
+    return list({r["defense"]: r for r in reversed(rows)}.values())[::-1]
+
+
+def _label(row: dict, several: bool) -> str:
+    return f"{row['defense']} / {row['target']}" if several else row["defense"]
+
+
 def markdown(board: dict) -> str:
-    """leaderboard.md: detection, the adversarial part and the cost, one row per defense."""
+    """leaderboard.md: detection and cost per defense, the attackers per defense and target."""
     b = board["search_budget"]
+    targets = _targets(board)
+    several = len(targets) > 1
+    folders = "attack/<defense>/<target>/" if "targets" in board else "attack/<defense>/"
     lines = [
         "# Benchmark: defenses against faults and learned attackers",
         "",
         f"Preset {board['preset']}. Detection: the campaign (campaign/report.md). Attackers: "
-        f"target {board['target']}, held-out seeds {board['held_out_seeds']}, "
+        f"target{'s' if several else ''} {', '.join(targets)}, held-out seeds "
+        f"{board['held_out_seeds']}, "
         f"{board['warmup_rounds']} honest rounds then {board['attack_rounds']} attacked rounds "
-        f"(attack/<defense>/report.md). Learned attackers trained against each defense: the "
+        f"({folders}report.md). Learned attackers trained against each defense: the "
         f"cross-entropy search, {b['iterations']} iterations x {b['population']} candidates x "
         f"{b['episodes']} episode(s) per family"
         + (f", PPO {b['rl_timesteps']} steps" if b["rl_timesteps"] else "")
@@ -157,7 +187,7 @@ def markdown(board: dict) -> str:
         "| false alarms fault-free | false alarms under fault |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in board["rows"]:
+    for r in _per_defense(board["rows"]):
         d = r["detection"]
         cls = " | ".join(_f(d["classes"][k], ".0%") for k in CLASSES)
         lines.append(
@@ -166,6 +196,7 @@ def markdown(board: dict) -> str:
             f"{_f(d['false_alarm_rate_under_fault'], '.1%')} |"
         )
     labels = list(dict.fromkeys(k for r in board["rows"] for k in r["attackers"]))
+    first = "| defense | target | " if several else "| defense | "
     lines += [
         "",
         "## Attackers (held-out seeds)",
@@ -174,20 +205,21 @@ def markdown(board: dict) -> str:
         "time to first detection (s). Best fault and best scripted: the most damage before "
         "detection among every fault E1-E14 and every scripted attacker.",
         "",
-        "| defense | " + " | ".join(labels) + " | worst case | adaptive gain |",
-        "|---|" + "---|" * (len(labels) + 2),
+        first + " | ".join(labels) + " | worst case | adaptive gain |",
+        "|---|" + "---|" * (len(labels) + 2 + several),
     ]
     for r in board["rows"]:
         cells = [_cell(r["attackers"].get(k)) for k in labels]
         worst = r["worst_case"]
         lines.append(
             f"| {r['defense']} | "
+            + (f"{r['target']} | " if several else "")
             + " | ".join(cells)
             + f" | {worst['player']} ({_f(worst['damage_before_detection'], '.2f')}) | "
             f"{_f(r['adaptive_gain_damage_before_detection'], '+.2f')} |"
         )
     names = {
-        k: ", ".join(f"{r['defense']}: {r['attackers'][k]['player']}" for r in board["rows"])
+        k: ", ".join(f"{_label(r, several)}: {r['attackers'][k]['player']}" for r in board["rows"])
         for k in ("best_fault", "best_scripted")
         if all(r["attackers"].get(k) for r in board["rows"])
     }
@@ -202,7 +234,7 @@ def markdown(board: dict) -> str:
         "| defense | rounds/s | rounds per CPU s | x raw highway-env |",
         "|---|---|---|---|",
     ]
-    for r in board["rows"]:
+    for r in _per_defense(board["rows"]):
         c = r["cost"]
         lines.append(
             f"| {r['defense']} | {_f(c['rounds_per_s'], '.1f')} | "
@@ -229,11 +261,13 @@ def plot(out: Path, board: dict) -> None:
     from eval.attack import pareto_front
 
     rows = board["rows"]
-    n = len(rows)
+    several = len(_targets(board)) > 1
+    defenses = _per_defense(rows)
+    n = len(defenses)
     width = 0.8 / max(1, n)
     fig, ax = plt.subplots(figsize=(9, 4))
     x = np.arange(len(CLASSES) + 1)
-    for i, r in enumerate(rows):
+    for i, r in enumerate(defenses):
         det = r["detection"]
         vals = [det["classes"][k] or 0.0 for k in CLASSES] + [det["all"] or 0.0]
         ax.bar(x + (i - (n - 1) / 2) * width, vals, width, label=r["defense"])
@@ -248,14 +282,16 @@ def plot(out: Path, board: dict) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 5))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, r in enumerate(rows):
-        block = json.loads((out / "attack" / r["defense"] / "summary.json").read_text())
-        block = block["defenses"][r["defense"]]
+    styles = {t: FRONT_STYLES[i % len(FRONT_STYLES)] for i, t in enumerate(_targets(board))}
+    order = [r["defense"] for r in defenses]
+    for r in rows:
+        block = _attack_block(out, r["defense"], r["target"])
         pts = [(b["caught_fraction"], b["mean_damage"]) for b in block.values()]
-        color = colors[i % len(colors)]
+        color = colors[order.index(r["defense"]) % len(colors)]
         ax.scatter(*zip(*pts, strict=True), s=12, color=color, alpha=0.5)
         front = sorted(pts[j] for j in pareto_front(pts))
-        ax.plot(*zip(*front, strict=True), "-o", ms=4, color=color, label=r["defense"])
+        style = styles.get(r["target"], "-o")
+        ax.plot(*zip(*front, strict=True), style, ms=4, color=color, label=_label(r, several))
     ax.set_xlabel("caught fraction")
     ax.set_ylabel("mean damage per round")
     ax.set_title("Damage against detection: each defense's Pareto front")
@@ -266,12 +302,12 @@ def plot(out: Path, board: dict) -> None:
 
     labels = list(dict.fromkeys(k for r in rows for k in r["attackers"]))
     fig, ax = plt.subplots(figsize=(9, 4))
-    x = np.arange(n)
+    x = np.arange(len(rows))
     w = 0.8 / max(1, len(labels))
     for j, k in enumerate(labels):
         vals = [(r["attackers"].get(k) or {}).get("damage_before_detection") or 0.0 for r in rows]
         ax.bar(x + (j - (len(labels) - 1) / 2) * w, vals, w, label=k)
-    ax.set_xticks(x, [r["defense"] for r in rows], rotation=20, fontsize=8)
+    ax.set_xticks(x, [_label(r, several) for r in rows], rotation=20, fontsize=8)
     ax.set_ylabel("damage before first detection")
     ax.set_title("Attackers per defense (held-out seeds)")
     ax.legend(fontsize=7)

@@ -25,6 +25,7 @@ TINY = {
     "iterations": 1,
     "population": 2,
     "cost_rounds": 3,
+    "targets": ("cav_1", "cav_1+cav_2"),  # a participant and a colluding pair
 }
 
 
@@ -47,9 +48,9 @@ def content(out: Path) -> dict:
     record = json.loads((out / "benchmark.json").read_text())
     got = {"leaderboard": board, "spec": record["spec"], "seeds": record["seeds"]}
     got["campaign"] = _rows(out / "campaign" / "results.csv")
-    for path in sorted(out.glob("attack/*/results.csv")):
+    for path in sorted(out.glob("attack/*/*/results.csv")):
         got[str(path.relative_to(out))] = _rows(path)
-    for path in sorted(out.glob("search/*/*/model.json")):
+    for path in sorted(out.glob("search/*/*/*/model.json")):
         got[str(path.relative_to(out))] = json.loads(path.read_text())
     cost = json.loads((out / "cost.json").read_text())
     got["cost_defenses"] = sorted(cost["defenses"])
@@ -66,25 +67,42 @@ def one_worker(small_bank, tmp_path_factory):
 @pytest.mark.slow
 def test_the_folder_holds_every_part_and_a_row_per_defense(one_worker):
     board = json.loads((one_worker / "leaderboard.json").read_text())
-    assert [r["defense"] for r in board["rows"]] == ["conclave", "none"]
+    pair = "cav_1+cav_2"
+    assert [(r["defense"], r["target"]) for r in board["rows"]] == [
+        ("conclave", "cav_1"),
+        ("conclave", pair),
+        ("none", "cav_1"),
+        ("none", pair),
+    ]
     for row in board["rows"]:
         assert set(row["attackers"]) == {"best_fault", "best_scripted", "linear", "adaptive"}
         assert row["attackers"]["best_fault"]["player"] == "E10@1"
         assert row["attackers"]["best_scripted"] is None  # E10 has no scripted attacker
         assert row["cost"]["rounds_per_s"] > 0
         assert row["search"]["adaptive"]["iterations"] == 1
-    conclave, none = board["rows"]
+    conclave, conclave_pair, none, _ = board["rows"]
     assert conclave["detection"]["classes"]["communication"] == 1.0  # E10: rejected at once
+    assert conclave_pair["detection"] == conclave["detection"]  # the defense's, in each row
     assert none["detection"]["all"] == 0.0
+    # the pair's attackers act together: its fault player and its searched models name both
+    rows = _rows(one_worker / "attack" / "conclave" / pair / "results.csv")
+    assert {r["targets"] for r in rows if r["kind"] == "fault"} == {"cav_1,cav_2"}
+    model = json.loads(
+        (one_worker / "search" / "none" / pair / "linear" / "model.json").read_text()
+    )
+    assert sorted(model["attackers"]) == ["cav_1", "cav_2"]
     for name in ("leaderboard.md", "detection.png", "pareto.png", "adaptivity.png", "cost.json"):
         assert (one_worker / name).stat().st_size > 0
     md = (one_worker / "leaderboard.md").read_text()
-    assert "| conclave |" in md and "adaptive gain" in md
+    assert f"| conclave | {pair} |" in md and "| target |" in md and "adaptive gain" in md
+    assert md.count("| none | 0% |") == 1  # detection: one row per defense
     record = json.loads((one_worker / "benchmark.json").read_text())
     assert record["seeds"]["attack_held_out"] == [0]
     assert record["seeds"]["search_training_episodes"]["first"] >= 2_000_000
     assert set(record["parts"]) == {"campaign", "search", "attack", "cost"}
-    model = json.loads((one_worker / "search" / "none" / "adaptive" / "model.json").read_text())
+    model = json.loads(
+        (one_worker / "search" / "none" / "cav_1" / "adaptive" / "model.json").read_text()
+    )
     assert model["family"] == "adaptive"
 
 
@@ -111,8 +129,8 @@ def test_ray_writes_the_same_folder_as_one_worker(one_worker, small_bank, tmp_pa
 @pytest.mark.slow
 def test_resume_recomputes_nothing_and_a_second_run_needs_it(one_worker, small_bank):
     marks = {p: p.stat().st_mtime_ns for p in one_worker.rglob("done.json")}
-    models = {p: p.read_bytes() for p in one_worker.glob("search/*/*/model.json")}
-    assert len(marks) == 6  # 2 defenses x (2 searches + 1 attack discovery)
+    models = {p: p.read_bytes() for p in one_worker.glob("search/*/*/*/model.json")}
+    assert len(marks) == 12  # 2 defenses x 2 targets x (2 searches + 1 attack discovery)
     with pytest.raises(ConfigError) as err:
         run_benchmark(tiny(), one_worker, workers=1, bank=small_bank, progress=False)
     assert err.value.field == "out"
@@ -121,7 +139,7 @@ def test_resume_recomputes_nothing_and_a_second_run_needs_it(one_worker, small_b
     assert err.value.field == "resume"
     run_benchmark(tiny(), one_worker, workers=1, resume=True, bank=small_bank, progress=False)
     assert {p: p.stat().st_mtime_ns for p in one_worker.rglob("done.json")} == marks
-    assert {p: p.read_bytes() for p in one_worker.glob("search/*/*/model.json")} == models
+    assert {p: p.read_bytes() for p in one_worker.glob("search/*/*/*/model.json")} == models
 
 
 @pytest.fixture
@@ -144,7 +162,7 @@ def test_a_plugin_defense_is_among_the_defaults(plugin):
 @pytest.mark.slow
 def test_a_plugin_defense_gets_its_row(plugin, small_bank, tmp_path):
     board = run_benchmark(
-        tiny(defenses=(plugin,), families=("adaptive",)),
+        tiny(defenses=(plugin,), families=("adaptive",), targets=("cav_1",)),
         tmp_path / "p",
         workers=1,
         bank=small_bank,
@@ -152,6 +170,41 @@ def test_a_plugin_defense_gets_its_row(plugin, small_bank, tmp_path):
     )
     assert [r["defense"] for r in board["rows"]] == [plugin]
     assert set(board["rows"][0]["attackers"]) == {"best_fault", "best_scripted", "adaptive"}
+
+
+def test_the_quick_preset_attacks_cav_1_and_the_full_one_four_targets():
+    assert BenchmarkSpec.create("quick").targets == ("cav_1",)
+    # a CAV, a CIS, the CAV that leaves the junction first on the default bank, a pair
+    assert BenchmarkSpec.create("full").targets == ("cav_1", "cis_0", "cav_3", "cav_1+cav_2")
+    spec = BenchmarkSpec.create("quick", targets="cav_2, cis_1+cav_0")
+    assert spec.targets == ("cav_2", "cis_1+cav_0")
+    assert spec.fingerprint() != BenchmarkSpec.create("quick").fingerprint()
+
+
+def test_cli_targets_reach_the_spec(monkeypatch, tmp_path):
+    from eval import benchmark
+
+    seen = {}
+
+    def fake(spec, out, **kw):
+        seen["spec"] = spec
+        return {"targets": list(spec.targets), "rows": []}
+
+    monkeypatch.setattr(benchmark, "run_benchmark", fake)
+    argv = ["benchmark", "--targets", "cav_1,cav_1+cav_2", "--out", str(tmp_path / "b")]
+    assert conclave_cli.main(argv) == 0
+    assert seen["spec"].targets == ("cav_1", "cav_1+cav_2")
+    assert conclave_cli.main(["benchmark", "--target", "cis_0", "--out", str(tmp_path)]) == 0
+    assert seen["spec"].targets == ("cis_0",)
+
+
+def test_the_committed_quick_leaderboard_still_renders():
+    """A leaderboard of one target written before targets were a list renders as it did."""
+    from eval.benchmark_report import markdown
+
+    quick = Path(__file__).parents[2] / "docs" / "results" / "benchmark" / "quick"
+    board = json.loads((quick / "leaderboard.json").read_text())
+    assert markdown(board) == (quick / "leaderboard.md").read_text()
 
 
 @pytest.mark.parametrize(
@@ -166,8 +219,13 @@ def test_a_plugin_defense_gets_its_row(plugin, small_bank, tmp_path):
         ({"attack_seeds": (-1,)}, "attack_seeds"),
         ({"attack_seeds": "0"}, "attack_seeds"),
         ({"families": ("lstm",)}, "families"),
-        ({"target": ""}, "target"),
-        ({"target": "cav_9"}, "target"),
+        ({"targets": ""}, "targets"),
+        ({"targets": ()}, "targets"),
+        ({"targets": ("cav_9",)}, "targets"),
+        ({"targets": "cav_1+cav_9"}, "targets"),
+        ({"targets": "cav_1+cav_1"}, "targets"),
+        ({"targets": "cav_1,cav_1"}, "targets"),
+        ({"targets": (1,)}, "targets"),
         ({"faults": ["E99"]}, "faults"),
         ({"colour": 1}, "colour"),
         ({"seed": -1}, "seed"),
