@@ -379,7 +379,7 @@ def _train_rl(
         progress=False,
         tensorboard=False,
         torch_threads=1,
-        env_kwargs={"warmup_rounds": spec["warmup"]},
+        warmup_rounds=spec["warmup"],
     )
 
 

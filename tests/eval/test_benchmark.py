@@ -142,6 +142,16 @@ def test_resume_recomputes_nothing_and_a_second_run_needs_it(one_worker, small_b
     assert {p: p.read_bytes() for p in one_worker.glob("search/*/*/*/model.json")} == models
 
 
+@pytest.mark.slow
+def test_the_rl_part_trains_ppo_per_target_and_plays_it(small_bank, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    spec = tiny(defenses=("none",), targets=("cav_1",), families=("linear",), rl_timesteps=32)
+    board = run_benchmark(spec, tmp_path / "rl", workers=1, bank=small_bank, progress=False)
+    assert set(board["rows"][0]["attackers"]) == {"best_fault", "best_scripted", "linear", "ppo"}
+    assert (tmp_path / "rl" / "rl" / "none" / "cav_1" / "model.zip").is_file()
+    assert "rl" in json.loads((tmp_path / "rl" / "benchmark.json").read_text())["parts"]
+
+
 @pytest.fixture
 def plugin():
     @register_defense("bench-plugin")
