@@ -3,7 +3,7 @@
 A reset is a pure function of its seed (and the environment's configuration), so every
 candidate of a policy search iteration, and every action player of an attack report, that
 plays the same seed starts from the same state, warm-up included; every fault player of a
-report too, from the same honest rounds before its fault can act (eval/attack.py
+report too, from the same honest rounds before its fault can act (eval/attack/play.py
 ``_fault_start``). ``EpisodeStarts`` keeps that state (a ``copy()`` of the environment as the
 caller's ``reset`` left it, and its observations) and hands out copies of it, so the warm-up
 is played once per key, not once per episode: the same episodes
