@@ -36,13 +36,15 @@ def make(
 ) -> Fault:
     """Build fault ``fault_id`` for ``target`` (one name or several) from simulated time ``start``.
 
-    For faults whose severity is a count of participants (E10-E13, the paper's N), targets are
-    cav_0..cav_{N-1} when none are given. Errors name the bad argument.
+    ``options`` are the fault's own fields (E5's ``per``, E14's ``n`` and ``offset_m``, ...);
+    N is read by the fault's catalogue row under them (``Fault.reading``). For faults whose
+    severity is a count of participants (E10-E14, the paper's N), targets are cav_0..cav_{N-1}
+    when none are given. Errors name the bad argument.
     """
     if not isinstance(fault_id, str) or fault_id not in CATALOGUE:
         raise ConfigError("fault_id", f"unknown fault {fault_id!r} (known: {', '.join(CATALOGUE)})")
     cls = FAULTS[fault_id]
-    entry = cls.entry()
+    entry = cls.reading(options)
     if severity is None:
         severity = entry.steps[0]
     try:
@@ -70,6 +72,8 @@ def make(
     try:
         severity_arg = cls.severity_argument(severity, options)
         return cls(fault_id, targets, severity_arg, start, **options)
+    except ConfigError:
+        raise
     except TypeError as exc:
         raise ConfigError("options", f"{fault_id}: {exc}") from None
     except ValueError as exc:

@@ -2,24 +2,26 @@
 
 Each fault is a ``conclave_env.stages.Fault`` for one stage: it overrides that stage's hook and
 nothing else, acts only on its targets, and leaves every other field untouched. Severity units:
-degrees (E1-E3), probability (E4-E6), percent (E7-E9), metres (E14). Randomness comes from the
-generator the report stage passes in.
+degrees (E1-E3), probability (E4-E6), percent (E7-E9), participants (E14, whose offset is
+in metres; ``n="metres"`` makes N the offset). Randomness comes from the generator the stage
+passes in.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from conclave_env.config import FRONT_CAMERA, LIDAR, LocalizationModel
+from conclave_env.errors import ConfigError
 from conclave_env.participants import SensorSpec
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.sensing.covariance import inv2, oriented_covariance
 from conclave_env.sensing.visibility import wrap
-from conclave_env.stages import FAULTS, Fault, ReportContext, Stage
+from conclave_env.stages import FAULTS, Fault, FaultEntry, ReportContext, Stage
 
 
 def _steps(lo: float, hi: float, n: int) -> tuple[float, ...]:
@@ -113,7 +115,12 @@ class RandomDataLoss(PerceptionFault, fault_id="E4"):
         return np.ones(len(positions), dtype=bool)
 
     def detection_drop_probability(
-        self, agent: str, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+        self,
+        agent: str,
+        positions: np.ndarray,
+        intersection: tuple[np.ndarray, float] | None,
+        ids: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
     ) -> np.ndarray | float:
         if not self._mine(agent):
             return 0.0
@@ -122,12 +129,30 @@ class RandomDataLoss(PerceptionFault, fault_id="E4"):
 
 @dataclass
 class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
-    """E5: with probability N, each detection of a vehicle crossing the intersection removed
-    before local fusion."""
+    """E5: "with probability N, the CAV removes vehicles crossing the intersection" (Table 1).
+
+    ``per="vehicle"`` (the default, the paper's reading): each vehicle that enters the
+    intersection is, with probability N, removed by the participant for that whole crossing
+    (every detection of it dropped before local fusion while it is inside), else kept whole;
+    one draw per vehicle per crossing, from the round's generator, made at the first round it
+    is seen inside and forgotten when it leaves (a later crossing draws again). The decisions
+    are per-episode state: an environment resets them with its faults. ``per="detection"``:
+    each detection of a vehicle inside the intersection dropped independently with probability
+    N (the E4 rule restricted to the intersection), where a track is missing only when all its
+    frames of the round were dropped.
+    """
 
     steps: ClassVar[tuple[float, ...]] = _steps(0.1, 1.0, 10)
 
     name: ClassVar[str] = "malicious removal"
+    per: str = "vehicle"
+    #: (participant, truth id) -> whether that vehicle is removed for its current crossing
+    crossing: dict[tuple[str, int], bool] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.per not in ("vehicle", "detection"):
+            raise ConfigError("per", f"'vehicle' or 'detection', got {self.per!r}")
 
     def eligible(
         self, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
@@ -137,6 +162,29 @@ class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
             return np.zeros(len(positions), dtype=bool)
         center, radius = intersection
         return np.hypot(*(positions - np.asarray(center)).T) <= radius
+
+    def detection_drop_probability(
+        self,
+        agent: str,
+        positions: np.ndarray,
+        intersection: tuple[np.ndarray, float] | None,
+        ids: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> np.ndarray | float:
+        if self.per == "detection" or not self._mine(agent):
+            return super().detection_drop_probability(agent, positions, intersection)
+        if rng is None:
+            raise ConfigError("rng", "E5 per vehicle draws from the round's generator: pass it")
+        inside = self.eligible(positions, intersection)
+        vids = np.arange(len(positions)) if ids is None else np.asarray(ids)
+        here = {int(v) for v in vids[inside]}
+        for key in [k for k in self.crossing if k[0] == agent and k[1] not in here]:
+            del self.crossing[key]  # that crossing is over
+        new = [v for v in sorted(here) if (agent, v) not in self.crossing]
+        for v, u in zip(new, rng.random(len(new)), strict=True):
+            self.crossing[(agent, v)] = bool(u < self.severity)
+        removed = np.array([self.crossing.get((agent, int(v)), False) for v in vids], dtype=bool)
+        return np.where(inside & removed, 1.0, 0.0)
 
 
 @dataclass
@@ -268,38 +316,109 @@ class GlobalFusionMisweight(PerceptionFault, fault_id="E9"):
 
 
 # --- report: communication (spoofed localization) ---------------------------------------
+#: E14's spoofing offset when N counts participants: one lane width of highway-env
+#: (``AbstractLane.DEFAULT_WIDTH``, 4 m): the spoofer claims a place one lane over, a position
+#: its peers' sensing plainly contradicts, and well outside a moving CAV's registered
+#: localization error at full scale (a 1 m spoof is within it: docs/results/paper)
+SPOOF_OFFSET_M = 4.0
+#: the largest offset E14 takes (metres)
+SPOOF_MAX_M = 50.0
+
+
 @dataclass
 class SpoofedLocation(PerceptionFault, fault_id="E14"):
     """E14: the participant sends the wrong location for itself (the paper's Table 1): its
-    reported pose N metres off, in a direction drawn at fault start; its tracks as sensed.
+    reported pose ``offset_m`` metres off, in a direction drawn at its first faulty report;
+    its tracks as sensed.
+
+    ``n="participants"`` (the default, the paper's reading of communication faults: "N
+    vehicles in the simulation experience a communication error", as E10-E13): the catalogue
+    severity N is how many participants spoof (cav_0..cav_{N-1} by default, a campaign's first
+    N targets), each by ``offset_m`` (default ``SPOOF_OFFSET_M``, one lane width), each in its
+    own direction. ``n="metres"``: N is the offset in metres of the given targets (the catalogue
+    row then has unit "m", steps 1, 2, 5, 10 m). The fault's own ``severity`` is the offset in
+    metres in both readings. ``direction`` fixes one direction for every target.
 
     ``shift_tracks=True`` is the variant of a consistent spoofer that also shifts its tracks by
     the same vector (as when the spoofed location is the one its sensing is placed with).
     """
 
-    steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 5.0, 10.0)
+    steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 3.0, 4.0)
 
     name: ClassVar[str] = "spoofed localization"
-    unit: ClassVar[str] = "m"
-    severity_range: ClassVar[tuple[float, float]] = (0.0, 50.0)
+    unit: ClassVar[str] = "participants"
+    severity_range: ClassVar[tuple[float, float]] = (1.0, 16.0)
+    severity_is_count: ClassVar[bool] = True
     fault_class: ClassVar[str] = "communication"
+    #: the metres reading's catalogue steps (the paper protocol's four for E14)
+    metres_steps: ClassVar[tuple[float, ...]] = (1.0, 2.0, 5.0, 10.0)
     direction: float | None = field(default=None, compare=False)
     shift_tracks: bool = False
+    n: str = "participants"
+    #: each target's direction, drawn at its first faulty report (per-episode state)
+    directions: dict[str, float] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.target, str):
+            self.target = (self.target,)
+        self.target = tuple(self.target)
+        _check_reading(self.n)
+        sev = float(self.severity)
+        if not math.isfinite(sev) or not 0.0 <= sev <= SPOOF_MAX_M:
+            raise ConfigError(
+                "severity", f"E14 spoofs by 0..{SPOOF_MAX_M:g} m, got {self.severity!r}"
+            )
+
+    @classmethod
+    def reading(cls, options: dict[str, Any]) -> FaultEntry:
+        """The catalogue row: N participants (default), or N metres with ``n="metres"``."""
+        n = options.get("n", "participants")
+        _check_reading(n)
+        entry = cls.entry()
+        if n == "participants":
+            return entry
+        return replace(
+            entry,
+            unit="m",
+            severity_range=(0.0, SPOOF_MAX_M),
+            steps=cls.metres_steps,
+            severity_is_count=False,
+        )
+
+    @classmethod
+    def severity_argument(cls, severity: float, options: dict[str, Any]) -> float:
+        """The offset in metres: N itself under ``n="metres"``, else ``offset_m`` (default one
+        lane width, ``SPOOF_OFFSET_M``)."""
+        if options.get("n", "participants") == "metres":
+            return severity
+        offset = options.pop("offset_m", SPOOF_OFFSET_M)
+        try:
+            return float(offset)
+        except (TypeError, ValueError):
+            raise ConfigError("offset_m", f"must be a number of metres, got {offset!r}") from None
 
     def tamper_report(
         self, report: SensingReport, rng: np.random.Generator, context: ReportContext
     ) -> SensingReport:
         if not self._mine(report.sender):
             return report
-        if self.direction is None:
-            self.direction = float(rng.uniform(-np.pi, np.pi))
-        shift = self.severity * np.array([math.cos(self.direction), math.sin(self.direction)])
+        angle = self.direction
+        if angle is None:
+            angle = self.directions.get(report.sender)
+            if angle is None:
+                angle = self.directions[report.sender] = float(rng.uniform(-np.pi, np.pi))
+        shift = self.severity * np.array([math.cos(angle), math.sin(angle)])
         pose = report.pose.copy()
         pose[0:2] += shift
         if not self.shift_tracks:
             return replace(report, pose=pose)
         t = report.tracks
         return replace(report, pose=pose, tracks=replace(t, position=t.position + shift))
+
+
+def _check_reading(n: object) -> None:
+    if n not in ("participants", "metres"):
+        raise ConfigError("n", f"E14's N counts 'participants' or 'metres', got {n!r}")
 
 
 #: this module's registered faults by id (derived from the registrations, not a second list)

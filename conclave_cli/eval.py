@@ -50,6 +50,24 @@ def severities(items: list[str]) -> dict[str, list[float]]:
     return out
 
 
+def fault_options(items: list[str]) -> dict[str, dict]:
+    """``["E14:n=metres", "E5:per=detection"]`` -> ``{"E14": {"n": "metres"}, ...}`` (numbers
+    read as numbers); ConfigError for a malformed item."""
+    out: dict[str, dict] = {}
+    for item in items:
+        fault, sep, pair = item.partition(":")
+        key, eq, value = pair.partition("=")
+        if not sep or not eq or not fault.strip() or not key.strip() or not value.strip():
+            raise ConfigError("fault_option", f"expected FAULT:NAME=VALUE, got {item!r}")
+        value = value.strip()
+        try:
+            parsed: str | float = float(value)
+        except ValueError:
+            parsed = value
+        out.setdefault(fault.strip(), {})[key.strip()] = parsed
+    return out
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The subcommand's options; fault and defense names come from the registries."""
     from attacks import CATALOGUE
@@ -80,6 +98,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="FAULT=S1,S2,...",
         help="severity steps of one fault, e.g. E2=1,2,3 (repeatable)",
+    )
+    parser.add_argument(
+        "--fault-option",
+        action="append",
+        default=[],
+        metavar="FAULT:NAME=VALUE",
+        help="an option of one fault, e.g. E5:per=detection or E14:n=metres (repeatable; "
+        "docs/evaluation.md, fault table)",
     )
     parser.add_argument("--seed", type=int, default=0, help="campaign seed, default 0")
     parser.add_argument(
@@ -138,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
         severities=severities(args.severities),
         attacker=args.attacker,
         scenario={"preset": args.preset, "sensing": args.sensing},
+        fault_options=fault_options(args.fault_option),
     )
     summary = run_campaign(
         spec,

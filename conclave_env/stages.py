@@ -54,8 +54,9 @@ class FaultEntry:
     severity_range: tuple[float, float]
     #: the paper protocol's severity steps (10 per fault for E1-E9, 4 for E10-E14)
     steps: tuple[float, ...]
-    #: communication faults of the paper vary how many participants are affected: the
-    #: severity of E10-E13 is that number (targets cav_0..cav_{N-1} by default)
+    #: communication faults of the paper vary how many participants are affected ("N vehicles
+    #: in the simulation"): the severity of E10-E14 is that number (targets cav_0..cav_{N-1} by
+    #: default; a campaign takes the first N of its run's target order)
     severity_is_count: bool = False
 
 
@@ -111,6 +112,17 @@ class Fault:
         )
 
     @classmethod
+    def reading(cls, options: dict[str, Any]) -> FaultEntry:
+        """The catalogue row under the fault's ``options`` (``attacks.make``, campaigns).
+
+        ``entry()``, except for a fault whose options change what its severity N means (E14's
+        ``n="metres"``): the row's unit, range, steps and ``severity_is_count`` are then those
+        of that reading. Campaigns and ``attacks.make`` validate N and turn it into targets by
+        this row, so every fault takes the same path. ConfigError names a bad option.
+        """
+        return cls.entry()
+
+    @classmethod
     def severity_argument(cls, severity: float, options: dict[str, Any]) -> float:
         """The fault's own ``severity`` for catalogue severity ``severity`` (``attacks.make``).
 
@@ -137,10 +149,17 @@ class Fault:
 
     # --- local fusion: probability that each detection of each object is dropped ------------
     def detection_drop_probability(
-        self, agent: str, positions: np.ndarray, intersection: tuple[np.ndarray, float] | None
+        self,
+        agent: str,
+        positions: np.ndarray,
+        intersection: tuple[np.ndarray, float] | None,
+        ids: np.ndarray | None = None,
+        rng: np.random.Generator | None = None,
     ) -> np.ndarray | float:
         """Per object (``positions`` (N, 2)): the chance each of its detections by ``agent``'s
-        sensors is dropped before local fusion. ``intersection``: (centre, radius) or None."""
+        sensors is dropped before local fusion. ``intersection``: (centre, radius) or None;
+        ``ids``: the objects' truth ids (N,) and ``rng`` the round's generator, for a fault that
+        decides per object rather than per detection (E5). Called once per round per target."""
         return 0.0
 
     # --- transmit, on a wire with no authentication (TruPercept, none) ----------------------

@@ -296,7 +296,8 @@ def _iter_defense(
             )
         policies = _policies(spec, test)
         if test.fault != NO_FAULT and policies is None:
-            fault = attacks.make(test.fault, list(test.targets), test.severity, test.start)
+            options = spec.fault_options.get(test.fault, {})
+            fault = attacks.make(test.fault, test.targets, test.severity, test.start, **options)
             env.set_faults([fault])
         while env.agents and (not trace.times or trace.times[-1] < end):
             _step(env, trace, zeros, policies, test.start)

@@ -65,6 +65,8 @@ class CampaignSpec:
     #: ScenarioConfig keywords of every test's environment (``SCENARIO_KEYS``): the paper rig's
     #: constants (``preset="paper"``) or the exact registered sensors (``sensing="ideal"``)
     scenario: dict = field(default_factory=dict)
+    #: per fault, options of the fault (``attacks.make``'s keywords): E5's ``per``, E14's ``n``
+    fault_options: dict = field(default_factory=dict)
 
     @staticmethod
     def create(
@@ -77,12 +79,15 @@ class CampaignSpec:
         start_range: tuple[int, int] | None = None,
         attacker: str | None = None,
         scenario: dict[str, str] | None = None,
+        fault_options: dict[str, dict] | None = None,
     ) -> CampaignSpec:
         """A validated spec; ConfigError names the first problem.
 
         ``start_range`` overrides the protocol's fault start window (seconds), e.g. for smoke
         tests on a short bank; scores need a warm-up of about 100 frames to exist.
         ``scenario``: ScenarioConfig keywords among ``SCENARIO_KEYS`` (defaults left out).
+        ``fault_options``: per fault, its options (``{"E14": {"n": "metres"}}``); a fault's
+        severity steps, range and targets are those of its reading under them.
         """
         if protocol not in PROTOCOLS:
             raise ConfigError("protocol", f"must be one of {sorted(PROTOCOLS)}, got {protocol!r}")
@@ -105,6 +110,21 @@ class CampaignSpec:
         runs = proto["runs"] if runs is None else runs
         if not isinstance(runs, int) or runs < 1:
             raise ConfigError("runs", f"must be a positive integer, got {runs!r}")
+        fault_options = {f: dict(o) for f, o in (fault_options or {}).items()}
+        for f, opts in fault_options.items():
+            if f not in faults:
+                raise ConfigError("fault_options", f"{f} is not among the campaign's faults")
+            for k, v in opts.items():
+                if not isinstance(k, str) or not isinstance(v, str | int | float | bool):
+                    raise ConfigError(
+                        "fault_options", f"{f}: options are name=value, got {k!r}={v!r}"
+                    )
+            catalogue[f] = attacks.FAULTS[f].reading(opts)
+            try:  # the options themselves: the fault built once, errors naming the option
+                attacks.make(f, "cav_1", catalogue[f].steps[0], **dict(opts))
+            except ConfigError as exc:
+                raise ConfigError("fault_options", f"{f}: {exc}") from None
+        fault_options = {f: o for f, o in fault_options.items() if o}
         steps: dict[str, tuple[float, ...]] = {}
         for f in faults:
             entry = catalogue[f]
@@ -166,6 +186,7 @@ class CampaignSpec:
             (int(start_range[0]), int(start_range[1])),
             attacker=attacker,
             scenario=scenario,
+            fault_options=fault_options,
         )
 
     def to_json(self) -> dict:
@@ -173,7 +194,13 @@ class CampaignSpec:
         d["severities"] = {k: list(v) for k, v in self.severities.items()}
         if not d["scenario"]:  # the default scenario: the JSON (and fingerprint) of before
             del d["scenario"]
+        if not d["fault_options"]:  # every fault's default reading: the JSON of before
+            del d["fault_options"]
         return d
+
+    def entry(self, fault: str):
+        """The catalogue row of ``fault`` under this campaign's options for it."""
+        return attacks.FAULTS[fault].reading(self.fault_options.get(fault, {}))
 
     def fingerprint(self) -> str:
         """Identifies the campaign: a folder resumes only the campaign it was started with."""
@@ -190,7 +217,7 @@ class CampaignSpec:
 
     def tests(self, n_cavs: int = 4) -> list[TestSpec]:
         """Every test of the campaign, in a stable order."""
-        catalogue = {e.fault_id: e for e in attacks.catalogue()}
+        count_of = {f: self.entry(f).severity_is_count for f in self.faults}
         out = []
         for defense in self.defenses:
             for run in range(self.runs):
@@ -202,7 +229,7 @@ class CampaignSpec:
                 )
                 for fault in self.faults:
                     for sev in self.severities[fault]:
-                        count = int(sev) if catalogue[fault].severity_is_count else 1
+                        count = int(sev) if count_of[fault] else 1
                         targets = order[: max(1, min(count, n_cavs))]
                         tid = f"{defense}/{fault}/{sev:g}/{run}"
                         out.append(TestSpec(tid, defense, fault, sev, run, seed, start, targets))

@@ -36,7 +36,7 @@ def test_catalogue_is_every_registered_fault_in_id_order():
         cls = FAULTS[entry.fault_id]
         assert entry.name == cls.name and entry.unit == cls.unit
         assert entry.stage == str(cls.stage) and entry.steps == tuple(cls.steps)
-        assert entry.severity_is_count == (entry.stage == "transmit")
+        assert entry.severity_is_count == (entry.fault_class == "communication")
 
 
 @pytest.fixture

@@ -12,8 +12,9 @@ state and a serialization of the faults of the sensing stages (their parameters 
 they drew; a report or transmit fault acts after sensing, and what it drew is in the random
 generator's state, so copies differing only there share their sensing too). The value
 is the round's ``RoundSensing`` (its arrays made read-only: copies share it, nobody may write
-it) and the generator's state after the round, which a hit restores, so the stream goes on as
-if the round had been computed. A different input is a different key: computed, never shared.
+it), the generator's state after the round and the state of any sensing fault the round
+changed (E5's per-vehicle decisions), which a hit restores, so the stream and the faults go on
+as if the round had been computed. A different input is a different key: computed, never shared.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ class SensingMemo:
 
     def __init__(self, size: int = 128) -> None:
         self.size = int(size)
-        self._entries: OrderedDict[tuple, tuple[Any, dict, Any]] = OrderedDict()
+        self._entries: OrderedDict[tuple, tuple[Any, dict, Any, bytes | None]] = OrderedDict()
         self.hits = 0
         self.misses = 0
 
@@ -125,8 +126,9 @@ class SensingMemo:
             described,
         )
 
-    def get(self, key: tuple) -> tuple[Any, dict, Any] | None:
-        """(sensing, generator state after it, imperfections after it), or None."""
+    def get(self, key: tuple) -> tuple[Any, dict, Any, bytes | None] | None:
+        """(sensing, generator state after it, imperfections after it, the sensing faults
+        after it: pickled where the round changed their state, else None), or None."""
         hit = self._entries.get(key)
         if hit is None:
             self.misses += 1
@@ -135,8 +137,17 @@ class SensingMemo:
         self.hits += 1
         return hit
 
-    def put(self, key: tuple, sensing: Any, rng_state: dict, imperfections: Any) -> None:
+    def put(
+        self,
+        key: tuple,
+        sensing: Any,
+        rng_state: dict,
+        imperfections: Any,
+        faults_after: bytes | None = None,
+    ) -> None:
         freeze_all(sensing)
-        self._entries[key] = (sensing, rng_state, imperfections)
+        if faults_after == key[4]:  # no fault's state changed: nothing to restore on a hit
+            faults_after = None
+        self._entries[key] = (sensing, rng_state, imperfections, faults_after)
         if len(self._entries) > self.size:
             self._entries.popitem(last=False)

@@ -192,11 +192,15 @@ class SensingPipeline:
             return self._run(round_index, window, rng, faults, intersection)
         hit = memo.get(key)
         if hit is not None:
-            out, state, self.imperfections = hit
+            out, state, self.imperfections, after = hit
             rng.bit_generator.state = state
+            if after is not None:  # a fault's state the round changed (E5's decisions)
+                for f, done in zip(mine, pickle.loads(after), strict=True):
+                    f.__dict__.update(done.__dict__)
             return out
         out = self._run(round_index, window, rng, faults, intersection)
-        memo.put(key, out, rng.bit_generator.state, self.imperfections)
+        after = pickle.dumps(mine, protocol=5)
+        memo.put(key, out, rng.bit_generator.state, self.imperfections, after)
         return out
 
     def _fingerprint(self, intersection) -> bytes:
@@ -334,7 +338,9 @@ class SensingPipeline:
         measured = sensed + loc_err[owner][None, :, None, :]
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
-        fused_detect = self._dropped(detect, active, window.position[last], intersection, rng)
+        fused_detect = self._dropped(
+            detect, active, window.position[last], window.ids, intersection, rng
+        )
         last_boxes = (
             window.position[last],
             np.stack([window.length[last], window.width[last]], -1),
@@ -359,7 +365,7 @@ class SensingPipeline:
         )
         return RoundSensing(reports, detections, true_pose, believed, present, window)
 
-    def _dropped(self, detect, active, positions, intersection, rng) -> np.ndarray:
+    def _dropped(self, detect, active, positions, ids, intersection, rng) -> np.ndarray:
         """``detect`` less the detections local-fusion faults remove (E4, E5)."""
         out = detect
         for f in active:
@@ -369,7 +375,8 @@ class SensingPipeline:
                 if name not in f.target:
                     continue
                 prob = np.broadcast_to(
-                    f.detection_drop_probability(name, positions, intersection), positions.shape[:1]
+                    f.detection_drop_probability(name, positions, intersection, ids, rng),
+                    positions.shape[:1],
                 )
                 if not prob.any():
                     continue

@@ -8,10 +8,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from attacks.perception import PERCEPTION_FAULTS, MaliciousInsertion
+import attacks
+from attacks.perception import (
+    PERCEPTION_FAULTS,
+    SPOOF_MAX_M,
+    SPOOF_OFFSET_M,
+    MaliciousInsertion,
+    MaliciousRemoval,
+)
 from conclave_env.config import ScenarioConfig
 from conclave_env.defense.measurements import build_measurements
 from conclave_env.defense.minimums import AccuracyFloor
+from conclave_env.errors import ConfigError
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.sensing.covariance import oriented_covariance
 from conclave_env.stages import Fault, ReportContext, Stage
@@ -64,7 +72,10 @@ def hook_changes(fault: Fault) -> set[str]:
     if fault.localization_scale("cav_1") != 1.0:
         changed.add("localization_scale")
     pts = np.array([[0.0, 0.0], [5.0, 5.0], [40.0, 0.0]])
-    if np.any(fault.detection_drop_probability("cav_1", pts, (np.zeros(2), 15.0)) != 0.0):
+    drop = fault.detection_drop_probability(
+        "cav_1", pts, (np.zeros(2), 15.0), np.arange(3), np.random.default_rng(0)
+    )
+    if np.any(drop != 0.0):
         changed.add("detection_drop_probability")
     r = report()
     if not fault.tamper_report(r, np.random.default_rng(1), CTX).equals(r):
@@ -92,9 +103,12 @@ def test_catalogue_metadata() -> None:
         )
         if fid in classes:
             assert cls.fault_class == classes[fid]
+        # E14's own severity is its offset in metres; its catalogue N counts participants
+        over = SPOOF_MAX_M + 1.0 if fid == "E14" else hi + 1.0
         with pytest.raises(ValueError, match="severity"):
-            cls(fid, ("cav_1",), hi + 1.0, 0.0)
-    assert PERCEPTION_FAULTS["E1"].unit == "deg" and PERCEPTION_FAULTS["E14"].unit == "m"
+            cls(fid, ("cav_1",), over, 0.0)
+    assert PERCEPTION_FAULTS["E1"].unit == "deg"
+    assert PERCEPTION_FAULTS["E14"].unit == "participants"
 
 
 @pytest.mark.parametrize("fid", sorted(EXPECTED_HOOK))
@@ -146,12 +160,98 @@ def test_random_loss_drops_detections_at_local_fusion() -> None:
     assert make("E4", 1.0).tamper_report(r, np.random.default_rng(2), CTX).equals(r)
 
 
-def test_malicious_removal_only_in_the_intersection() -> None:
+def test_malicious_removal_per_detection_option_only_in_the_intersection() -> None:
     pts = np.random.default_rng(3).uniform(-30, 30, (300, 2))
     inside = np.hypot(*pts.T) <= 15.0
-    p = make("E5", 0.5).detection_drop_probability("cav_1", pts, (np.zeros(2), 15.0))
+    f = attacks.make("E5", "cav_1", 0.5, per="detection")
+    p = f.detection_drop_probability("cav_1", pts, (np.zeros(2), 15.0))
     np.testing.assert_array_equal(p, np.where(inside, 0.5, 0.0))
-    assert not np.any(make("E5", 1.0).detection_drop_probability("cav_1", pts, None))
+    assert not np.any(f.detection_drop_probability("cav_1", pts, None))
+    assert attacks.make("E5", "cav_1", 0.5).per == "vehicle"  # the paper's reading: the default
+    with pytest.raises(ConfigError, match="per"):
+        attacks.make("E5", "cav_1", 0.5, per="frame")
+
+
+def crossing_drops(fault: MaliciousRemoval, seed: int, agent: str = "cav_1") -> np.ndarray:
+    """Drop probabilities over 40 rounds of 30 vehicles driving east through the intersection
+    (radius 15 m, about 8 rounds inside each), from one generator: (rounds, vehicles)."""
+    rng = np.random.default_rng(seed)
+    ids = np.arange(100, 130)
+    x0 = np.linspace(-60.0, -20.0, 30)
+    out = []
+    for k in range(40):
+        pts = np.column_stack([x0 + 4.0 * k, np.zeros(30)])
+        p = fault.detection_drop_probability(agent, pts, (np.zeros(2), 15.0), ids, rng)
+        out.append(np.broadcast_to(p, (30,)))
+    return np.array(out)
+
+
+def test_malicious_removal_removes_a_vehicle_for_its_whole_crossing_or_not_at_all() -> None:
+    drops = crossing_drops(attacks.make("E5", "cav_1", 0.5), seed=5)
+    x = np.linspace(-60.0, -20.0, 30)[None] + 4.0 * np.arange(40)[:, None]
+    inside = np.abs(x) <= 15.0
+    assert not drops[~inside].any()  # nothing outside the intersection
+    assert set(np.unique(drops)) <= {0.0, 1.0}  # every detection of it, or none
+    removed = [bool(drops[inside[:, v], v].all()) for v in range(30)]
+    kept = [not drops[inside[:, v], v].any() for v in range(30)]
+    assert all(r or k for r, k in zip(removed, kept, strict=True))  # decided once per crossing
+    assert 5 <= sum(removed) <= 25  # about half of 30 vehicles, not all and not none
+    assert not crossing_drops(attacks.make("E5", "cav_1", 0.5), 5, agent="cav_2").any()
+    assert crossing_drops(attacks.make("E5", "cav_1", 1.0), 5)[inside].all()
+
+
+def test_malicious_removal_same_seed_same_vehicles_and_fresh_per_episode() -> None:
+    a = crossing_drops(attacks.make("E5", "cav_1", 0.5), seed=7)
+    np.testing.assert_array_equal(a, crossing_drops(attacks.make("E5", "cav_1", 0.5), seed=7))
+    assert not np.array_equal(a, crossing_drops(attacks.make("E5", "cav_1", 0.5), seed=8))
+    f = attacks.make("E5", "cav_1", 0.5)
+    crossing_drops(f, seed=7)
+    assert not f.crossing  # every vehicle has left: its decision is forgotten
+    # a vehicle that comes back draws again
+    rng = np.random.default_rng(0)
+    geo = (np.zeros(2), 15.0)
+    inside, outside = np.zeros((1, 2)), np.full((1, 2), 40.0)
+    draws = []
+    for _ in range(40):
+        draws.append(f.detection_drop_probability("cav_1", inside, geo, np.array([3]), rng)[0])
+        f.detection_drop_probability("cav_1", outside, geo, np.array([3]), rng)
+    assert 0.0 in draws and 1.0 in draws
+
+
+def test_malicious_removal_per_vehicle_in_the_pipeline_and_the_memo() -> None:
+    """Through the sensing pipeline over rounds: a removed vehicle has no track in any round it
+    is inside; a memo shared by two copies gives both the same decisions as no memo."""
+    import copy
+
+    from conclave_env.sensing.memo import SensingMemo
+    from conclave_env.sensing.pipeline import SensingPipeline
+    from tests.conclave_env.test_sensing import window_of
+
+    cfg = ScenarioConfig.create(n_cavs=1, n_cis=0, detection_probability=1.0, sensing="ideal")
+    geo = (np.zeros(2), 15.0)
+
+    def episode(fault, memo=None):
+        pipe, rng, out = SensingPipeline(cfg), np.random.default_rng(4), []
+        for k in range(6):  # vehicles 1..6 inside the intersection, in front of cav_0
+            angles = np.linspace(-1.2, 1.2, 6) + 0.01 * k
+            targets = [(0.0, 0.0)] + [(9.0 * np.cos(a), 9.0 * np.sin(a)) for a in angles]
+            out.append(pipe.run(k, window_of(targets), rng, (fault,), geo, memo))
+        return out, fault
+
+    base = attacks.make("E5", "cav_0", 0.5, start=0.0)
+    plain, f_plain = episode(copy.deepcopy(base))
+    memo = SensingMemo()
+    first, f_first = episode(copy.deepcopy(base), memo)
+    second, f_second = episode(copy.deepcopy(base), memo)
+    assert memo.hits >= 6
+    assert f_plain.crossing == f_first.crossing == f_second.crossing
+    removed = {v for (_, v), r in f_plain.crossing.items() if r and v != 0}  # 0: cav_0 itself
+    assert removed and len(removed) < 6
+    for rounds in (first, second):
+        for a, b in zip(plain, rounds, strict=True):
+            assert a.reports["cav_0"].tracks.equals(b.reports["cav_0"].tracks)
+    for r in plain:
+        assert len(r.reports["cav_0"].tracks) == 6 - len(removed)
 
 
 def test_local_fusion_removal_in_the_pipeline() -> None:
@@ -241,3 +341,39 @@ def test_spoofed_location_variant_shifts_pose_and_tracks_consistently() -> None:
     np.testing.assert_allclose(a.tracks.position - r.tracks.position, np.tile(shift, (12, 1)))
     assert np.array_equal(a.tracks.covariance, r.tracks.covariance)
     assert np.array_equal(a.pose_cov, r.pose_cov)
+
+
+def test_spoofed_location_n_counts_participants_by_default() -> None:
+    f = attacks.make("E14", severity=3)  # N = 3 participants spoof
+    assert f.target == ("cav_0", "cav_1", "cav_2") and f.severity == SPOOF_OFFSET_M
+    assert attacks.CATALOGUE["E14"].severity_is_count
+    assert attacks.CATALOGUE["E14"].steps == (1.0, 2.0, 3.0, 4.0)
+    shifts = []
+    for name in f.target + ("cav_3",):
+        r = report(sender=name)
+        out = f.tamper_report(r, np.random.default_rng(len(shifts)), CTX)
+        shifts.append(out.pose[0:2] - r.pose[0:2])
+    for s in shifts[:3]:
+        assert np.linalg.norm(s) == pytest.approx(SPOOF_OFFSET_M)
+    assert not np.any(shifts[3])  # not a target
+    assert not np.allclose(shifts[0], shifts[1])  # each spoofer in its own direction
+    assert attacks.make("E14", severity=2, offset_m=7.5).severity == 7.5
+    with pytest.raises(ConfigError, match="offset_m"):
+        attacks.make("E14", severity=2, offset_m="far")
+
+
+def test_spoofed_location_metres_option() -> None:
+    row = attacks.FAULTS["E14"].reading({"n": "metres"})
+    assert row.unit == "m" and not row.severity_is_count and row.steps == (1.0, 2.0, 5.0, 10.0)
+    f = attacks.make("E14", "cav_1", 10.0, n="metres")
+    assert f.target == ("cav_1",) and f.severity == 10.0
+    r = report()
+    assert np.linalg.norm(
+        f.tamper_report(r, np.random.default_rng(0), CTX).pose[0:2] - r.pose[0:2]
+    ) == (pytest.approx(10.0))
+    with pytest.raises(ConfigError, match="target"):
+        attacks.make("E14", None, 5.0, n="metres")
+    with pytest.raises(ConfigError, match="n"):
+        attacks.make("E14", severity=2, n="feet")
+    with pytest.raises(ConfigError, match="severity"):
+        attacks.make("E14", "cav_1", 60.0, n="metres")
