@@ -127,7 +127,9 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
         return {test.targets[0]: LearnedPolicy(spec.attacker, algorithm)}
     if spec.attacker == "scripted" and test.fault in SCRIPTED:
         return {
-            t: make_scripted(test.fault, test.severity, seed=test.seed + i)
+            t: make_scripted(
+                test.fault, test.severity, test.seed + i, **spec.fault_options.get(test.fault, {})
+            )
             for i, t in enumerate(test.targets)
         }
     return None
