@@ -224,12 +224,12 @@ def test_several_targets_attack_together(small_bank, tmp_path):
     )
     # what each target did is shown apart: the scripted E14 spoofs on both
     for t in ("cav_0", "cav_1"):
-        stats = summary["actions"][f"scripted-E14@5.{t}"]
+        stats = summary["actions"][f"scripted-E14@1.{t}"]
         assert stats["spoof_x"]["active_fraction"] == 1.0
-        assert (tmp_path / "pair" / f"actions_scripted-E14@5.{t}.png").is_file()
+        assert (tmp_path / "pair" / f"actions_scripted-E14@1.{t}.png").is_file()
     # two participants spoofing their pose move more of the picture than one
-    both = summary["defenses"]["none"]["E14@5"]["mean_damage"]
-    assert both > single["defenses"]["none"]["E14@5"]["mean_damage"] > 0
+    both = summary["defenses"]["none"]["E14@1"]["mean_damage"]
+    assert both > single["defenses"]["none"]["E14@1"]["mean_damage"] > 0
 
 
 @pytest.mark.slow
