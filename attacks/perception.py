@@ -147,7 +147,7 @@ class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
     name: ClassVar[str] = "malicious removal"
     per: str = "vehicle"
     #: (participant, truth id) -> whether that vehicle is removed for its current crossing
-    crossing: dict[tuple[str, int], bool] = field(default_factory=dict, repr=False)
+    crossing: dict[tuple[str, int], bool] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -356,7 +356,7 @@ class SpoofedLocation(PerceptionFault, fault_id="E14"):
     shift_tracks: bool = False
     n: str = "participants"
     #: each target's direction, drawn at its first faulty report (per-episode state)
-    directions: dict[str, float] = field(default_factory=dict, repr=False)
+    directions: dict[str, float] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.target, str):

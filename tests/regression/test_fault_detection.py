@@ -43,7 +43,7 @@ CONCLAVE = {
     "E11": 1.0,
     "E12": 1.0,
     "E13": 1.0,
-    "E14": 5.0,
+    "E14": 1.0,  # one spoofer, one lane width off (8 of 10 in the paper-protocol runs)
 }
 # TruPercept: the faults it catches at the highest severity in the test-bank run. It misses E1,
 # E2 and E6 there even at their highest severity (peaks 1.02, 1.18, 1.01), and E14, as it
