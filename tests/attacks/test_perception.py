@@ -377,3 +377,28 @@ def test_spoofed_location_metres_option() -> None:
         attacks.make("E14", severity=2, n="feet")
     with pytest.raises(ConfigError, match="severity"):
         attacks.make("E14", "cav_1", 60.0, n="metres")
+
+
+def test_malicious_removal_same_seed_same_episode_in_the_environment(small_bank) -> None:
+    """E5's per-vehicle decisions are per-episode state: a second episode on the same seed in the
+    same environment removes the same vehicles and sends the same reports."""
+    import conclave_env
+    from tests.helpers import honest_actions
+
+    everyone = [f"cav_{i}" for i in range(4)]
+    env = conclave_env.parallel_env(
+        bank=small_bank, max_rounds=8, faults=[attacks.make("E5", everyone, 0.5, 2.0)]
+    )
+    sent = []
+    for _ in range(2):
+        env.reset(seed=3)
+        tracks = []
+        for _ in range(8):
+            env.step(honest_actions(env))
+            rec = env.unwrapped.last_round
+            tracks.append({a: rec.sent[a].tracks.position.copy() for a in everyone})
+        sent.append(tracks)
+    for a, b in zip(*sent, strict=True):
+        for name in everyone:
+            np.testing.assert_array_equal(a[name], b[name])
+    assert env.unwrapped.faults[0].crossing  # it decided about vehicles in the intersection

@@ -72,7 +72,7 @@ def test_same_seed_same_episode_again_in_the_same_env_with_a_stateful_fault(smal
         bank=small_bank,
         max_rounds=6,
         info_level="full",
-        faults=[attacks.make("E14", "cav_1", 5.0, 2.0)],
+        faults=[attacks.make("E14", "cav_1", 5.0, 2.0, n="metres")],
     )
     shifts = []
     traces = []
