@@ -204,6 +204,8 @@ def build_report(folder: Path) -> dict:
     names = ", ".join(summary["defenses"])
     scenario = config.get("scenario") or {}
     setting = "".join(f", {k} {v}" for k, v in sorted(scenario.items()))
+    for fault, opts in sorted((config.get("fault_options") or {}).items()):  # the readings
+        setting += "".join(f", {fault} {k}={v}" for k, v in sorted(opts.items()))
     report = f"""# conclave-env evaluation campaign
 
 Protocol: **{config.get("protocol", "?")}**, {len(rows)} tests ({n_fault} with a fault,
