@@ -119,8 +119,8 @@ class CampaignSpec:
                     raise ConfigError(
                         "fault_options", f"{f}: options are name=value, got {k!r}={v!r}"
                     )
-            catalogue[f] = attacks.FAULTS[f].reading(opts)
             try:  # the options themselves: the fault built once, errors naming the option
+                catalogue[f] = attacks.FAULTS[f].reading(opts)
                 attacks.make(f, "cav_1", catalogue[f].steps[0], **dict(opts))
             except ConfigError as exc:
                 raise ConfigError("fault_options", f"{f}: {exc}") from None
@@ -198,7 +198,7 @@ class CampaignSpec:
             del d["fault_options"]
         return d
 
-    def entry(self, fault: str):
+    def entry(self, fault: str) -> attacks.FaultEntry:
         """The catalogue row of ``fault`` under this campaign's options for it."""
         return attacks.FAULTS[fault].reading(self.fault_options.get(fault, {}))
 
