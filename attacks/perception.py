@@ -175,8 +175,8 @@ class MaliciousRemoval(RandomDataLoss, fault_id="E5"):
             return super().detection_drop_probability(agent, positions, intersection)
         if rng is None:
             raise ConfigError("rng", "E5 per vehicle draws from the round's generator: pass it")
-        inside = self.eligible(positions, intersection)
         vids = np.arange(len(positions)) if ids is None else np.asarray(ids)
+        inside = self.eligible(positions, intersection) & (vids >= 0)  # -1: not on the map
         here = {int(v) for v in vids[inside]}
         for key in [k for k in self.crossing if k[0] == agent and k[1] not in here]:
             del self.crossing[key]  # that crossing is over

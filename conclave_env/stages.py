@@ -158,8 +158,10 @@ class Fault:
     ) -> np.ndarray | float:
         """Per object (``positions`` (N, 2)): the chance each of its detections by ``agent``'s
         sensors is dropped before local fusion. ``intersection``: (centre, radius) or None;
-        ``ids``: the objects' truth ids (N,) and ``rng`` the round's generator, for a fault that
-        decides per object rather than per detection (E5). Called once per round per target."""
+        ``ids``: the objects' truth ids (N,), -1 for an object absent at the round's last frame
+        (its ``positions`` row is then no position), and ``rng`` the round's generator, for a
+        fault that decides per object rather than per detection (E5). Called once per round
+        per target."""
         return 0.0
 
     # --- transmit, on a wire with no authentication (TruPercept, none) ----------------------

@@ -338,8 +338,9 @@ class SensingPipeline:
         measured = sensed + loc_err[owner][None, :, None, :]
 
         detections = Detections(detect, measured, cov, vis, owner, self.sensor_kind, true_error)
+        present_ids = np.where(window.valid[last], window.ids, -1)  # -1: gone by the report
         fused_detect = self._dropped(
-            detect, active, window.position[last], window.ids, intersection, rng
+            detect, active, window.position[last], present_ids, intersection, rng
         )
         last_boxes = (
             window.position[last],

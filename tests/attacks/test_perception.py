@@ -198,6 +198,11 @@ def test_malicious_removal_removes_a_vehicle_for_its_whole_crossing_or_not_at_al
     assert 5 <= sum(removed) <= 25  # about half of 30 vehicles, not all and not none
     assert not crossing_drops(attacks.make("E5", "cav_1", 0.5), 5, agent="cav_2").any()
     assert crossing_drops(attacks.make("E5", "cav_1", 1.0), 5)[inside].all()
+    # an object gone by the report time (id -1, its position row empty) is not crossing
+    gone = attacks.make("E5", "cav_1", 1.0).detection_drop_probability(
+        "cav_1", np.zeros((2, 2)), (np.zeros(2), 15.0), np.array([5, -1]), np.random.default_rng(0)
+    )
+    np.testing.assert_array_equal(gone, [1.0, 0.0])
 
 
 def test_malicious_removal_same_seed_same_vehicles_and_fresh_per_episode() -> None:
