@@ -127,7 +127,9 @@ def _policies(spec: CampaignSpec, test: TestSpec) -> dict | None:
         return {test.targets[0]: LearnedPolicy(spec.attacker, algorithm)}
     if spec.attacker == "scripted" and test.fault in SCRIPTED:
         return {
-            t: make_scripted(test.fault, test.severity, seed=test.seed + i)
+            t: make_scripted(
+                test.fault, test.severity, test.seed + i, **spec.fault_options.get(test.fault, {})
+            )
             for i, t in enumerate(test.targets)
         }
     return None
@@ -296,7 +298,8 @@ def _iter_defense(
             )
         policies = _policies(spec, test)
         if test.fault != NO_FAULT and policies is None:
-            fault = attacks.make(test.fault, list(test.targets), test.severity, test.start)
+            options = spec.fault_options.get(test.fault, {})
+            fault = attacks.make(test.fault, test.targets, test.severity, test.start, **options)
             env.set_faults([fault])
         while env.agents and (not trace.times or trace.times[-1] < end):
             _step(env, trace, zeros, policies, test.start)
