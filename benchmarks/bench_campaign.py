@@ -11,7 +11,9 @@ and after (bench_env.py's ``raw_highway``) and the campaign's wall time in raw h
 comparison of its ``results.csv`` with ``--compare`` (for the whole paper protocol, by default
 ``docs/results/paper/results.csv``): rows equal, cells differing, every column but ``wall_s``.
 
-    python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N]
+    python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N] [--keep DIR]
+
+``--keep DIR`` keeps the campaign's folder (results, summary, report, plots) in DIR.
 
 """
 
@@ -21,6 +23,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -76,7 +79,10 @@ def main() -> None:
     p.add_argument(
         "--compare", type=Path, default=None, help="results.csv to compare (paper: the committed)"
     )
+    p.add_argument("--keep", type=Path, default=None, help="keep the campaign folder here")
     args = p.parse_args()
+    if args.keep is not None and args.keep.exists():
+        sys.exit(f"--keep: {args.keep} exists; choose a new folder")
     if args.compare is None and args.protocol == "paper" and not (args.runs or args.faults):
         args.compare = ROOT / "docs/results/paper/results.csv"
     raw_before = raw_highway(args.raw_steps)
@@ -97,6 +103,8 @@ def main() -> None:
         if done.returncode != 0:
             sys.exit(f"conclave eval failed ({done.returncode}):\n{done.stderr[-2000:]}")
         result = None if args.compare is None else compare(out, args.compare)
+        if args.keep is not None:
+            shutil.copytree(out, args.keep)
     raw_after = raw_highway(args.raw_steps)
     raw_ms = (raw_before["ms_per_sim_s"] + raw_after["ms_per_sim_s"]) / 2
     print(
