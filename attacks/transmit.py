@@ -13,8 +13,7 @@ from typing import Any, ClassVar
 
 from conclave_env.protocol.credentials import Credential, Minter
 from conclave_env.protocol.hooks import PacketHistory, TransmitHooks
-from conclave_env.protocol.messages import RoundToken, SensingMessage
-from conclave_env.protocol.wire import ProtocolError
+from conclave_env.protocol.wire import ProtocolError, RoundToken, SensingMessage
 from conclave_env.stages import FAULTS, Fault, Stage
 
 

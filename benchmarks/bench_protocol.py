@@ -25,7 +25,7 @@ import numpy as np
 from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol import ChannelConfig, ConclaveProtocol, TransmitHooks, decode
 from conclave_env.protocol.crypto import mac, sign
-from conclave_env.protocol.messages import BaMessage, VoteMessage
+from conclave_env.protocol.wire import BaMessage, VoteMessage
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.stages import Fault, Stage
 

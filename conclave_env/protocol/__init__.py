@@ -11,13 +11,15 @@ from conclave_env.protocol.checks import REASONS
 from conclave_env.protocol.credentials import Credential, Minter, Stakeholder, enroll
 from conclave_env.protocol.engine import ConclaveProtocol, ProtocolOutcome
 from conclave_env.protocol.hooks import PacketHistory, TransmitHooks
-from conclave_env.protocol.messages import (
+from conclave_env.protocol.phase_king import phase_king
+from conclave_env.protocol.wire import (
     BaMessage,
     BaStart,
     DistributionPayload,
     EchoMessage,
     EpochKey,
     Message,
+    ProtocolError,
     PublicCredential,
     RenewalRequest,
     RenewalResponse,
@@ -29,8 +31,6 @@ from conclave_env.protocol.messages import (
     decode,
     encode,
 )
-from conclave_env.protocol.phase_king import phase_king
-from conclave_env.protocol.wire import ProtocolError
 
 __all__ = [
     "REASONS",

@@ -8,8 +8,8 @@ import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG
 from conclave_env.protocol.linkauth import Sent, sealed_heads
-from conclave_env.protocol.messages import BaMessage
 from conclave_env.protocol.phase_king import NO_VALUE, king_of, phase_king
+from conclave_env.protocol.wire import BaMessage
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner

@@ -12,8 +12,7 @@ from collections.abc import Mapping
 
 from conclave_env.protocol.credentials import GOV, MNF, credential_digest
 from conclave_env.protocol.crypto import KeyHolder, Verifier
-from conclave_env.protocol.messages import RoundToken, SensingMessage
-from conclave_env.protocol.rsu import token_digest
+from conclave_env.protocol.wire import RoundToken, SensingMessage, token_digest
 
 REASONS = (
     "replay",

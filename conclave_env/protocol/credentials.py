@@ -23,14 +23,14 @@ from conclave_env.errors import ConfigError
 from conclave_env.protocol import lthash
 from conclave_env.protocol.crypto import KeyHolder, ed_pub, hkdf, prf, seal_to, sign
 from conclave_env.protocol.keycheck import ed25519_public_key_prime_order, x25519_public_key_ok
-from conclave_env.protocol.messages import (
+from conclave_env.protocol.wire import (
     DistributionPayload,
+    FrozenValue,
     PublicCredential,
     RoundDistribution,
     encode,
     seal,
 )
-from conclave_env.protocol.schema import FrozenValue
 
 MNF = "mnf"
 GOV = "gov"

@@ -18,10 +18,8 @@ from conclave_env.protocol.checks import SensingChecker
 from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
 from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
 from conclave_env.protocol.hooks import TransmitHooks
-from conclave_env.protocol.messages import CachedDecoder, RoundToken
 from conclave_env.protocol.rsu import Member, RoadsideUnit
-from conclave_env.protocol.schema import immutable
-from conclave_env.protocol.wire import ProtocolError
+from conclave_env.protocol.wire import CachedDecoder, ProtocolError, RoundToken, immutable
 from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage

@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from conclave_env.protocol.credentials import Credential, Minter
-from conclave_env.protocol.messages import Message, RoundToken, decode
+from conclave_env.protocol.wire import Message, RoundToken, decode
 
 
 @dataclass(frozen=True)

@@ -13,9 +13,19 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from conclave_env.protocol.crypto import NO_KEY_TAG, LinkMac
-from conclave_env.protocol.linkframes import link_common, link_heads, name_bytes
-from conclave_env.protocol.messages import BaMessage, EchoMessage, Message, VoteMessage
-from conclave_env.protocol.wire import HEADER, MAGIC, MAX_MESSAGE, VERSION
+from conclave_env.protocol.wire import (
+    HEADER,
+    MAGIC,
+    MAX_MESSAGE,
+    VERSION,
+    BaMessage,
+    EchoMessage,
+    Message,
+    VoteMessage,
+    link_common,
+    link_heads,
+    name_bytes,
+)
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner

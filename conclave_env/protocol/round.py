@@ -22,12 +22,18 @@ from conclave_env.protocol.checks import Evidence
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.hooks import PacketHistory
 from conclave_env.protocol.linkauth import LinkAuth, Sent
-from conclave_env.protocol.linkframes import link_common, link_head, name_bytes
-from conclave_env.protocol.messages import Message, seal
-from conclave_env.protocol.schema import TAG
 from conclave_env.protocol.sensing import SensingPhase
 from conclave_env.protocol.voting import VotingPhases
-from conclave_env.protocol.wire import HEADER, ProtocolError
+from conclave_env.protocol.wire import (
+    HEADER,
+    TAG,
+    Message,
+    ProtocolError,
+    link_common,
+    link_head,
+    name_bytes,
+    seal,
+)
 from conclave_env.report import SensingReport
 
 if TYPE_CHECKING:

@@ -35,9 +35,10 @@ from conclave_env.protocol.crypto import (
     sign,
     x_pub,
 )
-from conclave_env.protocol.messages import (
+from conclave_env.protocol.wire import (
     DistributionPayload,
     EpochKey,
+    ProtocolError,
     RenewalRequest,
     RenewalResponse,
     RoundDistribution,
@@ -47,19 +48,8 @@ from conclave_env.protocol.messages import (
     encode,
     frame_digest,
     seal,
+    token_digest,
 )
-from conclave_env.protocol.wire import ProtocolError, Writer
-
-
-def token_digest(t: RoundToken) -> bytes:
-    """What the round key signs in a token: every field but the signature."""
-    w = Writer()
-    w.name(t.name)
-    w.u32(t.epoch)
-    for b in (t.uuid, t.sign_pub, t.kx_pub, t.chal_digest):
-        w.parts.append(b)
-    w.f64(t.issued_at)
-    return hashlib.sha256(b"conclave/v1/token" + w.getvalue()).digest()
 
 
 def epoch_key_ok(k: EpochKey, stakeholder_pubs: dict[str, bytes], verifier: Verifier) -> bool:

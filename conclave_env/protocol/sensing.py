@@ -13,8 +13,7 @@ from typing import TYPE_CHECKING
 
 from conclave_env.protocol.crypto import sign
 from conclave_env.protocol.linkauth import Sent
-from conclave_env.protocol.messages import RoundToken, SensingMessage, seal
-from conclave_env.protocol.wire import ProtocolError
+from conclave_env.protocol.wire import ProtocolError, RoundToken, SensingMessage, seal
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner

@@ -14,7 +14,7 @@ import numpy as np
 
 from conclave_env.protocol.bosco import bosco_steps
 from conclave_env.protocol.crypto import sign
-from conclave_env.protocol.messages import BaStart, EchoMessage, VoteMessage, seal
+from conclave_env.protocol.wire import BaStart, EchoMessage, VoteMessage, seal
 
 if TYPE_CHECKING:
     from conclave_env.protocol.round import RoundRunner

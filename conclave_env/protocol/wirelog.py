@@ -1,7 +1,7 @@
 """WireLog: a round's wire transcript that holds each link-frame broadcast's common bytes once.
 
 A sender's link frames of one step (echo, vote, BA) differ between receivers only in the
-receiver name and the 16-byte tag (linkframes.py). At 48 participants one phase-king round puts
+receiver name and the 16-byte tag (wire._links). At 48 participants one phase-king round puts
 about 72,000 BA frames of about 2 KB on the air; kept whole, the transcript alone held about
 150 MB (and two of them, the previous round's and the current one, were alive at once). The log
 keeps such a group as (common part, receiver names, tags) and builds each frame's bytes when it
@@ -17,8 +17,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from itertools import accumulate
 from typing import overload
 
-from conclave_env.protocol.schema import TAG
-from conclave_env.protocol.wire import HEADER, MAGIC, VERSION
+from conclave_env.protocol.wire import HEADER, MAGIC, TAG, VERSION
 
 Entry = tuple[int, str, str, bytes]
 _PACK = HEADER.pack

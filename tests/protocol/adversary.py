@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.messages import BaMessage, EchoMessage, VoteMessage
+from conclave_env.protocol.wire import BaMessage, EchoMessage, VoteMessage
 from conclave_env.stages import Fault, Stage
 
 DROP = object()

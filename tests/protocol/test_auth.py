@@ -15,8 +15,7 @@ from conclave_env.errors import ConfigError
 from conclave_env.protocol import ConclaveProtocol, SensingMessage, TransmitHooks, decode, lthash
 from conclave_env.protocol.credentials import Stakeholder, issue_epoch
 from conclave_env.protocol.crypto import open_from
-from conclave_env.protocol.messages import RoundToken, frame_digest
-from conclave_env.protocol.wire import ProtocolError
+from conclave_env.protocol.wire import ProtocolError, RoundToken, frame_digest
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario, roster
 
@@ -128,7 +127,7 @@ def test_another_participants_token_is_rejected():
 
 def _resign(sc: Scenario, signer: str, msg) -> bytes:
     from conclave_env.protocol.crypto import sign
-    from conclave_env.protocol.messages import seal
+    from conclave_env.protocol.wire import seal
 
     key = sc.proto.members[signer].sign_key
     return seal(msg, lambda d: sign(key, b"sensing", d))[0]
@@ -326,7 +325,7 @@ def test_small_order_and_invalid_keys_are_refused_at_enrollment():
 def _presented(sc: Scenario, cred, token) -> bool:
     """Would cav_0 accept a sensing message from cav_2 presenting ``cred`` and ``token``?"""
     from conclave_env.protocol.crypto import sign
-    from conclave_env.protocol.messages import seal
+    from conclave_env.protocol.wire import seal
 
     m = sc.proto.members["cav_2"]
     rnd = 1
@@ -383,8 +382,8 @@ def test_no_single_stakeholder_authorizes():
     guess = round_private_key(compose([sc.proto.mnf.round_share(e, uuid_r)]).to_bytes(), e)
     assert not _presented(sc, genuine, _token_for(sc, genuine, guess))
     # a round key it made up and attested itself is not attested by the Government
-    from conclave_env.protocol.messages import EpochKey
     from conclave_env.protocol.rsu import epoch_key_ok
+    from conclave_env.protocol.wire import EpochKey
 
     fake = Ed25519PrivateKey.from_private_bytes(bytes(range(32)))
     pub = fake.public_key().public_bytes_raw()

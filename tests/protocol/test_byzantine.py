@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import pytest
 
 from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.messages import BaMessage, EchoMessage, VoteMessage
+from conclave_env.protocol.wire import BaMessage, EchoMessage, VoteMessage
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
 

@@ -16,7 +16,7 @@ import pytest
 
 import attacks
 import conclave_env
-from conclave_env.protocol.codec import report_digest
+from conclave_env.protocol.wire import report_digest
 from tests.protocol.conftest import Scenario, make_reports
 
 FAULTS = (None, "E10", "E11", "E12", "E13")
@@ -184,7 +184,7 @@ def test_immutable_credentials_and_tokens_are_shared_by_copies(warmed):
     copy; one holding a mutable field (as a hostile participant might build) is copied."""
     from dataclasses import replace
 
-    from conclave_env.protocol.schema import EpochKey, RoundToken
+    from conclave_env.protocol.wire import EpochKey, RoundToken
 
     proto = warmed[0]
     member = next(iter(proto.members.values()))

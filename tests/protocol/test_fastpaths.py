@@ -16,7 +16,7 @@ from conclave_env.protocol.bosco import bosco_steps
 from conclave_env.protocol.channel import ChannelConfig
 from conclave_env.protocol.crypto import LinkMac, mac
 from conclave_env.protocol.hooks import TransmitHooks
-from conclave_env.protocol.messages import CachedDecoder
+from conclave_env.protocol.wire import CachedDecoder
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
 from tests.protocol.test_byzantine import LinkForger, king_forges, undecided

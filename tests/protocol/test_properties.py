@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.messages import BaMessage, EchoMessage, VoteMessage
+from conclave_env.protocol.wire import BaMessage, EchoMessage, VoteMessage
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario, make_reports
 

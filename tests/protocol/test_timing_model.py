@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.messages import BaMessage, VoteMessage
+from conclave_env.protocol.wire import BaMessage, VoteMessage
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from conclave_env.errors import ConclaveError
 from conclave_env.protocol import ProtocolError, SensingMessage, decode, encode
-from conclave_env.protocol.messages import CachedDecoder, encode_link
+from conclave_env.protocol.wire import CachedDecoder, encode_link
 from conclave_env.report import SensingReport, TrackSet
 from tests.protocol.conftest import Scenario
 

@@ -9,8 +9,8 @@ import types
 
 import pytest
 
-from conclave_env.protocol import agreement, codec, linkauth
-from conclave_env.protocol.schema import BaMessage, EchoMessage, VoteMessage
+from conclave_env.protocol import agreement, linkauth, wire
+from conclave_env.protocol.wire import BaMessage, EchoMessage, VoteMessage
 from conclave_env.protocol.wirelog import WireLog
 
 
@@ -101,7 +101,7 @@ def test_wire_log_reads_as_the_frames_put_on_the_air(scenario, monkeypatch):
     """Iteration, indexing, slicing and equality of a round's log give the entries its writers
     sent, in order, with the bytes the senders built (an independent record of the round, see
     ``_record_what_is_sent``), link groups included; each link frame decodes to a message from
-    its sender to its receiver that re-encodes (codec.encode, the reference encoder) to it."""
+    its sender to its receiver that re-encodes (wire.encode, the reference encoder) to it."""
     sent = _record_what_is_sent(monkeypatch)
     sc = scenario(cavs=8, cises=4)
     sc.step(0)
@@ -117,10 +117,10 @@ def test_wire_log_reads_as_the_frames_put_on_the_air(scenario, monkeypatch):
     assert log != want[:-1] and log != [*want[:-1], (0, "x", "y", b"")]
     links = 0
     for rnd, sender, receiver, data in log:
-        msg = codec.decode(data)
+        msg = wire.decode(data)
         if isinstance(msg, EchoMessage | VoteMessage | BaMessage):
             assert (rnd, msg.sender, msg.receiver) == (1, sender, receiver)
-            assert codec.encode(msg) == data
+            assert wire.encode(msg) == data
             links += 1
     assert links == sum(groups)  # no faults: every link frame went out in a link group
     with pytest.raises(IndexError):

@@ -1,34 +1,42 @@
-"""Every wire message of the protocol, and its exact binary form.
+"""The protocol's wire format: every message, its exact binary form, and the link frames.
 
 Frame: ``b"CV" | version u8 | type u8 | payload length u32 | body | trailer``. The trailer is an
 Ed25519 signature (64 bytes) for signed messages, an HMAC tag (16 bytes) for link-authenticated
 ones, or absent for inner payloads that travel only encrypted. ``encode``/``decode`` round-trip
 exactly; ``decode`` raises ``ProtocolError`` and nothing else on malformed input.
+
+Behind this face: ``_primitives`` (bounded readers and writers, the frame header and limits),
+``_messages`` (the messages as frozen dataclasses), ``_fields`` (field groups several bodies
+share: credential, token, report, value lists), ``_bodies`` (each message's body),
+``_frames`` (whole frames: encode, decode, seal, digests) and ``_links`` (echo, vote and BA
+frames encoded and parsed once per sender).
 """
 
-from conclave_env.protocol.codec import (
+from conclave_env.protocol.wire._fields import token_digest
+from conclave_env.protocol.wire._frames import (
     decode,
     encode,
     frame_digest,
     report_digest,
     seal,
-    trailer_len,
-    unsigned_frame,
 )
-from conclave_env.protocol.linkframes import CachedDecoder, encode_link
-from conclave_env.protocol.schema import (
-    AEAD_NONCE,
-    CHAL_BYTES,
-    KEY,
-    NONCE,
+from conclave_env.protocol.wire._links import (
+    CachedDecoder,
+    encode_link,
+    link_common,
+    link_head,
+    link_heads,
+    name_bytes,
+)
+from conclave_env.protocol.wire._messages import (
     SIG,
     TAG,
-    UUID,
     BaMessage,
     BaStart,
     DistributionPayload,
     EchoMessage,
     EpochKey,
+    FrozenValue,
     Message,
     PublicCredential,
     RenewalRequest,
@@ -39,23 +47,32 @@ from conclave_env.protocol.schema import (
     TokenBundle,
     Value,
     VoteMessage,
+    immutable,
+)
+from conclave_env.protocol.wire._primitives import (
+    HEADER,
+    MAGIC,
+    MAX_MESSAGE,
+    VERSION,
+    ProtocolError,
 )
 
 __all__ = [
-    "AEAD_NONCE",
-    "CHAL_BYTES",
-    "KEY",
-    "NONCE",
+    "HEADER",
+    "MAGIC",
+    "MAX_MESSAGE",
     "SIG",
     "TAG",
-    "UUID",
+    "VERSION",
     "BaMessage",
     "BaStart",
     "CachedDecoder",
     "DistributionPayload",
     "EchoMessage",
     "EpochKey",
+    "FrozenValue",
     "Message",
+    "ProtocolError",
     "PublicCredential",
     "RenewalRequest",
     "RenewalResponse",
@@ -69,8 +86,12 @@ __all__ = [
     "encode",
     "encode_link",
     "frame_digest",
+    "immutable",
+    "link_common",
+    "link_head",
+    "link_heads",
+    "name_bytes",
     "report_digest",
     "seal",
-    "trailer_len",
-    "unsigned_frame",
+    "token_digest",
 ]

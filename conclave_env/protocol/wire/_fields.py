@@ -8,12 +8,13 @@ memoized per object (by identity, the object kept alive with its bytes).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 
 import numpy as np
 
-from conclave_env.protocol.schema import (
+from conclave_env.protocol.wire._messages import (
     CHAL_BYTES,
     KEY,
     SIG,
@@ -23,7 +24,7 @@ from conclave_env.protocol.schema import (
     RoundToken,
     Value,
 )
-from conclave_env.protocol.wire import (
+from conclave_env.protocol.wire._primitives import (
     MAX_ENTRIES,
     MAX_TRACKS,
     NAME_IN,
@@ -100,6 +101,17 @@ def r_token(r: Reader) -> RoundToken:
     if not math.isfinite(issued_at):
         raise ProtocolError("non-finite float")
     return RoundToken(name, epoch, uuid, sign_pub, kx_pub, chal_digest, issued_at, sig)
+
+
+def token_digest(t: RoundToken) -> bytes:
+    """What the round key signs in a token: every field but the signature."""
+    w = Writer()
+    w.name(t.name)
+    w.u32(t.epoch)
+    for b in (t.uuid, t.sign_pub, t.kx_pub, t.chal_digest):
+        w.parts.append(b)
+    w.f64(t.issued_at)
+    return hashlib.sha256(b"conclave/v1/token" + w.getvalue()).digest()
 
 
 def w_epoch_key(w: Writer, k: EpochKey) -> None:

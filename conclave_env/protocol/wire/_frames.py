@@ -4,19 +4,19 @@ Frame: ``b"CV" | version u8 | type u8 | payload length u32 | body | trailer``. T
 Ed25519 signature (64 bytes) for signed messages, an HMAC tag (16 bytes) for link-authenticated
 ones, or absent for inner payloads that travel only encrypted. ``encode``/``decode`` round-trip
 exactly; ``decode`` raises ``ProtocolError`` and nothing else on malformed input. The bodies
-are in bodies.py, the field groups they share in fields.py.
+are in _bodies.py, the field groups they share in _fields.py.
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
-from conclave_env.protocol import bodies as b
-from conclave_env.protocol.fields import w_report
-from conclave_env.protocol.schema import (
+from conclave_env.protocol.wire import _bodies as b
+from conclave_env.protocol.wire._fields import w_report
+from conclave_env.protocol.wire._messages import (
     SIG,
     TAG,
     BaMessage,
@@ -31,7 +31,7 @@ from conclave_env.protocol.schema import (
     TokenBundle,
     VoteMessage,
 )
-from conclave_env.protocol.wire import (
+from conclave_env.protocol.wire._primitives import (
     HEADER,
     MAGIC,
     MAX_MESSAGE,
@@ -148,14 +148,6 @@ def trailer_len(data: bytes) -> int:
 def frame_digest(data: bytes) -> bytes:
     """SHA-256 of a frame without its trailer: what its signature or tag authenticates."""
     return hashlib.sha256(data[: len(data) - trailer_len(data)]).digest()
-
-
-def unsigned_frame(message: Message) -> bytes:
-    """The frame of ``message`` with a zero trailer, for computing the digest to sign or MAC."""
-    kind = KINDS[type(message)]
-    if kind.trailer_field is None:
-        return encode(message)
-    return encode(replace(message, **{kind.trailer_field: bytes(kind.trailer_len)}))
 
 
 def report_digest(report: SensingReport) -> bytes:

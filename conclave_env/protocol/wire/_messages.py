@@ -1,4 +1,4 @@
-"""The protocol's messages as frozen dataclasses (their binary form is in codec.py)."""
+"""The protocol's messages as frozen dataclasses (their binary form: _bodies.py, _frames.py)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 ``w_*`` writes a message's fields, ``r_*`` reads them back given the trailer. Link frames
 (echo, vote, BA) are a receiver name followed by a ``common`` part shared by all receivers of
-one sender's frame; their ``*_common`` / ``mk_*`` pieces let linkframes.py encode and parse
+one sender's frame; their ``*_common`` / ``mk_*`` pieces let _links.py encode and parse
 that common part once per sender.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import struct
 
-from conclave_env.protocol.fields import (
+from conclave_env.protocol.wire._fields import (
     r_cred,
     r_epoch_key,
     r_flagged_values,
@@ -24,7 +24,7 @@ from conclave_env.protocol.fields import (
     w_token,
     w_values,
 )
-from conclave_env.protocol.schema import (
+from conclave_env.protocol.wire._messages import (
     AEAD_NONCE,
     CHAL_BYTES,
     KEY,
@@ -42,7 +42,7 @@ from conclave_env.protocol.schema import (
     TokenBundle,
     VoteMessage,
 )
-from conclave_env.protocol.wire import ProtocolError, Reader, Writer
+from conclave_env.protocol.wire._primitives import ProtocolError, Reader, Writer
 
 _U32 = struct.Struct("<I")
 _U32X2 = struct.Struct("<II")

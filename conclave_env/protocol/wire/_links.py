@@ -8,7 +8,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable
 
-from conclave_env.protocol.bodies import (
+from conclave_env.protocol.wire._bodies import (
     mk_ba,
     mk_echo,
     mk_vote,
@@ -19,9 +19,9 @@ from conclave_env.protocol.bodies import (
     w_echo_common,
     w_vote_common,
 )
-from conclave_env.protocol.codec import KINDS, decode
-from conclave_env.protocol.schema import TAG, BaMessage, EchoMessage, Message, VoteMessage
-from conclave_env.protocol.wire import (
+from conclave_env.protocol.wire._frames import KINDS, decode
+from conclave_env.protocol.wire._messages import TAG, BaMessage, EchoMessage, Message, VoteMessage
+from conclave_env.protocol.wire._primitives import (
     HEADER,
     MAGIC,
     MAX_MESSAGE,
