@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import gc
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
@@ -12,13 +11,17 @@ from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo
+from conclave_env.protocol.agreement import agreement
 from conclave_env.protocol.bosco import MIN_ROSTER, BoscoConfig, default_t
 from conclave_env.protocol.channel import Channel, ChannelConfig
 from conclave_env.protocol.checks import SensingChecker
 from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
 from conclave_env.protocol.crypto import LinkKeys, Verifier, ed_pub, x_pub
 from conclave_env.protocol.hooks import TransmitHooks
+from conclave_env.protocol.round import ProtocolOutcome, RoundState, outcome
 from conclave_env.protocol.rsu import Member, RoadsideUnit
+from conclave_env.protocol.sensing import sensing
+from conclave_env.protocol.voting import ba_directive, decide, echo, vote
 from conclave_env.protocol.wire import CachedDecoder, ProtocolError, RoundToken, immutable
 from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
@@ -28,31 +31,8 @@ from conclave_env.validation import ReportLimits, ReportValidator
 Transcript = list[tuple[int, str, str, bytes]]
 REVOCATION_POLICIES = ("epoch", "episode", "none")
 _FOREVER = 1 << 62
-
-
-@dataclass
-class ProtocolOutcome:
-    """One round's result: the agreed reports, who is rejected and why, and the wire log
-    (a frozen ``WireLog``: reads as the list of (round, sender, receiver, bytes) entries)."""
-
-    agreed: dict[str, SensingReport]
-    rejected: dict[str, str]
-    evidence: dict[str, list[str]]
-    transcript: WireLog
-    one_step: bool
-    n: int
-    t: int
-    weakly_one_step: bool
-    strongly_one_step: bool
-    ba_senders: tuple[str, ...] = field(default_factory=tuple)
-    #: "agreed" when every participant not rejected ends with the same view, else "disagreed"
-    #: (then ``agreed`` holds only the slots all of them hold alike; ``disputed`` the others)
-    status: str = "agreed"
-    #: the episode's fault bound (the round's ``t`` is lower when fewer are present)
-    roster_t: int = 0
-    disputed: tuple[str, ...] = ()
-    #: each participant's own final view: per slot (in sorted name order) a digest or None
-    views: dict[str, tuple[bytes | None, ...]] = field(default_factory=dict)
+#: the round's phases, in order: each reads what the earlier ones wrote into the RoundState
+PHASES = (sensing, echo, decide, vote, ba_directive, agreement)
 
 
 class ConclaveProtocol:
@@ -104,7 +84,7 @@ class ConclaveProtocol:
         self.decoder = CachedDecoder()
         #: (key signature, table) of the last round's link table (linkauth.py, link_table)
         self.link_table_cache: tuple | None = None
-        self.channel_cache: Channel | None = None  # the last round's (round.py)
+        self.channel_cache: Channel | None = None  # the last round's (RoundState)
         self._ready = False
 
     def _new_caches(self) -> None:
@@ -232,8 +212,6 @@ class ConclaveProtocol:
     ) -> ProtocolOutcome:
         """Authenticate and agree on this round's reports (participants absent from
         ``reports`` sit the round out). Transmit-stage faults act through their hooks."""
-        from conclave_env.protocol.round import RoundRunner
-
         if not self._ready:
             raise ConfigError("reset", "call reset() before run_round()")
         for name, rep in reports.items():
@@ -283,21 +261,24 @@ class ConclaveProtocol:
         if paused:
             gc.disable()
         try:
-            runner = RoundRunner(self, round, time, epoch, names, reports, hooks, cfg, tx)
+            state = RoundState(self, round, time, epoch, names, reports, hooks, cfg, tx)
             for name, why in sorted(invalid.items()):
-                runner.note(name, "invalid-report", self.rsu.name, why)
+                state.note(name, "invalid-report", self.rsu.name, why)
             for name in sorted(revoked):
                 end = self.revoked[name]
                 until = "the episode" if end >= _FOREVER else f"time {end:g}"
-                runner.note(name, "revoked", self.rsu.name, f"revoked until {until}")
-            outcome = runner.run()
+                state.note(name, "revoked", self.rsu.name, f"revoked until {until}")
+            if state.n:
+                for phase in PHASES:
+                    phase(state)
+            result = outcome(state)
         finally:
             if paused:
                 gc.enable()
         if self.revocation != "none":
             until = time + self.lifetime if self.revocation == "epoch" else float(_FOREVER)
-            for name, reason in outcome.rejected.items():
+            for name, reason in result.rejected.items():
                 if reason != "revoked":
                     self.revoked[name] = max(self.revoked.get(name, -1), until)
-        self.last_transcript = tx.freeze()  # the outcome's log, never changed again
-        return outcome
+        self.last_transcript = tx.freeze()  # the result's log, never changed again
+        return result

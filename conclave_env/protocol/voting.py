@@ -1,135 +1,152 @@
-"""Echo and vote: Bosco's one step over MAC'd links, then the RSU's signed BA directive.
+"""Bosco's one step over MAC'd links, then the RSU's signed BA directive: four phases.
 
-Each participant echoes the digests it accumulated per sender; on the first n - t echoes it
-runs Bosco's decide/adopt rule (all receivers at once, vectorized) and sends the result to its
-peers and to the RSU, which lists in a signed BaStart the senders not unanimously decided.
+``echo``: each participant echoes the digests it accumulated per sender. ``decide``: on its
+first n - t echoes each runs Bosco's decide/adopt rule (all receivers at once, vectorized).
+``vote``: each sends the result to its peers and to the RSU. ``ba_directive``: the RSU lists in
+a signed BaStart the senders not unanimously decided, for the agreement phase.
 """
 
 from __future__ import annotations
 
 from operator import itemgetter
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from conclave_env.protocol.bosco import bosco_steps
 from conclave_env.protocol.crypto import sign
+from conclave_env.protocol.linkauth import link_phase
+from conclave_env.protocol.round import RoundState
 from conclave_env.protocol.wire import BaStart, EchoMessage, VoteMessage, seal
-
-if TYPE_CHECKING:
-    from conclave_env.protocol.round import RoundRunner
 
 _ARRIVAL = itemgetter(0, 1)  # (arrival time, sender index): the order echoes are taken in
 
 
-class VotingPhases:
-    """Mixin of RoundRunner: echo, Bosco step, vote and BA directive."""
+def _echo_deadline(state: RoundState) -> float:
+    cc = state.channel_config
+    return cc.sensing_timeout_s + cc.echo_timeout_s
 
-    def echo_and_vote(self: RoundRunner) -> None:
-        names, cc, values = self.names, self.cc, self.values
-        acc = self.accepted
-        own_m = np.array([[acc[q].get(a, 0) for a in names] for q in names], np.int64)
-        own = dict(zip(names, own_m, strict=True))
-        t_echo = cc.sensing_timeout_s + cc.echo_timeout_s
-        got = self.link_phase(
-            EchoMessage,
-            lambda a: EchoMessage(self.round, a, "", self.entries_of(own[a], names, values), b""),
-            self.echo_send,
-            t_echo,
-            False,
-        )
-        vote_send = self.bosco(got, own, t_echo)
-        got = self.link_phase(
-            VoteMessage,
-            lambda a: VoteMessage(
-                self.round,
-                a,
-                "",
-                self.entries_of(self.value[a], names, values, self.decided[a].tolist()),
-                b"",
-            ),
-            vote_send,
-            t_echo + cc.vote_timeout_s,
-            True,
-        )
-        rsu_votes = {}
-        for _, ia, entries in got[self.rsu.name]:
-            ids = self.entry_ids(entries, names)
+
+def echo(state: RoundState) -> None:
+    """Each participant sends its accumulated set to every peer (not to the RSU).
+
+    Reads ``accepted`` and ``echo_time``. Writes ``own_values`` (each one's accepted set as
+    value ids per slot), ``echoes`` (what each receiver accepted in time), ``echo_on_air``
+    (through the witness), the wire log and the evidence."""
+    names, acc = state.participants, state.accepted
+    own_m = np.array([[acc[q].get(a, 0) for a in names] for q in names], np.int64)
+    own = state.own_values = dict(zip(names, own_m, strict=True))
+    rnd, entries_of = state.round, state.entries_of
+    state.echoes = link_phase(
+        state,
+        EchoMessage,
+        lambda a: EchoMessage(rnd, a, "", entries_of(own[a]), b""),
+        state.echo_time,
+        _echo_deadline(state),
+        False,
+    )
+
+
+def decide(state: RoundState) -> None:
+    """Each receiver's Bosco step on its first n - t echoes (its own set counts as one).
+
+    Reads ``echoes``, ``own_values`` and ``echo_time``. Writes ``bosco_value`` and
+    ``bosco_decided`` per participant and slot, ``vote_time`` (when each one votes: on its
+    last echo, or at the echo deadline if some never came) and the evidence."""
+    names, n, quorum, cfg = state.participants, state.n, state.bosco.quorum, state.bosco
+    own, got, t_echo = state.own_values, state.echoes, _echo_deadline(state)
+    value, decided, vote_time = state.bosco_value, state.bosco_decided, state.vote_time
+    rows: list[np.ndarray] = []  # distinct vote rows, and per full receiver its first ones
+    row_of: dict[int, int] = {}
+    full: list[tuple[str, list[int]]] = []
+    entry_ids, echo_time, index_of = state.entry_ids, state.echo_time, state.index_of
+    for q in names:
+        votes = [(echo_time[q], index_of[q], own[q])]
+        for arr, ia, entries in got[q]:
+            ids = entry_ids(entries, names)
             if ids is None:
-                self.note(names[ia], "malformed", self.rsu.name, "vote does not list senders")
+                state.note(names[ia], "malformed", q, "echo does not list the round's senders")
                 continue
-            rsu_votes[ia] = (ids, np.array([e[2] for e in entries], bool))
-        self.ba_directive(rsu_votes)
-
-    def bosco(
-        self: RoundRunner, got: dict, own: dict[str, np.ndarray], t_echo: float
-    ) -> dict[str, float]:
-        """Each receiver's Bosco step on its first n - t echoes; returns when it votes."""
-        names, n, quorum = self.names, self.n, self.cfg.quorum
-        vote_send: dict[str, float] = {}
-        rows: list[np.ndarray] = []  # distinct vote rows, and per full receiver its first ones
-        row_of: dict[int, int] = {}
-        full: list[tuple[str, list[int]]] = []
-        entry_ids, echo_send, idx = self.entry_ids, self.echo_send, self.idx
-        for q in names:
-            votes = [(echo_send[q], idx[q], own[q])]
-            for arr, ia, entries in got[q]:
-                ids = entry_ids(entries, names)
-                if ids is None:
-                    self.note(names[ia], "malformed", q, "echo does not list the round's senders")
-                    continue
-                votes.append((arr, ia, ids))
-            votes.sort(key=_ARRIVAL)
-            vote_send[q] = votes[-1][0] if len(votes) == n else t_echo
-            if len(votes) < quorum:
-                self.value[q], self.decided[q] = own[q].copy(), np.zeros(n, bool)
-                continue
-            picks = []
-            for v in votes[:quorum]:
-                r = row_of.get(id(v[2]))
-                if r is None:
-                    r = row_of[id(v[2])] = len(rows)
-                    rows.append(v[2])
-                picks.append(r)
-            full.append((q, picks))
-        if full:
-            table = np.stack(rows)
-            val, dec = bosco_steps(
-                table[np.array([p for _, p in full])], np.stack([own[q] for q, _ in full]), self.cfg
-            )
-            if not self.cfg.weakly_one_step:
-                dec[:] = False  # no one-step path where Bosco's n > 5t does not hold
-            for i, (q, _) in enumerate(full):
-                self.value[q], self.decided[q] = val[i], dec[i]
-        return vote_send
-
-    def ba_directive(self: RoundRunner, rsu_votes: dict) -> None:
-        """The RSU lists the senders not unanimously decided; signs and sends the list."""
-        names = self.names
-        need = np.ones(self.n, bool)
-        if len(rsu_votes) == self.n and self.n:
-            vals = np.stack([rsu_votes[i][0] for i in range(self.n)])
-            decs = np.stack([rsu_votes[i][1] for i in range(self.n)])
-            need = ~(decs.all(axis=0) & (vals == vals[0]).all(axis=0))
-        senders = tuple(nm for nm, x in zip(names, need.tolist(), strict=True) if x)
-        keys = [e for e in self.rsu.round_keys if e <= self.epoch]
-        self.ba_set = {q: () for q in names}
-        if not keys or not senders:
-            return  # no directive by the deadline means: everyone decided in one step
-        e = max(keys)
-        data, digest = seal(
-            BaStart(self.round, e, senders, bytes(64)),
-            lambda d: sign(self.rsu.round_keys[e], b"ba-start", d),
+            votes.append((arr, ia, ids))
+        votes.sort(key=_ARRIVAL)
+        vote_time[q] = votes[-1][0] if len(votes) == n else t_echo
+        if len(votes) < quorum:
+            value[q], decided[q] = own[q].copy(), np.zeros(n, bool)
+            continue
+        picks = []
+        for v in votes[:quorum]:
+            r = row_of.get(id(v[2]))
+            if r is None:
+                r = row_of[id(v[2])] = len(rows)
+                rows.append(v[2])
+            picks.append(r)
+        full.append((q, picks))
+    if full:
+        table = np.stack(rows)
+        val, dec = bosco_steps(
+            table[np.array([p for _, p in full])], np.stack([own[q] for q, _ in full]), cfg
         )
-        for q in names:
-            self.tx.append((self.round, self.rsu.name, q, data))
-            msg = self.decode(data)
-            pub = self.p.members[q].round_pubs.get(e)
-            if (
-                isinstance(msg, BaStart)
-                and pub is not None
-                and msg.round == self.round
-                and self.p.verifier.verify(pub, b"ba-start", digest, msg.signature)
-            ):
-                self.ba_set[q] = msg.senders
-        self.ba_senders = senders
+        if not cfg.weakly_one_step:
+            dec[:] = False  # no one-step path where Bosco's n > 5t does not hold
+        for i, (q, _) in enumerate(full):
+            value[q], decided[q] = val[i], dec[i]
+
+
+def vote(state: RoundState) -> None:
+    """Each participant sends its Bosco value and decided flag per slot to its peers and to
+    the RSU.
+
+    Reads ``bosco_value``, ``bosco_decided`` and ``vote_time``. Writes ``rsu_votes`` (the
+    votes the RSU accepted, by sender index), the wire log and the evidence."""
+    names, rnd, rsu = state.participants, state.round, state.rsu.name
+    value, decided, entries_of = state.bosco_value, state.bosco_decided, state.entries_of
+    got = link_phase(
+        state,
+        VoteMessage,
+        lambda a: VoteMessage(rnd, a, "", entries_of(value[a], decided[a].tolist()), b""),
+        state.vote_time,
+        _echo_deadline(state) + state.channel_config.vote_timeout_s,
+        True,
+    )
+    rsu_votes = state.rsu_votes
+    for _, ia, entries in got[rsu]:
+        ids = state.entry_ids(entries, names)
+        if ids is None:
+            state.note(names[ia], "malformed", rsu, "vote does not list senders")
+            continue
+        rsu_votes[ia] = (ids, np.array([e[2] for e in entries], bool))
+
+
+def ba_directive(state: RoundState) -> None:
+    """The RSU lists the senders not unanimously decided; signs and sends the list.
+
+    Reads ``rsu_votes``. Writes ``ba_senders`` (the list) and ``ba_slots`` (per participant
+    the list it verified: the slots it runs agreement for), and the wire log."""
+    names, n, rsu, rsu_votes = state.participants, state.n, state.rsu, state.rsu_votes
+    need = np.ones(n, bool)
+    if len(rsu_votes) == n and n:
+        vals = np.stack([rsu_votes[i][0] for i in range(n)])
+        decs = np.stack([rsu_votes[i][1] for i in range(n)])
+        need = ~(decs.all(axis=0) & (vals == vals[0]).all(axis=0))
+    senders = tuple(nm for nm, x in zip(names, need.tolist(), strict=True) if x)
+    keys = [e for e in rsu.round_keys if e <= state.epoch]
+    state.ba_slots = {q: () for q in names}
+    if not keys or not senders:
+        return  # no directive by the deadline means: everyone decided in one step
+    e = max(keys)
+    data, digest = seal(
+        BaStart(state.round, e, senders, bytes(64)),
+        lambda d: sign(rsu.round_keys[e], b"ba-start", d),
+    )
+    members, verifier = state.protocol.members, state.protocol.verifier
+    for q in names:
+        state.transmissions.append((state.round, rsu.name, q, data))
+        msg = state.decode(data)
+        pub = members[q].round_pubs.get(e)
+        if (
+            isinstance(msg, BaStart)
+            and pub is not None
+            and msg.round == state.round
+            and verifier.verify(pub, b"ba-start", digest, msg.signature)
+        ):
+            state.ba_slots[q] = msg.senders
+    state.ba_senders = senders

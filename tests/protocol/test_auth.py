@@ -12,10 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conclave_env.errors import ConfigError
-from conclave_env.protocol import ConclaveProtocol, SensingMessage, TransmitHooks, decode, lthash
+from conclave_env.protocol import ConclaveProtocol, TransmitHooks, decode, lthash
 from conclave_env.protocol.credentials import Stakeholder, issue_epoch
 from conclave_env.protocol.crypto import open_from
-from conclave_env.protocol.wire import ProtocolError, RoundToken, frame_digest
+from conclave_env.protocol.wire import ProtocolError, RoundToken, SensingMessage, frame_digest
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario, roster
 
@@ -220,16 +220,17 @@ def test_any_bit_flip_in_sensing_message_is_rejected(bit):
 
 
 def link_accepted(pkt: bytes, sender: str, receiver: str) -> bool:
-    from conclave_env.protocol.round import RoundRunner
+    from conclave_env.protocol.linkauth import link_frame
+    from conclave_env.protocol.round import RoundState
 
     sc = _FLIP_SC
-    runner = RoundRunner(sc.proto, 1, 1.0, sc.proto.epoch(1.0), tuple(sc.names), {}, {}, None, [])
+    state = RoundState(sc.proto, 1, 1.0, sc.proto.epoch(1.0), tuple(sc.names), {}, {}, None, [])
     kind = type(decode(_LINKS[0][2]))
     try:
         kind = type(decode(pkt))
     except ProtocolError:
         return False
-    return runner.link_frame(pkt, kind, sender, receiver, True) is not None
+    return link_frame(state, pkt, kind, sender, receiver, True) is not None
 
 
 @settings(max_examples=600, deadline=None)

@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conclave_env.errors import ConclaveError
-from conclave_env.protocol import ProtocolError, SensingMessage, decode, encode
-from conclave_env.protocol.wire import CachedDecoder, encode_link
+from conclave_env.protocol import ProtocolError, decode, encode
+from conclave_env.protocol.wire import CachedDecoder, SensingMessage, encode_link
 from conclave_env.report import SensingReport, TrackSet
 from tests.protocol.conftest import Scenario
 
