@@ -247,6 +247,10 @@ def _content_ok(state: RoundState, kind: type, a: str, entries: tuple) -> bool:
                 a, "forged-value", rsu, f"{kind.__name__} value for {e[0]!r} not signed by it"
             )
             return False
+    if kind is EchoMessage:
+        _witness_echo_omission(state, a, entries)
+    if kind is VoteMessage:
+        _witness_vote_omission(state, a, entries)
     if kind is VoteMessage and any(e[2] for e in entries):
         ids = state.entry_ids(entries, state.participants)
         if ids is None:
@@ -263,6 +267,37 @@ def _content_ok(state: RoundState, kind: type, a: str, entries: tuple) -> bool:
             state.note(a, "false-decision", rsu, "decided a value the echoes cannot support")
             return False
     return True
+
+
+def _witness_echo_omission(state: RoundState, a: str, entries: tuple) -> None:
+    """An echo that says "nothing" for a slot whose sensing message the RSU saw delivered
+    to the echoer in time and accepted by it (``accepted``: the RSU overhears every frame
+    and its acknowledgement): the value due there is known, so the omission is provable."""
+    due = state.own_values.get(a)
+    ids = state.entry_ids(entries, state.participants)
+    if due is None or ids is None:
+        return  # malformed: noted by the caller
+    omitted = (ids == 0) & (due != 0)
+    if omitted.any():
+        slots = [s for s, x in zip(state.participants, omitted.tolist(), strict=True) if x]
+        what = f"echo says nothing for {', '.join(slots)}, whose sensing message it received"
+        state.note(a, "deviation", state.rsu.name, what)
+
+
+def _witness_vote_omission(state: RoundState, a: str, entries: tuple) -> None:
+    """A vote "undecided" on a slot where the echoes the RSU saw delivered to the voter in
+    time decide it (its Bosco step, ``bosco_decided``, is a function of those echoes and of
+    its own accepted set, which the RSU knows): the decision due is known, so the omission
+    is provable. Without Bosco's n > 5t nobody decides in one step, and nothing is due."""
+    due = state.bosco_decided.get(a)
+    if due is None or len(entries) != len(due) or not due.any():
+        return
+    flags = np.array([e[2] for e in entries], bool)
+    omitted = due & ~flags
+    if omitted.any():
+        slots = [s for s, x in zip(state.participants, omitted.tolist(), strict=True) if x]
+        what = f"vote undecided on {', '.join(slots)}, which the echoes it received decide"
+        state.note(a, "deviation", state.rsu.name, what)
 
 
 def witness_unkeyed(state: RoundState, kind: type, msg: Message, q: str) -> None:
