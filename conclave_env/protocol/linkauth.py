@@ -273,6 +273,8 @@ def _witness_echo_omission(state: RoundState, a: str, entries: tuple) -> None:
     """An echo that says "nothing" for a slot whose sensing message the RSU saw delivered
     to the echoer in time and accepted by it (``accepted``: the RSU overhears every frame
     and its acknowledgement): the value due there is known, so the omission is provable."""
+    if not state.hooks.get(a):
+        return  # built by the round's own code from ``own_values``: nothing omitted
     due = state.own_values.get(a)
     ids = state.entry_ids(entries, state.participants)
     if due is None or ids is None:
@@ -289,6 +291,8 @@ def _witness_vote_omission(state: RoundState, a: str, entries: tuple) -> None:
     time decide it (its Bosco step, ``bosco_decided``, is a function of those echoes and of
     its own accepted set, which the RSU knows): the decision due is known, so the omission
     is provable. Without Bosco's n > 5t nobody decides in one step, and nothing is due."""
+    if not state.hooks.get(a):
+        return  # built by the round's own code from ``bosco_decided``: nothing omitted
     due = state.bosco_decided.get(a)
     if due is None or len(entries) != len(due) or not due.any():
         return
