@@ -25,7 +25,7 @@ import numpy as np
 from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol import ChannelConfig, ConclaveProtocol, TransmitHooks, decode
 from conclave_env.protocol.crypto import mac, sign
-from conclave_env.protocol.wire import BaMessage, VoteMessage
+from conclave_env.protocol.wire import MAX_ENTRIES, BaMessage, VoteMessage
 from conclave_env.report import SensingReport, TrackSet
 from conclave_env.stages import Fault, Stage
 
@@ -146,7 +146,7 @@ class LastKing(Fault, TransmitHooks):
 
 
 class Padder(Fault, TransmitHooks):
-    """Pads every echo, vote and BA frame it sends to the wire's list limit (4096 entries)."""
+    """Pads every echo, vote and BA frame it sends to the wire's list limit (MAX_ENTRIES)."""
 
     stage = Stage.TRANSMIT
 
@@ -156,7 +156,7 @@ class Padder(Fault, TransmitHooks):
         msg = decode(packet)
         vote = isinstance(msg, VoteMessage)
         return history.relink(
-            _with_entries(msg, msg.entries + _junk(4096 - len(msg.entries), vote))
+            _with_entries(msg, msg.entries + _junk(MAX_ENTRIES - len(msg.entries), vote))
         )
 
 
@@ -355,6 +355,41 @@ def env_share(rounds: int) -> dict:
     }
 
 
+def env_padding(rounds: int, runs: int = 3) -> dict:
+    """``env.step`` with one insider (cav_1) padding every link frame against the honest run
+    (bank scenes, CONClave, honest actions, the same seed), alternated ``runs`` times: the
+    first step (the padder's only unrevoked round) and the mean over ``rounds`` steps."""
+    import conclave_env
+
+    zeros = None
+    out: dict[str, list] = {"honest": [], "padder": []}
+    for _ in range(runs):
+        for label in out:
+            faults = [Padder("P", ("cav_1",), 0.0, 0.0)] if label == "padder" else []
+            env = conclave_env.parallel_env(
+                defense="conclave", faults=faults, max_rounds=rounds + 1
+            )
+            env.reset(seed=5)
+            if zeros is None:
+                zeros = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+            times = []
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                env.step(zeros)
+                times.append((time.perf_counter() - t0) * 1e3)
+            out[label].append((times[0], float(np.mean(times))))
+    h, p = out["honest"], out["padder"]
+    return {
+        "rounds": rounds,
+        "first_step_ms": {k: [round(x[0], 2) for x in v] for k, v in out.items()},
+        "mean_step_ms": {k: [round(x[1], 2) for x in v] for k, v in out.items()},
+        # the first run pays the process's warm-up (kernels, caches): read the later ones
+        "first_step_ratio": [round(p[i][0] / h[i][0], 2) for i in range(runs)],
+        "mean_step_ratio": [round(p[i][1] / h[i][1], 2) for i in range(runs)],
+        "target": {"first_step_ratio_max": 1.5},
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=200)
@@ -362,7 +397,14 @@ def main() -> None:
         "--env-only", action="store_true", help="only the protocol's share of the env round"
     )
     ap.add_argument("--quick", action="store_true", help="only scenarios of up to 12")
+    ap.add_argument("--padding-only", action="store_true", help="only the padding insider's cost")
     args = ap.parse_args()
+    if args.padding_only:
+        rounds = min(args.rounds, 30)
+        print(
+            json.dumps({"padding": padding(rounds), "env_padding": env_padding(rounds)}, indent=2)
+        )
+        return
     if args.env_only:
         print(json.dumps({"env_round": env_share(args.rounds)}, indent=2))
         return
@@ -406,6 +448,7 @@ def main() -> None:
                 "hostile_contents": hostile_round(),
                 "last_king": last_king(min(args.rounds, 40)),
                 "padding": padding(min(args.rounds, 30)),
+                "env_padding": env_padding(min(args.rounds, 30)),
                 "auth_choice": auth_choice(),
                 "env_round": env_share(args.rounds),
                 "target": {"n6_median_ms_max": 2.0, "hostile_round_ms_max": 50.0},

@@ -22,7 +22,13 @@ from conclave_env.protocol.round import ProtocolOutcome, RoundState, outcome
 from conclave_env.protocol.rsu import Member, RoadsideUnit
 from conclave_env.protocol.sensing import sensing
 from conclave_env.protocol.voting import ba_directive, decide, echo, vote
-from conclave_env.protocol.wire import CachedDecoder, ProtocolError, RoundToken, immutable
+from conclave_env.protocol.wire import (
+    MAX_ENTRIES,
+    CachedDecoder,
+    ProtocolError,
+    RoundToken,
+    immutable,
+)
 from conclave_env.protocol.wirelog import WireLog
 from conclave_env.report import SensingReport
 from conclave_env.stages import Stage
@@ -102,6 +108,12 @@ class ConclaveProtocol:
         names = [p.name for p in participants]
         if len(set(names)) != len(names):
             raise ConfigError("participants", "duplicate participant names (Sybil identity)")
+        if len(names) > MAX_ENTRIES:
+            raise ConfigError(
+                "participants",
+                f"{len(names)} participants: a roster holds at most {MAX_ENTRIES} (one wire "
+                "list entry each)",
+            )
         if self.t is None and len(names) < MIN_ROSTER:
             raise ConfigError(
                 "participants",

@@ -15,11 +15,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.wire import BaMessage, EchoMessage, VoteMessage
+from conclave_env.protocol.wire import MAX_ENTRIES, BaMessage, EchoMessage, VoteMessage
 from conclave_env.stages import Fault, Stage
 
 DROP = object()
-LIST_LIMIT = 4096  # the wire's bound on a list's entries
+LIST_LIMIT = MAX_ENTRIES  # the wire's bound on a list's entries
 
 
 @dataclass

@@ -40,3 +40,26 @@ def test_padded_ba_frames_are_never_parsed():
     out = sc.step(0, (f,))
     notes = " ".join(out.evidence["cav_1"])
     assert "BaMessage to" in notes and "over the round's" in notes
+
+
+def test_no_frame_lists_more_entries_than_a_roster_holds():
+    """The wire's list bound is the roster bound: an insider's frame padded past it is no
+    frame (nothing is sent), and a roster larger than it is refused at reset."""
+    import numpy as np
+
+    from conclave_env.errors import ConfigError
+    from conclave_env.participants import ParticipantInfo
+    from conclave_env.protocol import ConclaveProtocol
+    from conclave_env.protocol.wire import MAX_ENTRIES, EchoMessage, ProtocolError, encode
+
+    entries = tuple((f"p{i:03d}", None) for i in range(MAX_ENTRIES + 1))
+    with pytest.raises(ProtocolError, match="over limit"):
+        encode(EchoMessage(0, "cav_1", "cav_2", entries, b"\0" * 16))
+    encode(EchoMessage(0, "cav_1", "cav_2", entries[:MAX_ENTRIES], b"\0" * 16))
+    sc = Scenario(k=2)
+    info = sc.participants[0]
+    roster = tuple(
+        ParticipantInfo(f"cav_{i}", info.kind, info.sensors) for i in range(MAX_ENTRIES + 1)
+    )
+    with pytest.raises(ConfigError, match="participants"):
+        ConclaveProtocol().reset(roster, np.random.default_rng(0))

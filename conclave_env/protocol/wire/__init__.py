@@ -52,6 +52,7 @@ from conclave_env.protocol.wire._messages import (
 from conclave_env.protocol.wire._primitives import (
     HEADER,
     MAGIC,
+    MAX_ENTRIES,
     MAX_MESSAGE,
     VERSION,
     ProtocolError,
@@ -60,6 +61,7 @@ from conclave_env.protocol.wire._primitives import (
 __all__ = [
     "HEADER",
     "MAGIC",
+    "MAX_ENTRIES",
     "MAX_MESSAGE",
     "SIG",
     "TAG",

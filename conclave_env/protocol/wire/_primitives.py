@@ -18,7 +18,10 @@ VERSION = 1
 HEADER = struct.Struct("<2sBBI")  # magic, version, type, payload length
 MAX_MESSAGE = 1 << 22  # 4 MiB: far above any honest message
 MAX_NAME = 64  # bytes of UTF-8
-MAX_ENTRIES = 4096  # per list field
+#: entries per list field: a list holds at most one entry per participant (the senders of an
+#: echo, vote or BA frame, the keys of a bundle), and a roster holds at most this many
+#: (engine.py refuses a larger one); a longer list is no frame, so no insider can pad one
+MAX_ENTRIES = 256
 MAX_BLOB = 1 << 16  # ciphertexts
 MAX_TRACKS = 4096
 
