@@ -72,6 +72,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "population": 8,
         "episodes": 1,
         "rl_timesteps": 0,
+        "rl_algorithm": "PPO",
         "cost_rounds": 40,
     },
     # the paper-scale answer: the paper's protocol, five held-out seeds, a 10 x 16 x 2 search
@@ -89,6 +90,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "population": 16,
         "episodes": 2,
         "rl_timesteps": 100_000,
+        "rl_algorithm": "PPO",
         "cost_rounds": 200,
     },
 }
@@ -132,6 +134,8 @@ class BenchmarkSpec:
     start_range: tuple[int, int] | None = None
     #: ``CampaignSpec.create``'s severities override (tests: a few steps)
     severities: dict = field(default_factory=dict)
+    #: the RL attacker's algorithm: "PPO" or "RecurrentPPO" (an LSTM policy)
+    rl_algorithm: str = "PPO"
 
     @staticmethod
     def create(
@@ -163,6 +167,10 @@ class BenchmarkSpec:
         _int("population", values["population"], 2)
         for key in ("warmup", "rl_timesteps"):
             _int(key, values[key], 0)
+        if values["rl_algorithm"] not in ("PPO", "RecurrentPPO"):
+            raise ConfigError(
+                "rl_algorithm", f"PPO or RecurrentPPO, got {values['rl_algorithm']!r}"
+            )
         seeds = values["attack_seeds"]
         if (
             isinstance(seeds, str | bytes)
@@ -205,6 +213,7 @@ class BenchmarkSpec:
             if values.get("start_range") is None
             else tuple(int(x) for x in values["start_range"]),
             severities=dict(values.get("severities") or {}),
+            rl_algorithm=values["rl_algorithm"],
         )
         spec.campaign_spec()  # the campaign's own checks (faults, protocol, runs, start range)
         return spec
@@ -310,7 +319,7 @@ def rl_job(
     model = train_attacker(
         defense,
         spec["target"],
-        "PPO",
+        spec.get("rl_algorithm", "PPO"),
         timesteps=spec["rl_timesteps"],
         seed=spec["seed"],
         out=Path(out),

@@ -16,7 +16,10 @@ from conclave_env.defense import DEFENSES
 from conclave_env.errors import ConclaveError
 from training.threads import torch_threads_set
 
-HELP = "train a learned attacker against a defense (PPO, SAC, TD3, A2C need conclave-env[train])"
+HELP = (
+    "train a learned attacker against a defense (PPO, SAC, TD3, A2C, RecurrentPPO need "
+    "conclave-env[train])"
+)
 DESCRIPTION = (
     "Train an attacker: one participant (--attacker cav_1) or several colluding ones "
     "(--attacker cav_1,cis_0) perturb their own reports through the gated 10-dim action "
@@ -26,6 +29,7 @@ DESCRIPTION = (
     "candidates x 2 episodes of 100 rounds after 30 honest warm-up rounds, 5-9 minutes of "
     "two cores), which beats the honest policy against conclave and trupercept on "
     "held-out episodes; --algorithm PPO/SAC/TD3/A2C train stable-baselines3 networks "
+    "and RecurrentPPO an LSTM policy (sb3-contrib) that remembers the episode so far "
     "(--timesteps). Writes the model, training.json, reward.png and config.json into --out, "
     "then plays the model and the honest (all-zeros) policy on the same held-out episodes "
     "and prints a table."
@@ -101,7 +105,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="CEM (default): a cross-entropy policy search over linear attacks "
         "(training/search.py; --iterations, --population, --elite, --search-episodes; --envs "
         "worker processes; --timesteps does not apply); PPO, SAC, TD3, A2C: stable-baselines3 "
-        "(--timesteps)",
+        "(--timesteps); RecurrentPPO: sb3-contrib's PPO with an LSTM policy (--timesteps)",
     )
     p.add_argument(
         "--timesteps",

@@ -58,6 +58,20 @@ def _summary(returns: list[float], tallies: list[EpisodeTally]) -> dict[str, Any
     }
 
 
+def _new_episode(policy: Callable[[np.ndarray], np.ndarray]) -> None:
+    """Tell a stateful policy (a recurrent LearnedPolicy: ``reset()``) an episode starts."""
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset()
+
+
+def _own(policy: Callable[[np.ndarray], np.ndarray], j: int):
+    """The policy attacker ``j`` of a shared one plays: a stateful policy's own copy (its
+    ``fork()``: one recurrent state per attacker), the policy itself otherwise."""
+    fork = getattr(policy, "fork", None)
+    return fork() if j and callable(fork) else policy
+
+
 def play(
     env: gymnasium.Env,
     policy: Callable[[np.ndarray], np.ndarray],
@@ -68,6 +82,7 @@ def play(
     returns, tallies = [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
+        _new_episode(policy)
         total, done, tally = 0.0, False, EpisodeTally()
         while not done:
             obs, reward, terminated, truncated, info = env.step(policy(obs))
@@ -94,7 +109,9 @@ def play_colluding(
     played again (``conclave_env.env.starts``): the same episode.
     """
     policies = (
-        policy if isinstance(policy, Mapping) else dict.fromkeys(game.possible_agents, policy)
+        dict(policy)
+        if isinstance(policy, Mapping)
+        else {a: _own(policy, j) for j, a in enumerate(game.possible_agents)}
     )
     returns, tallies = [], []
     for i in range(episodes):
@@ -103,6 +120,8 @@ def play_colluding(
             played, (obs, _) = game, game.reset(seed=s)
         else:
             played, obs = starts.start(s, lambda s=s: (game, game.reset(seed=s)[0]))
+        for p in policies.values():
+            _new_episode(p)
         totals = dict.fromkeys(played.possible_agents, 0.0)
         tally = {a: EpisodeTally() for a in played.possible_agents}
         while played.agents:

@@ -85,6 +85,8 @@ def train_separately(
     if len(names) < 2:
         raise ConfigError("attackers", f"one policy each needs two or more, got {attackers!r}")
     algorithm = check_algorithm(algorithm)
+    if algorithm == "RecurrentPPO":  # partners play inside the env, which keeps no LSTM state
+        raise ConfigError("algorithm", "RecurrentPPO: one shared policy only, not separate ones")
     turns = int_at_least("turns", turns, 1)
     timesteps = int_at_least("timesteps", timesteps, turns * len(names))
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:

@@ -49,7 +49,8 @@ class TrainSpec:
     defense: Any = "conclave"
     #: the participant(s) one shared policy plays: "cav_1", "cav_1,cis_0" or a list (a tuple here)
     attacker: str | Sequence[str] = "cav_1"
-    #: the stable-baselines3 algorithm: PPO, SAC, TD3 or A2C (the CEM search is search_attacker)
+    #: the stable-baselines3 algorithm: PPO, SAC, TD3, A2C or sb3-contrib's RecurrentPPO (an
+    #: LSTM policy); the CEM search is search_attacker
     algorithm: str = "PPO"
     #: VecEnv steps over all slots; the last rollout may run past it (training.json says how far)
     timesteps: int = DEFAULT_TIMESTEPS

@@ -23,8 +23,13 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium
-import numpy as np
 
+from agents.learned import (
+    RECURRENT_ALGORITHMS,
+    SB3_CONTRIB_ALGORITHMS,
+    LearnedPolicy,
+    sb3_class,
+)
 from conclave_env.errors import ConfigError
 from training.callbacks import recorder
 from training.curriculum import curriculum_callback
@@ -86,6 +91,9 @@ __all__ = [
 
 #: SAC's entropy coefficient: automatic, from 0.01 (SB3's "auto" starts at 1)
 SAC_ENT_COEF = "auto_0.01"
+#: RecurrentPPO's minibatch in rounds (sb3-contrib's default), and its LSTM's hidden units
+RECURRENT_BATCH = 128
+RECURRENT_LSTM_HIDDEN = 64
 
 
 def default_algo_kwargs(
@@ -93,16 +101,22 @@ def default_algo_kwargs(
 ) -> dict[str, Any]:
     """The algorithm's keyword arguments: ``given`` over this environment's defaults.
 
-    PPO and A2C start with ``log_std_init`` INITIAL_LOG_STD, SAC with gSDE and an automatic
-    entropy coefficient from 0.01 (``SAC_ENT_COEF``; see below).
+    PPO, RecurrentPPO and A2C start with ``log_std_init`` INITIAL_LOG_STD, SAC with gSDE and
+    an automatic entropy coefficient from 0.01 (``SAC_ENT_COEF``; see below).
     PPO collects rollouts of ``n_steps`` per environment and never stops inside one, so its
     default (2048) would overshoot a short run many times over: here ``n_steps`` is 512 rounds,
     and at most ``timesteps / n_envs``; the minibatch the largest factor of a rollout up to 64.
+    RecurrentPPO (sb3-contrib, policy ``MlpLstmPolicy``) rolls out as PPO does (its own default
+    of 128 rounds would cut a 100-round episode into two rollouts more often than not); its
+    minibatches are runs of consecutive rounds cut into sequences at episode starts, so they
+    are longer: up to RECURRENT_BATCH rounds (sb3-contrib's default); its LSTM has
+    RECURRENT_LSTM_HIDDEN units (sb3-contrib's 256 would make the policy 10 times PPO's 64 x 64
+    network for a 34-number observation), actor and critic one each as in sb3-contrib.
     ``n_envs`` counts VecEnv slots (games x attackers for colluding attackers).
     """
     kwargs = dict(given or {})
     policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
-    if algorithm in ("PPO", "A2C"):
+    if algorithm in ("PPO", "RecurrentPPO", "A2C"):
         # a narrow initial spread: with the action gate (conclave_env/env/actions.py) a fresh
         # policy is honest in about 86 % of rounds and perturbs one component at a time
         policy_kwargs.setdefault("log_std_init", INITIAL_LOG_STD)
@@ -115,12 +129,16 @@ def default_algo_kwargs(
         # a few hundred rounds whatever the start; starting it at 0.01 (still tuned
         # automatically) learned more against both none and conclave (docs/training.md)
         kwargs.setdefault("ent_coef", SAC_ENT_COEF)
-    if algorithm == "PPO":
+    if algorithm in ("PPO", "RecurrentPPO"):
         per_env = max(2, math.ceil(timesteps / n_envs))
         kwargs.setdefault("n_steps", min(512, per_env))
         rollout = int(kwargs["n_steps"]) * n_envs
+    if algorithm == "PPO":
         factors = [d for d in range(2, min(64, rollout) + 1) if rollout % d == 0]
         kwargs.setdefault("batch_size", factors[-1] if factors else rollout)
+    if algorithm == "RecurrentPPO":
+        kwargs.setdefault("batch_size", min(RECURRENT_BATCH, rollout))
+        policy_kwargs.setdefault("lstm_hidden_size", RECURRENT_LSTM_HIDDEN)
     return kwargs
 
 
@@ -136,6 +154,7 @@ def train_attacker(spec: TrainSpec | None = None, /, **options: Any) -> Path:
     spec = _the_spec(spec, options)
     algo_kwargs = default_algo_kwargs(spec.algorithm, spec.timesteps, spec.slots, spec.algo_kwargs)
     sb3 = _import_sb3()
+    sb3_class(spec.algorithm)  # its package (sb3-contrib for RecurrentPPO) is installed
     with torch_threads_set(spec.torch_threads):  # this process's torch threads, restored after
         vec_env = _build_vec_env(
             spec.defense,
@@ -244,9 +263,11 @@ def _train(spec: TrainSpec, sb3, vec_env, algo_kwargs: dict[str, Any]) -> Path:
     """Build (or load) the model, learn with the run's callbacks, save the model and the plot."""
     tb = _tensorboard_dir(spec)
     previous = _previous_run(spec.out) if spec.resume else None
-    model = _model(spec, sb3, vec_env, algo_kwargs, tb, resumed=previous is not None)
+    model = _model(spec, vec_env, algo_kwargs, tb, resumed=previous is not None)
     spec.out.mkdir(parents=True, exist_ok=True)
-    record = _new_record(spec, algo_kwargs, tb is not None, _versions(sb3), previous)
+    record = _new_record(
+        spec, algo_kwargs, tb is not None, _versions(sb3, spec.algorithm), previous
+    )
     callback = recorder(
         spec.out, record, spec.checkpoint_period, spec.progress, _evaluator(spec), spec.eval_period
     )
@@ -291,16 +312,17 @@ def _previous_run(out: Path) -> dict | None:
         raise ConfigError("resume", f"{out / TRAINING_JSON}: cannot read ({exc})") from None
 
 
-def _model(spec: TrainSpec, sb3, vec_env, algo_kwargs: dict, tb: str | None, resumed: bool):
+def _model(spec: TrainSpec, vec_env, algo_kwargs: dict, tb: str | None, resumed: bool):
     """A new seeded model on ``vec_env``, or the saved one in ``out`` when resuming."""
-    algorithm = getattr(sb3, spec.algorithm)
+    algorithm = sb3_class(spec.algorithm)
+    policy = "MlpLstmPolicy" if spec.algorithm in RECURRENT_ALGORITHMS else "MlpPolicy"
     try:
         if resumed:
             return algorithm.load(
                 spec.out / MODEL_FILE, env=vec_env, device="cpu", tensorboard_log=tb
             )
         return algorithm(
-            "MlpPolicy",
+            policy,
             vec_env,
             seed=spec.seed,
             device="cpu",
@@ -364,18 +386,23 @@ def _config(
     }
 
 
-def _versions(sb3) -> dict[str, str]:
+def _versions(sb3, algorithm: str) -> dict[str, str]:
     import torch
 
     import conclave_env
 
-    return {
+    versions = {
         "conclave_env": conclave_env.__version__,
         "stable_baselines3": sb3.__version__,
         "torch": torch.__version__,
         "gymnasium": gymnasium.__version__,
         "python": platform.python_version(),
     }
+    if algorithm in SB3_CONTRIB_ALGORITHMS:
+        import sb3_contrib
+
+        versions["sb3_contrib"] = sb3_contrib.__version__
+    return versions
 
 
 def _evaluator(spec: TrainSpec) -> Callable[[Any], float] | None:
@@ -386,7 +413,7 @@ def _evaluator(spec: TrainSpec) -> Callable[[Any], float] | None:
 
     def evaluate(model) -> float:
         stats = run_evaluation(
-            functools.partial(_predict, model),
+            LearnedPolicy.from_model(model, spec.algorithm),
             spec.defense,
             spec.attackers,
             spec.eval_episodes,
@@ -399,11 +426,6 @@ def _evaluator(spec: TrainSpec) -> Callable[[Any], float] | None:
         return stats["learned"]["mean_reward"]
 
     return evaluate
-
-
-def _predict(model, observation: np.ndarray) -> np.ndarray:
-    action, _ = model.predict(observation, deterministic=True)
-    return np.asarray(action, dtype=np.float32)
 
 
 def _with_curriculum(spec: TrainSpec, record: dict, callback):
