@@ -19,6 +19,7 @@ from training.spec import TrainSpec  # noqa: E402
 from training.train import (  # noqa: E402
     RECURRENT_BATCH,
     RECURRENT_LSTM_HIDDEN,
+    TENSORBOARD_DIR,
     TRAINING_JSON,
     default_algo_kwargs,
     evaluate_attacker,
@@ -72,6 +73,7 @@ def test_a_tiny_run_saves_a_recurrent_model_with_its_algorithm(trained):
     assert meta["timesteps_done"] >= 96
     assert meta["evaluations"]  # the periodic evaluation played the recurrent policy
     assert (out / "best_model.zip").is_file()
+    assert any((out / TENSORBOARD_DIR).rglob("events.out.tfevents*"))
     model = sb3_class("RecurrentPPO").load(trained, device="cpu")
     assert type(model.policy).__name__ == "RecurrentActorCriticPolicy"
     assert model.policy.lstm_actor.hidden_size == 8
