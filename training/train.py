@@ -109,9 +109,10 @@ def default_algo_kwargs(
     RecurrentPPO (sb3-contrib, policy ``MlpLstmPolicy``) rolls out as PPO does (its own default
     of 128 rounds would cut a 100-round episode into two rollouts more often than not); its
     minibatches are runs of consecutive rounds cut into sequences at episode starts, so they
-    are longer: up to RECURRENT_BATCH rounds (sb3-contrib's default); its LSTM has
-    RECURRENT_LSTM_HIDDEN units (sb3-contrib's 256 would make the policy 10 times PPO's 64 x 64
-    network for a 34-number observation), actor and critic one each as in sb3-contrib.
+    are longer: up to RECURRENT_BATCH rounds (sb3-contrib's default); its LSTMs, one for the
+    actor and one for the critic as in sb3-contrib, have RECURRENT_LSTM_HIDDEN units: on the
+    187-number observation that is 147k parameters against PPO's 33k, where sb3-contrib's 256
+    units would give 953k.
     ``n_envs`` counts VecEnv slots (games x attackers for colluding attackers).
     """
     kwargs = dict(given or {})
