@@ -204,3 +204,14 @@ def test_the_cli_accepts_recurrent_ppo(bank, tmp_path):
     assert spec.algorithm == "RecurrentPPO"
     with pytest.raises(SystemExit):
         parser.parse_args(["--algorithm", "LSTM"])
+
+
+def test_the_benchmark_spec_passes_the_rl_algorithm_on():
+    from eval.benchmark import BenchmarkSpec
+
+    assert BenchmarkSpec.create("quick").rl_algorithm == "PPO"
+    spec = BenchmarkSpec.create("quick", rl_algorithm="RecurrentPPO")
+    assert spec.to_json()["rl_algorithm"] == "RecurrentPPO"
+    with pytest.raises(ConfigError) as exc:
+        BenchmarkSpec.create("quick", rl_algorithm="SAC")
+    assert exc.value.field == "rl_algorithm"
