@@ -82,6 +82,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "population": 8,
         "episodes": 1,
         "rl_timesteps": 0,
+        "rl_algorithm": "PPO",
         "cost_rounds": 40,
     },
     # the paper-scale answer: the paper's protocol, five held-out seeds, a 10 x 16 x 2 search
@@ -99,6 +100,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "population": 16,
         "episodes": 2,
         "rl_timesteps": 100_000,
+        "rl_algorithm": "PPO",
         "cost_rounds": 200,
     },
 }
@@ -182,6 +184,8 @@ class BenchmarkSpec:
     start_range: tuple[int, int] | None = None
     #: ``CampaignSpec.create``'s severities override (tests: a few steps)
     severities: dict = field(default_factory=dict)
+    #: the RL attacker's algorithm: "PPO" or "RecurrentPPO" (an LSTM policy)
+    rl_algorithm: str = "PPO"
 
     @staticmethod
     def create(
@@ -213,6 +217,10 @@ class BenchmarkSpec:
         _int("population", values["population"], 2)
         for key in ("warmup", "rl_timesteps"):
             _int(key, values[key], 0)
+        if values["rl_algorithm"] not in ("PPO", "RecurrentPPO"):
+            raise ConfigError(
+                "rl_algorithm", f"PPO or RecurrentPPO, got {values['rl_algorithm']!r}"
+            )
         seeds = values["attack_seeds"]
         if (
             isinstance(seeds, str | bytes)
@@ -251,6 +259,7 @@ class BenchmarkSpec:
             if values.get("start_range") is None
             else tuple(int(x) for x in values["start_range"]),
             severities=dict(values.get("severities") or {}),
+            rl_algorithm=values["rl_algorithm"],
         )
         spec.campaign_spec()  # the campaign's own checks (faults, protocol, runs, start range)
         return spec
@@ -370,7 +379,7 @@ def _train_rl(
     return train_attacker(
         defense=defense,
         attacker=attackers,
-        algorithm="PPO",
+        algorithm=spec.get("rl_algorithm", "PPO"),
         timesteps=spec["rl_timesteps"],
         seed=spec["seed"],
         out=out,
