@@ -71,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="PPO steps per defense, 0 for none (default: the preset's; full: 100000)",
     )
+    parser.add_argument(
+        "--rl-algorithm",
+        choices=("PPO", "RecurrentPPO"),
+        default=None,
+        help="the RL attacker of the full preset (default PPO)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed, default 0")
     parser.add_argument(
         "--workers", type=positive_int, default=None, help="processes, default: all cores"
@@ -94,7 +100,15 @@ def run(args: argparse.Namespace) -> int:
         overrides["faults"] = _names(args.faults)
     if args.families is not None:
         overrides["families"] = tuple(_names(args.families))
-    for key in ("iterations", "population", "episodes", "attack_rounds", "warmup", "rl_timesteps"):
+    for key in (
+        "iterations",
+        "population",
+        "episodes",
+        "attack_rounds",
+        "warmup",
+        "rl_timesteps",
+        "rl_algorithm",
+    ):
         if getattr(args, key) is not None:
             overrides[key] = getattr(args, key)
     if args.targets is not None:

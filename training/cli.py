@@ -208,6 +208,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=2,
         help="CEM: training episodes per candidate (the same for every candidate), default 2",
     )
+    p.add_argument(
+        "--family",
+        default="linear",
+        help="CEM: the policy family searched (agents/families.py): linear (default, reads the "
+        "round progress), adaptive (also reads what the defense publishes) or a plug-in's",
+    )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -408,6 +414,7 @@ def _run_search(args: argparse.Namespace) -> int:
             workers=args.envs,
             progress=not args.no_progress,
             tensorboard=not args.no_tensorboard,
+            family=args.family,
             **_game(args),
         )
         result = _evaluate(args, model, "CEM")

@@ -180,7 +180,8 @@ def policies(player: Player, seed: int) -> dict[str, Callable[[np.ndarray], np.n
         policy = LearnedPolicy(
             player.model, player.algorithm, deterministic=player.deterministic, seed=seed
         )
-        return {t: policy for t in player.targets}
+        # one recurrent state per attacker (a stateless policy forks to itself, the same acts)
+        return {t: policy if i == 0 else policy.fork() for i, t in enumerate(player.targets)}
     return {}
 
 
