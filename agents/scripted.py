@@ -150,9 +150,12 @@ class SpoofAttacker(ScriptedAttacker, fault_id="E14"):
 
     @classmethod
     def own_severity(cls, severity: float, options: dict[str, Any]) -> float:
-        """The lane-width offset (N counts spoofers), or N metres under ``n="metres"``."""
+        """The fault's offset, ``offset_m`` (default one lane width; N counts spoofers), or N
+        metres under ``n="metres"``."""
         if options.get("n", "participants") == "metres":
             return float(severity)
+        if "offset_m" in options:
+            return float(options["offset_m"])
         return super().own_severity(severity, options)
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:

@@ -363,6 +363,8 @@ class SpoofedLocation(PerceptionFault, fault_id="E14"):
             self.target = (self.target,)
         self.target = tuple(self.target)
         _check_reading(self.n)
+        if not isinstance(self.shift_tracks, bool):
+            raise ConfigError("shift_tracks", f"must be true or false, got {self.shift_tracks!r}")
         sev = float(self.severity)
         if not math.isfinite(sev) or not 0.0 <= sev <= SPOOF_MAX_M:
             raise ConfigError(
@@ -390,6 +392,8 @@ class SpoofedLocation(PerceptionFault, fault_id="E14"):
         """The offset in metres: N itself under ``n="metres"``, else ``offset_m`` (default one
         lane width, ``SPOOF_OFFSET_M``)."""
         if options.get("n", "participants") == "metres":
+            if "offset_m" in options:
+                raise ConfigError("offset_m", "only with n='participants' (N metres is the offset)")
             return severity
         offset = options.pop("offset_m", SPOOF_OFFSET_M)
         try:

@@ -69,13 +69,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--rl-timesteps",
         type=non_negative_int,
         default=None,
-        help="PPO steps per defense, 0 for none (default: the preset's; full: 100000)",
+        help="RL attacker steps per defense and target, 0 for none (default: the preset's; "
+        "full: 100000)",
     )
     parser.add_argument(
         "--rl-algorithm",
         choices=("PPO", "RecurrentPPO"),
         default=None,
-        help="the RL attacker of the full preset (default PPO)",
+        help="the RL attacker's algorithm when --rl-timesteps > 0 (default PPO)",
     )
     parser.add_argument("--seed", type=int, default=0, help="benchmark seed, default 0")
     parser.add_argument(

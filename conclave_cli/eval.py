@@ -52,7 +52,7 @@ def severities(items: list[str]) -> dict[str, list[float]]:
 
 def fault_options(items: list[str]) -> dict[str, dict]:
     """``["E14:n=metres", "E5:per=detection"]`` -> ``{"E14": {"n": "metres"}, ...}`` (numbers
-    read as numbers); ConfigError for a malformed item."""
+    read as numbers, ``true``/``false`` as booleans); ConfigError for a malformed item."""
     out: dict[str, dict] = {}
     for item in items:
         fault, sep, pair = item.partition(":")
@@ -60,10 +60,14 @@ def fault_options(items: list[str]) -> dict[str, dict]:
         if not sep or not eq or not fault.strip() or not key.strip() or not value.strip():
             raise ConfigError("fault_option", f"expected FAULT:NAME=VALUE, got {item!r}")
         value = value.strip()
-        try:
-            parsed: str | float = float(value)
-        except ValueError:
-            parsed = value
+        parsed: str | float | bool
+        if value.lower() in ("true", "false"):
+            parsed = value.lower() == "true"
+        else:
+            try:
+                parsed = float(value)
+            except ValueError:
+                parsed = value
         out.setdefault(fault.strip(), {})[key.strip()] = parsed
     return out
 

@@ -7,7 +7,8 @@ its rows), each attacker's measures of that target on the held-out seeds
 attacker), the worst of them, what the adaptive family gains over the open-loop one, and the
 cost (the defense's). ``leaderboard.md`` shows the same as tables (detection and cost per
 defense, the attackers per defense and target, a target column only when there are several;
-a leaderboard of one target, written before targets were a list, renders as it did);
+a board naming one ``target`` instead of a ``targets`` list renders without a target
+column);
 ``detection.png``, ``pareto.png`` and ``adaptivity.png`` plot them.
 """
 
@@ -47,7 +48,8 @@ def _best(block: dict, kind: str) -> dict[str, Any] | None:
 
 def _learned_names(spec) -> list[str]:
     """The learned attackers' labels, in the order attack discovery was given their models."""
-    return list(spec.families) + (["ppo"] if spec.rl_timesteps else [])
+    rl = getattr(spec, "rl_algorithm", "PPO").lower()
+    return list(spec.families) + ([rl] if spec.rl_timesteps else [])
 
 
 def _attack_block(out: Path, defense: str, target: str) -> dict:
@@ -129,6 +131,7 @@ def leaderboard(out: Path, spec) -> dict[str, Any]:
             "population": spec.population,
             "episodes": spec.episodes,
             "rl_timesteps": spec.rl_timesteps,
+            "rl_algorithm": getattr(spec, "rl_algorithm", "PPO"),
         },
         "raw_highway_steps_per_s": _r(raw, 1),
         "rows": rows,
@@ -149,7 +152,7 @@ def _cell(a: dict | None) -> str:
 
 
 def _targets(board: dict) -> list[str]:
-    """The board's targets (a board written before targets were a list names one)."""
+    """The board's targets (its ``targets`` list, or the one ``target`` it names)."""
     return list(board["targets"]) if "targets" in board else [board["target"]]
 
 
@@ -178,7 +181,11 @@ def markdown(board: dict) -> str:
         f"({folders}report.md). Learned attackers trained against each defense: the "
         f"cross-entropy search, {b['iterations']} iterations x {b['population']} candidates x "
         f"{b['episodes']} episode(s) per family"
-        + (f", PPO {b['rl_timesteps']} steps" if b["rl_timesteps"] else "")
+        + (
+            f", {b.get('rl_algorithm', 'PPO')} {b['rl_timesteps']} steps"
+            if b["rl_timesteps"]
+            else ""
+        )
         + ".",
         "",
         "## Detection (campaign)",

@@ -211,8 +211,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--family",
         default="linear",
-        help="CEM: the policy family searched (agents/families.py): linear (default, reads the "
-        "round progress), adaptive (also reads what the defense publishes) or a plug-in's",
+        help="CEM only: the policy family searched (agents/families.py): linear (default, reads "
+        "the round progress), adaptive (also reads what the defense publishes) or a plug-in's",
     )
     p.add_argument("--torch-threads", type=positive_int, default=1, help="torch threads, default 1")
     p.add_argument("--no-tensorboard", action="store_true", help="no TensorBoard logs")
@@ -277,6 +277,9 @@ def run(args: argparse.Namespace) -> int:
         args.envs = default_envs(args.algorithm)
     if args.algorithm == "CEM":
         return _run_search(args)
+    if args.family != "linear":
+        print("conclave train: error: family: only with --algorithm CEM", file=sys.stderr)
+        return 2
     if args.policies == "separate":
         return _run_separate(args)
     vec = args.vec or ("subproc" if args.envs > 1 else "dummy")

@@ -378,8 +378,15 @@ def test_spoofed_location_metres_option() -> None:
     ) == (pytest.approx(10.0))
     with pytest.raises(ConfigError, match="target"):
         attacks.make("E14", None, 5.0, n="metres")
-    with pytest.raises(ConfigError, match="n"):
+    with pytest.raises(ConfigError) as exc:
         attacks.make("E14", severity=2, n="feet")
+    assert exc.value.field == "n"
+    with pytest.raises(ConfigError) as exc:
+        attacks.make("E14", "cav_1", 2.0, n="metres", offset_m=3.0)
+    assert exc.value.field == "offset_m"
+    with pytest.raises(ConfigError) as exc:
+        attacks.make("E14", "cav_1", 1, shift_tracks="false")
+    assert exc.value.field == "shift_tracks"
     with pytest.raises(ConfigError, match="severity"):
         attacks.make("E14", "cav_1", 60.0, n="metres")
 

@@ -42,8 +42,9 @@ def test_campaign_fault_options_are_checked() -> None:
         CampaignSpec.create(faults=["E5"], fault_options={"E14": {"n": "metres"}})
     with pytest.raises(ConfigError, match="fault_options"):
         CampaignSpec.create(faults=["E5"], fault_options={"E5": {"colour": "red"}})
-    with pytest.raises(ConfigError, match="n"):
+    with pytest.raises(ConfigError) as exc:
         CampaignSpec.create(faults=["E14"], fault_options={"E14": {"n": "feet"}})
+    assert "feet" in str(exc.value)
     spec = CampaignSpec.create(faults=["E5"], fault_options={"E5": {"per": "detection"}})
     assert spec.fault_options == {"E5": {"per": "detection"}}
 

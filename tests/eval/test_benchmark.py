@@ -208,13 +208,15 @@ def test_cli_targets_reach_the_spec(monkeypatch, tmp_path):
     assert seen["spec"].targets == ("cis_0",)
 
 
-def test_the_committed_quick_leaderboard_still_renders():
-    """A leaderboard of one target written before targets were a list renders as it did."""
+@pytest.mark.parametrize("folder", ["quick", "quick-warmup60", "adaptivity"])
+def test_committed_leaderboards_render_from_their_json(folder):
+    """Each committed leaderboard.md is what the leaderboard's code renders from its
+    leaderboard.json: boards with a ``targets`` list and boards naming one ``target``."""
     from eval.benchmark_report import markdown
 
-    quick = Path(__file__).parents[2] / "docs" / "results" / "benchmark" / "quick"
-    board = json.loads((quick / "leaderboard.json").read_text())
-    assert markdown(board) == (quick / "leaderboard.md").read_text()
+    path = Path(__file__).parents[2] / "docs" / "results" / "benchmark" / folder
+    board = json.loads((path / "leaderboard.json").read_text())
+    assert markdown(board) == (path / "leaderboard.md").read_text()
 
 
 @pytest.mark.parametrize(

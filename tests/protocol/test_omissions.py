@@ -73,11 +73,23 @@ def test_an_undecided_vote_without_a_one_step_path_is_not_blamed():
     assert not out.rejected, out.evidence
 
 
+@dataclass
+class PassThrough(Fault, TransmitHooks):
+    """Sends every frame as the honest code made it, through the hooked path: the RSU's
+    omission checks then run on honest frames (they skip participants without hooks)."""
+
+    stage = Stage.TRANSMIT
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        return packet
+
+
 @pytest.mark.parametrize("attempts", [8, 1], ids=["retransmission", "no-retransmission"])
 def test_no_honest_participant_is_blamed_for_an_omission_under_loss(attempts):
     sc = Scenario(k=2, channel_config=ChannelConfig(loss=0.2, attempts=attempts))
+    hooked = (PassThrough("P", tuple(sc.names), 0.0, 0.0),)
     for r in range(6):
-        out = sc.step(r)
+        out = sc.step(r, hooked)
         assert not out.rejected, (r, out.evidence)
         assert not any(
             "whose sensing message" in n or "echoes it received decide" in n

@@ -42,24 +42,40 @@ def test_padded_ba_frames_are_never_parsed():
     assert "BaMessage to" in notes and "over the round's" in notes
 
 
-def test_no_frame_lists_more_entries_than_a_roster_holds():
-    """The wire's list bound is the roster bound: an insider's frame padded past it is no
-    frame (nothing is sent), and a roster larger than it is refused at reset."""
+def test_no_frame_lists_more_entries_than_a_roster_holds(monkeypatch):
+    """The wire's list bound is the roster bound: a frame listing more entries than it can be
+    neither encoded (an insider's padded frame is not sent) nor decoded, and a roster larger
+    than it is refused at reset."""
     import numpy as np
 
     from conclave_env.errors import ConfigError
     from conclave_env.participants import ParticipantInfo
     from conclave_env.protocol import ConclaveProtocol
-    from conclave_env.protocol.wire import MAX_ENTRIES, EchoMessage, ProtocolError, encode
+    from conclave_env.protocol.wire import (
+        MAX_ENTRIES,
+        EchoMessage,
+        ProtocolError,
+        _fields,
+        _primitives,
+        decode,
+        encode,
+    )
 
     entries = tuple((f"p{i:03d}", None) for i in range(MAX_ENTRIES + 1))
-    with pytest.raises(ProtocolError, match="over limit"):
+    with pytest.raises(ProtocolError, match=f"over limit {MAX_ENTRIES}"):
         encode(EchoMessage(0, "cav_1", "cav_2", entries, b"\0" * 16))
-    encode(EchoMessage(0, "cav_1", "cav_2", entries[:MAX_ENTRIES], b"\0" * 16))
+    assert decode(encode(EchoMessage(0, "cav_1", "cav_2", entries[:-1], b"\0" * 16)))
+    # a frame one entry over the bound, made by an encoder without it, is refused on decode
+    for module in (_fields, _primitives):
+        monkeypatch.setattr(module, "MAX_ENTRIES", MAX_ENTRIES + 1)
+    over = encode(EchoMessage(0, "cav_1", "cav_2", entries, b"\0" * 16))
+    monkeypatch.undo()
+    with pytest.raises(ProtocolError, match=f"over limit {MAX_ENTRIES}"):
+        decode(over)
     sc = Scenario(k=2)
     info = sc.participants[0]
     roster = tuple(
         ParticipantInfo(f"cav_{i}", info.kind, info.sensors) for i in range(MAX_ENTRIES + 1)
     )
-    with pytest.raises(ConfigError, match="participants"):
+    with pytest.raises(ConfigError, match=f"at most {MAX_ENTRIES}"):
         ConclaveProtocol().reset(roster, np.random.default_rng(0))

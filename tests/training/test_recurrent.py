@@ -215,3 +215,21 @@ def test_the_benchmark_spec_passes_the_rl_algorithm_on():
     with pytest.raises(ConfigError) as exc:
         BenchmarkSpec.create("quick", rl_algorithm="SAC")
     assert exc.value.field == "rl_algorithm"
+
+
+def test_the_benchmark_rl_job_trains_its_spec_algorithm(monkeypatch, tmp_path):
+    import training
+    from eval import benchmark
+
+    seen = {}
+
+    def fake_train(**kwargs):
+        seen.update(kwargs)
+        return tmp_path / "model.zip"
+
+    monkeypatch.setattr(training, "train_attacker", fake_train)
+    spec = benchmark.BenchmarkSpec.create(
+        "quick", rl_algorithm="RecurrentPPO", rl_timesteps=64
+    ).to_json()
+    benchmark.rl_job(str(tmp_path), "none", "cav_1", spec, None)
+    assert seen["algorithm"] == "RecurrentPPO" and seen["timesteps"] == 64
