@@ -8,7 +8,6 @@ from pathlib import Path
 
 from attacks.catalogue import CATALOGUE, FAULT_CLASSES
 from conclave_env.io import atomic_write_text
-from eval.plots import plot_detection_vs_severity, plot_sweep, plot_traces, plot_ttd
 from eval.store import SPEC, load_rows, load_traces
 from eval.summary import MECHANISMS, PAPER_RATES, summarize
 
@@ -192,6 +191,9 @@ def build_report(folder: Path) -> dict:
     spec_path = folder / SPEC
     config = json.loads(spec_path.read_text())["spec"] if spec_path.exists() else {}
     summary = summarize(rows, config)
+    # matplotlib on use: campaign workers import this module and never draw (about 50 MB each)
+    from eval.plots import plot_detection_vs_severity, plot_sweep, plot_traces, plot_ttd
+
     plot_ttd(rows, folder / "ttd_per_fault.png")
     plot_detection_vs_severity(rows, folder / "detection_vs_severity.png")
     plot_traces(load_traces(folder), folder / "trust_traces.png")
