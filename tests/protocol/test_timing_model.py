@@ -9,36 +9,23 @@ a lost frame) then has n - t - 1 support and takes the king's "none".
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from conclave_env.protocol import ChannelConfig, TransmitHooks, decode
-from conclave_env.protocol.wire import BaMessage, VoteMessage
+from conclave_env.protocol import ChannelConfig, TransmitHooks
 from conclave_env.stages import Fault, Stage
+from tests.protocol.adversary import Insider
 from tests.protocol.conftest import Scenario
 
+#: the last phase king's attack: undecided votes, no step-2 proposal, "none" for every slot
+#: as king (the adversary harness's strategies, tests/protocol/adversary.py)
+LAST_KING = ("undecided", "omit-proposal", "king-none")
 
-@dataclass
-class LastKing(Fault, TransmitHooks):
-    """Undecided votes, no step-2 proposal, "none" for every slot as king."""
 
-    stage = Stage.TRANSMIT
-
-    def tamper_outgoing(self, sender, receiver, packet, history):
-        if packet[3] not in (3, 5):
-            return packet
-        msg = decode(packet)
-        if isinstance(msg, VoteMessage):
-            new = replace(msg, entries=tuple((a, v, False) for a, v, _ in msg.entries))
-        elif isinstance(msg, BaMessage) and msg.step == 2:
-            new = replace(msg, entries=())
-        elif isinstance(msg, BaMessage) and msg.step == 3:
-            new = replace(msg, entries=tuple((a, None) for a, _ in msg.entries))
-        else:
-            return packet
-        return history.relink(new)
+def last_king(insiders) -> Insider:
+    return Insider("K", tuple(insiders), 0.0, 0.0, strategies=LAST_KING)
 
 
 def one_slow_link(delay: float, a: str = "cav_2", b: str = "cav_3", **kw) -> ChannelConfig:
@@ -47,7 +34,7 @@ def one_slow_link(delay: float, a: str = "cav_2", b: str = "cav_3", **kw) -> Cha
 
 
 def play(sc: Scenario, insiders, rounds: int):
-    faults = (LastKing("K", tuple(insiders), 0.0, 0.0),)
+    faults = (last_king(insiders),)
     honest = [n for n in sc.names if n not in insiders]
     outs = [sc.step(r, faults) for r in range(rounds)]
     return honest, outs
@@ -113,7 +100,7 @@ def test_last_phase_king_through_env_step_keeps_the_fused_picture(small_bank):
     named in the round it deviates."""
     king = "cav_1"
     reference = _env_rounds(small_bank, (Silent("S", (king,), 0.0, 0.0),), 6)
-    attacked = _env_rounds(small_bank, (LastKing("K", (king,), 0.0, 0.0),), 6)
+    attacked = _env_rounds(small_bank, (last_king((king,)),), 6)
     nonempty = 0
     for r, (ref, got) in enumerate(zip(reference, attacked, strict=True)):
         for name, info in got.items():
