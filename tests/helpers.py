@@ -24,3 +24,19 @@ def play(
     while env.agents and (rounds is None or len(out) < rounds):
         out.append(env.step(actions(env)))
     return out
+
+
+def attacker_episode_actions(policy, bank, rounds: int, seed: int = 3) -> np.ndarray:
+    """The actions ``policy`` plays in one episode of cav_1's attacker env against CONClave."""
+    from training.envs import make_attacker_env
+
+    env = make_attacker_env("conclave", "cav_1", bank, rounds)
+    obs, _ = env.reset(seed=seed)
+    actions, done = [], False
+    while not done:
+        a = policy(obs)
+        actions.append(a)
+        obs, _, term, trunc, _ = env.step(a)
+        done = term or trunc
+    env.close()
+    return np.array(actions)

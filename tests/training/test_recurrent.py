@@ -12,6 +12,7 @@ pytest.importorskip("sb3_contrib")
 
 from agents.learned import LearnedPolicy, sb3_class  # noqa: E402
 from conclave_env.errors import ConfigError  # noqa: E402
+from tests.helpers import attacker_episode_actions  # noqa: E402
 from training import cli  # noqa: E402
 from training.envs import make_colluding_game  # noqa: E402
 from training.evaluation import play, play_colluding  # noqa: E402
@@ -53,16 +54,7 @@ def trained(bank, tmp_path_factory):
 
 
 def _episode(policy, bank, seed: int = 3) -> np.ndarray:
-    env = make_attacker_env("conclave", "cav_1", bank, ROUNDS)
-    obs, _ = env.reset(seed=seed)
-    actions, done = [], False
-    while not done:
-        a = policy(obs)
-        actions.append(a)
-        obs, _, term, trunc, _ = env.step(a)
-        done = term or trunc
-    env.close()
-    return np.array(actions)
+    return attacker_episode_actions(policy, bank, ROUNDS, seed)
 
 
 def test_a_tiny_run_saves_a_recurrent_model_with_its_algorithm(trained):

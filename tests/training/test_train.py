@@ -13,6 +13,7 @@ import torch  # noqa: E402
 
 from agents.learned import LearnedPolicy  # noqa: E402
 from conclave_env.errors import ConfigError  # noqa: E402
+from tests.helpers import attacker_episode_actions  # noqa: E402
 from training import cli  # noqa: E402
 from training.train import (  # noqa: E402
     BEST_MODEL_FILE,
@@ -51,17 +52,7 @@ def _train(bank, out, **kw):
 
 
 def _first_episode_actions(model_path, bank, seed=3):
-    policy = LearnedPolicy(model_path, "PPO")
-    env = make_attacker_env("conclave", "cav_1", bank, ROUNDS)
-    obs, _ = env.reset(seed=seed)
-    actions, done = [], False
-    while not done:
-        a = policy(obs)
-        actions.append(a)
-        obs, _, term, trunc, _ = env.step(a)
-        done = term or trunc
-    env.close()
-    return np.array(actions)
+    return attacker_episode_actions(LearnedPolicy(model_path, "PPO"), bank, ROUNDS, seed)
 
 
 @pytest.fixture(scope="module")
