@@ -11,7 +11,7 @@ import pytest
 from conclave_env.protocol import ConclaveProtocol, TransmitHooks, decode
 from conclave_env.stages import Fault, Stage
 from tests.protocol.conftest import Scenario
-from tests.protocol.test_timing_model import LastKing
+from tests.protocol.test_timing_model import last_king
 
 _HOSTILE_CREDENTIALS = {
     "none": lambda c: None,
@@ -93,7 +93,7 @@ def test_whatever_tamper_outgoing_returns_never_raises(code, output):
             return make(packet) if packet[3] == code else packet
 
     sc = Scenario(k=2, revocation="none")
-    faults = (Out("O", ("cav_2",), 0.0, 0.0), LastKing("K", ("cav_1",), 0.0, 0.0))
+    faults = (Out("O", ("cav_2",), 0.0, 0.0), last_king(("cav_1",)))
     for r in range(2):
         out = sc.step(r, faults)
         assert set(out.rejected) <= {"cav_1", "cav_2"}, (r, out.rejected)
