@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=non_negative_int,
         default=None,
         help="RL attacker steps per defense and target, 0 for none (default: the preset's; "
-        "full: 100000)",
+        "full: 20000)",
     )
     parser.add_argument(
         "--rl-algorithm",

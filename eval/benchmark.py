@@ -85,8 +85,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "rl_algorithm": "PPO",
         "cost_rounds": 40,
     },
-    # the paper-scale answer: the paper's protocol, five held-out seeds, a 10 x 16 x 2 search
-    # and 100,000 PPO steps per defense
+    # the paper-scale answer: the paper's protocol, four targets, five held-out seeds of 100
+    # attacked rounds, a 6 x 12 x 2 search and 20,000 PPO steps per defense and target; budgeted
+    # for about 80 minutes on two cores with conclave, trupercept and none
+    # (docs/results/benchmark/full: the measured times)
     "full": {
         "protocol": "paper",
         "runs": None,
@@ -96,10 +98,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "warmup": 60,
         "steps": 3,
         "families": None,  # every registered family (agents/families.py)
-        "iterations": 10,
-        "population": 16,
+        "iterations": 6,
+        "population": 12,
         "episodes": 2,
-        "rl_timesteps": 100_000,
+        "rl_timesteps": 20_000,
         "rl_algorithm": "PPO",
         "cost_rounds": 200,
     },
