@@ -51,7 +51,9 @@ def reports(names, rnd: int, rng: np.random.Generator, k: int = 10) -> dict:
     return out
 
 
-def bench(cavs: int, cises: int, rounds: int, t: int | None = None, loss: float = 0.0) -> dict:
+def bench(
+    cavs: int, cises: int, rounds: int, t: int | str | None = None, loss: float = 0.0
+) -> dict:
     ps = roster(cavs, cises)
     names = [p.name for p in ps]
     proto = ConclaveProtocol(t=t, channel_config=ChannelConfig(loss=loss))
@@ -413,10 +415,10 @@ def main() -> None:
     for c, s in scen:
         n = c + s
         rounds = args.rounds if n <= 12 else max(20, args.rounds // 10)
-        t_default = 0 if n < 4 else None
+        t_default = 0 if n < 4 else None  # the default: the one-step bound (n > 5t)
         rows.append(bench(c, s, rounds, t_default))
-        if n >= 6:
-            rows.append(bench(c, s, rounds, (n - 1) // 5))  # one-step path (n > 5t)
+        if n > 6:
+            rows.append(bench(c, s, rounds, "max"))  # t = floor((n - 1) / 3): phase king
         rows.append(bench(c, s, rounds, t_default, loss=0.1))
 
     def exponent(sel: list[dict]) -> float:
@@ -425,13 +427,13 @@ def main() -> None:
         return round(float(np.polyfit(n, np.log([r["median_ms"] for r in sel]), 1)[0]), 2)
 
     one_step = [r for r in rows if r["loss"] == 0 and r["one_step"]]
-    # default t = floor((n - 1) / 3): one step at 6, phase king every round from 12 on
-    default = [
+    # t = "max" (floor((n - 1) / 3)): one step at 6, phase king every round from 12 on
+    most = [
         r
         for r in rows
         if r["loss"] == 0 and r["participants"] >= 6 and r["t"] == (r["participants"] - 1) // 3
     ]
-    king = [r for r in default if not r["one_step"]]
+    king = [r for r in most if not r["one_step"]]
     agree = [
         views_agree(loss, args.rounds, byz)
         for byz in (False, True)
@@ -442,7 +444,7 @@ def main() -> None:
             {
                 "scenarios": rows,
                 "growth_exponent_one_step": exponent(one_step),
-                "growth_exponent_default_t": exponent(default),
+                "growth_exponent_t_max": exponent(most),
                 "growth_exponent_phase_king": exponent(king),
                 "views_agree": agree,
                 "hostile_contents": hostile_round(),

@@ -11,6 +11,10 @@ count.
 
 Rounds before ``--warmup`` are run but not timed (TruPercept scores nothing in its first 25 s).
 Participants: 6 = 4 CAVs + 2 CISs, 12 = 8 + 4, 24 = 16 + 8, 48 = 16 + 32 (at most 16 CAVs).
+``conclave`` runs the protocol's default fault bound (t the largest with n > 5t: an honest round
+decides in Bosco's one step); ``conclave-tmax`` is CONClave with t = floor((n - 1) / 3), the
+most insiders agreement survives, where every round of a roster above 6 runs t + 1 phase-king
+phases.
 
     PYTHONPATH=. python benchmarks/bench_scale.py [--rounds 20] [--warmup 30] [--quick]
 """
@@ -32,7 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 PARTICIPANTS = {6: (4, 2), 12: (8, 4), 24: (16, 8), 48: (16, 32)}
 VEHICLES = (20, 50, 100)
-DEFENSES = ("conclave", "trupercept")
+DEFENSES = ("conclave", "conclave-tmax", "trupercept")
+#: cases that are a registered defense with options: name -> (defense, factory options)
+VARIANTS = {"conclave-tmax": ("conclave", {"t": "max"})}
 
 
 def _case(n: int, vehicles: int, defenses: tuple[str, ...], rounds: int, warmup: int) -> dict:
@@ -41,13 +47,18 @@ def _case(n: int, vehicles: int, defenses: tuple[str, ...], rounds: int, warmup:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from bench_trust import synthetic_rounds
 
+    from conclave_env.defense import DEFENSES as REGISTERED
     from conclave_env.defense import RoundInput, make_defense
 
     n_cavs, n_cis = PARTICIPANTS[n]
     scene, data, tracks = synthetic_rounds(n_cavs, n_cis, vehicles, warmup + rounds)
     out: dict = {"participants": n, "vehicles": vehicles, "mean_tracks_per_report": float(tracks)}
     for name in defenses:
-        defense = make_defense(name, scene.config)
+        if name in VARIANTS:
+            base, options = VARIANTS[name]
+            defense = make_defense(REGISTERED.lookup(base)(scene.config, **options), scene.config)
+        else:
+            defense = make_defense(name, scene.config)
         defense.reset(scene.participants, np.random.default_rng(1))
         ms = []
         for i, (k, t, reps) in enumerate(data):

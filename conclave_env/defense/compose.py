@@ -197,9 +197,10 @@ Defense._composer = ComposedDefense
 
 
 @register_defense("conclave")
-def conclave(config=None, name: str = "conclave", **options) -> Defense:
+def conclave(config=None, name: str = "conclave", t: int | str | None = None, **options) -> Defense:
     """CONClave: authentication + Bosco + CONClave trust, matched to the scenario's models;
-    ``options`` go to ConclaveTrust (the variants in variants.py)."""
+    ``t`` is the protocol's fault bound (ConclaveProtocol: default "one-step", or "max", or an
+    integer); ``options`` go to ConclaveTrust (the variants in variants.py)."""
     if config is not None:
         options = {
             "localization": {"cav": config.cav_localization, "cis": config.cis_localization},
@@ -207,7 +208,10 @@ def conclave(config=None, name: str = "conclave", **options) -> Defense:
             "min_visibility": config.min_visibility,
             **options,
         }
-    return ComposedDefense("conclave", "bosco", ConclaveTrust(**options), name=name)
+    protocol = None if t is None else ConclaveProtocol(t=t)
+    return ComposedDefense(
+        "conclave", "bosco", ConclaveTrust(**options), name=name, protocol=protocol
+    )
 
 
 @register_defense("trupercept")

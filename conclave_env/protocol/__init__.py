@@ -6,7 +6,7 @@ faults may do), and from the wire format ``encode``/``decode`` and ``ProtocolErr
 messages themselves and the rest of the codec are in ``conclave_env.protocol.wire``.
 """
 
-from conclave_env.protocol.bosco import BoscoConfig, bosco_step, default_t
+from conclave_env.protocol.bosco import T_POLICIES, BoscoConfig, bosco_step, default_t, max_t
 from conclave_env.protocol.channel import Channel, ChannelConfig
 from conclave_env.protocol.checks import REASONS
 from conclave_env.protocol.credentials import Credential, Minter, Stakeholder, enroll
@@ -18,6 +18,7 @@ from conclave_env.protocol.wire import ProtocolError, decode, encode
 
 __all__ = [
     "REASONS",
+    "T_POLICIES",
     "BoscoConfig",
     "Channel",
     "ChannelConfig",
@@ -34,5 +35,6 @@ __all__ = [
     "default_t",
     "encode",
     "enroll",
+    "max_t",
     "phase_king",
 ]

@@ -12,12 +12,31 @@ import numpy as np
 
 from conclave_env.errors import ConfigError
 
+#: how the fault bound t follows from the roster's n when none is given explicitly
+T_POLICIES = ("one-step", "max")
 
-def default_t(n: int) -> int:
-    """Largest t with n > 3t, the bound agreement (phase king) is safe for: floor((n - 1) / 3).
 
-    Bosco's one-step path is used only where n > 5t also holds (``weakly_one_step``)."""
+def max_t(n: int) -> int:
+    """Largest t with n > 3t, the bound agreement (phase king) is safe for: floor((n - 1) / 3)."""
     return max(0, (n - 1) // 3)
+
+
+def one_step_t(n: int) -> int:
+    """Largest t with n > 5t, the bound Bosco decides in one step for (weakly one-step), so an
+    honest round is single-shot; at least 1 wherever n > 3t allows it (n = 4, 5: t = 1 without
+    the one-step path, since with t = 0 one Byzantine non-king could take every honest slot)."""
+    return max(min(1, max_t(n)), (n - 1) // 5)
+
+
+def default_t(n: int, policy: str = "one-step") -> int:
+    """The fault bound of a roster of ``n`` under ``policy``: "one-step" (the default: the
+    paper's single-shot consensus, ``one_step_t``) or "max" (the most insiders agreement
+    survives, ``max_t``, at the price of t + 1 phase-king phases in every round for n > 6)."""
+    if policy == "one-step":
+        return one_step_t(n)
+    if policy == "max":
+        return max_t(n)
+    raise ConfigError("t", f"must be an integer or one of {T_POLICIES}, got {policy!r}")
 
 
 MIN_ROSTER = 4  # the smallest roster that tolerates one Byzantine participant (n > 3t, t = 1)
@@ -34,8 +53,8 @@ class BoscoConfig:
     def make(n: int, t: int | None = None) -> BoscoConfig:
         if not isinstance(n, int) or n < 1:
             raise ConfigError("n", f"need at least one participant, got {n!r}")
-        if t is None:
-            t = default_t(n)
+        if t is None or isinstance(t, str):
+            t = default_t(n, "one-step" if t is None else t)
         if not isinstance(t, int) or isinstance(t, bool) or t < 0:
             raise ConfigError("t", f"must be a non-negative integer, got {t!r}")
         if n <= 3 * t:

@@ -12,7 +12,7 @@ from cryptography.hazmat.primitives.asymmetric.x25519 import X25519PrivateKey
 from conclave_env.errors import ConfigError
 from conclave_env.participants import ParticipantInfo
 from conclave_env.protocol.agreement import agreement
-from conclave_env.protocol.bosco import MIN_ROSTER, BoscoConfig, default_t
+from conclave_env.protocol.bosco import MIN_ROSTER, T_POLICIES, BoscoConfig, max_t
 from conclave_env.protocol.channel import Channel, ChannelConfig
 from conclave_env.protocol.checks import SensingChecker
 from conclave_env.protocol.credentials import GOV, MNF, Minter, Stakeholder, enroll, issue_epoch
@@ -44,9 +44,12 @@ PHASES = (sensing, echo, decide, vote, ba_directive, agreement)
 class ConclaveProtocol:
     """CONClave's protocol layer: three-party authentication and single-shot consensus.
 
-    ``t`` is the fault bound (default floor((n - 1) / 3) for the roster's n; a roster of fewer
-    than 4 is refused unless t=0 is explicit); Bosco's one-step path runs only where n > 5t.
-    Tokens live
+    ``t`` is the fault bound: an integer, or a policy for the roster's n: "one-step" (the
+    default, also ``None``: the largest t with n > 5t, so that an honest round decides in
+    Bosco's one step, the paper's single-shot consensus; t = 1 at n = 4, 5) or "max"
+    (floor((n - 1) / 3), the most insiders agreement survives, every round of a roster above 6
+    then running t + 1 phase-king phases). A roster of fewer than 4 is refused unless t=0 is
+    explicit. Tokens live
     ``token_lifetime_s`` seconds per round-signature epoch and are renewed at 0.9 of it.
     """
 
@@ -55,14 +58,19 @@ class ConclaveProtocol:
 
     def __init__(
         self,
-        t: int | None = None,
+        t: int | str | None = None,
         token_lifetime_s: float = 30.0,
         channel_config: ChannelConfig | None = None,
         limits: ReportLimits | None = None,
         revocation: str = "epoch",
     ) -> None:
-        if t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
-            raise ConfigError("t", f"must be a non-negative integer or None, got {t!r}")
+        if isinstance(t, str):
+            if t not in T_POLICIES:
+                raise ConfigError("t", f"must be an integer or one of {T_POLICIES}, got {t!r}")
+        elif t is not None and (not isinstance(t, int) or isinstance(t, bool) or t < 0):
+            raise ConfigError(
+                "t", f"must be a non-negative integer, {' or '.join(T_POLICIES)}, got {t!r}"
+            )
         if not (
             isinstance(token_lifetime_s, int | float)
             and math.isfinite(token_lifetime_s)
@@ -114,7 +122,7 @@ class ConclaveProtocol:
                 f"{len(names)} participants: a roster holds at most {MAX_ENTRIES} (one wire "
                 "list entry each)",
             )
-        if self.t is None and len(names) < MIN_ROSTER:
+        if not isinstance(self.t, int) and len(names) < MIN_ROSTER:
             raise ConfigError(
                 "participants",
                 f"{len(names)} participants tolerate no Byzantine one (need at least "
@@ -264,7 +272,7 @@ class ConclaveProtocol:
         # fewer present than the roster: the round tolerates what its n allows (n > 3t),
         # and says so (``outcome.t`` < ``outcome.roster_t``), never raises mid-episode
         n = max(1, len(names))
-        cfg = BoscoConfig.make(n, min(self.roster_t, default_t(n)))
+        cfg = BoscoConfig.make(n, min(self.roster_t, max_t(n)))
         self.decoder.clear()  # frames are round-specific: keep no parses alive across rounds
         # The round allocates many short-lived, acyclic objects (freed by reference counting):
         # automatic cyclic collections in the middle of it would only re-traverse what is alive

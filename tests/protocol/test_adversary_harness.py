@@ -8,7 +8,7 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conclave_env.protocol import ChannelConfig
+from conclave_env.protocol import T_POLICIES, ChannelConfig, default_t
 from tests.protocol.adversary import STRATEGIES, Insider, within_bound_channel
 from tests.protocol.conftest import Scenario, make_reports
 
@@ -30,9 +30,10 @@ def _status_says_so(out) -> None:
 
 @st.composite
 def _setting(draw, within: bool):
-    cavs = draw(st.sampled_from([4, 5]))  # n = 6 (t = 1) or 7 (t = 2)
+    cavs = draw(st.sampled_from([4, 5]))  # n = 6 (t = 1) or 7 (t = 1 by default, 2 with "max")
     names = [f"cav_{i}" for i in range(cavs)] + ["cis_0", "cis_1"]
-    t = (len(names) - 1) // 3
+    policy = draw(st.sampled_from(T_POLICIES))
+    t = default_t(len(names), policy)
     count = draw(st.integers(1, t) if within else st.integers(t + 1, t + 2))
     # half the time the insiders are kings (the king order is public: index = phase)
     pool = names[: t + 1] if draw(st.booleans()) and count <= t + 1 else names
@@ -60,14 +61,14 @@ def _setting(draw, within: bool):
             cc = ChannelConfig(loss=max(loss, 0.1), attempts=1)
         else:
             cc = within_bound_channel(loss, slow, 0.04, delays)
-    return cavs, insiders, strategies, cc
+    return cavs, policy, insiders, strategies, cc
 
 
 @settings(max_examples=25, deadline=None)
 @given(_setting(within=True), st.integers(0, 2**31))
 def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
-    cavs, insiders, strategies, cc = setting
-    sc = Scenario(cavs, 2, seed=seed % 1000, k=2, channel_config=cc)
+    cavs, policy, insiders, strategies, cc = setting
+    sc = Scenario(cavs, 2, seed=seed % 1000, k=2, channel_config=cc, t=policy)
     assert cc.within_bound(tuple(sc.names) + ("rsu_0",)) or any(a in insiders for a, _ in cc.links)
     honest = [q for q in sc.names if q not in insiders]
     for r, reps, out in _play(sc, insiders, strategies, seed):
@@ -94,8 +95,8 @@ def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
 @settings(max_examples=8, deadline=None)
 @given(_setting(within=False), st.integers(0, 2**31))
 def test_beyond_the_model_nothing_raises_and_no_honest_rejection(setting, seed):
-    cavs, insiders, strategies, cc = setting
-    sc = Scenario(cavs, 2, seed=seed % 1000, k=2, channel_config=cc)
+    cavs, policy, insiders, strategies, cc = setting
+    sc = Scenario(cavs, 2, seed=seed % 1000, k=2, channel_config=cc, t=policy)
     for r, _, out in _play(sc, insiders, strategies, seed):
         assert set(out.rejected) <= set(insiders), (r, out.rejected, out.evidence)
         _status_says_so(out)

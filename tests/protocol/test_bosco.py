@@ -18,16 +18,53 @@ def test_thresholds_and_config():
     assert (c.quorum, c.decide_threshold, c.adopt_threshold) == (5, 5, 3)
     assert c.weakly_one_step and not c.strongly_one_step
     assert BoscoConfig.make(8, 1).strongly_one_step
-    assert default_t(6) == 1 and default_t(5) == 1 and default_t(4) == 1 and default_t(10) == 3
+    assert [default_t(n) for n in (3, 4, 5, 6, 10, 11, 12, 24, 48)] == [0, 1, 1, 1, 1, 2, 2, 4, 9]
+    assert [default_t(n, "max") for n in (3, 4, 6, 7, 10, 48)] == [0, 1, 1, 2, 3, 15]
+    with pytest.raises(ConfigError) as exc:
+        default_t(6, "most")
+    assert exc.value.field == "t"
     for n, t in ((3, 1), (6, 2), (9, 3)):
         with pytest.raises(ConfigError) as exc:
             BoscoConfig.make(n, t)
         assert exc.value.field == "t"
-    with pytest.raises(ConfigError):
-        ConclaveProtocol(t=-1)
+    for bad in (-1, "most", 1.0, True):
+        with pytest.raises(ConfigError) as exc:
+            ConclaveProtocol(t=bad)
+        assert exc.value.field == "t"
     with pytest.raises(ConfigError) as exc:
         ConclaveProtocol(t=2).reset(roster(4, 2), np.random.default_rng(0))  # n = 6 <= 3t
     assert exc.value.field == "t"
+
+
+@given(st.integers(1, 300))
+def test_the_default_t_is_single_shot_wherever_a_fault_bound_allows_it(n):
+    """The one-step policy: safe (n > 3t), one-step (n > 5t) from n = 6 on, never a smaller t
+    than needed, and never above the "max" policy's."""
+    t, most = default_t(n), default_t(n, "max")
+    assert n > 3 * t and t <= most
+    if n >= 6:
+        assert n > 5 * t and n <= 5 * (t + 1) and BoscoConfig.make(n).weakly_one_step
+    else:
+        assert t == most and BoscoConfig.make(n, "max") == BoscoConfig.make(n)
+
+
+def test_a_large_roster_decides_in_one_step_by_default_and_runs_phase_king_with_t_max():
+    """n = 12: the default t = 2 (n > 5t) decides every honest slot in one step; t = "max"
+    (3) sends every slot to phase king, with the same agreed reports."""
+    from tests.protocol.conftest import make_reports
+
+    runs = {}
+    for t in (None, "max"):
+        proto = ConclaveProtocol(t=t)
+        proto.reset(roster(8, 4), np.random.default_rng(0))
+        names = [p.name for p in roster(8, 4)]
+        runs[t] = proto.run_round(0, 0.0, make_reports(names, 0, np.random.default_rng(1)))
+    one, most = runs[None], runs["max"]
+    assert (one.t, one.roster_t, one.weakly_one_step, one.one_step) == (2, 2, True, True)
+    assert not one.ba_senders
+    assert (most.t, most.weakly_one_step, most.one_step) == (3, False, False)
+    assert len(most.ba_senders) == 12
+    assert one.status == most.status == "agreed" and set(one.agreed) == set(most.agreed)
 
 
 @st.composite

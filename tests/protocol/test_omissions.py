@@ -68,7 +68,7 @@ def test_an_undecided_vote_where_the_echoes_decide_is_rejected():
 
 def test_an_undecided_vote_without_a_one_step_path_is_not_blamed():
     """n = 12 with t = 3 (n <= 5t): nobody decides in one step, so "undecided" is due."""
-    sc = Scenario(cavs=8, cises=4, k=2)
+    sc = Scenario(cavs=8, cises=4, k=2, t="max")
     out = sc.step(0, (Insider("I", ("cav_3",), 0.0, 0.0, strategies=("undecided",)),))
     assert not out.rejected, out.evidence
 

@@ -60,7 +60,7 @@ def test_last_phase_king_cannot_empty_the_agreement_at_n6(delay):
 
 
 def test_last_phase_kings_cannot_empty_the_agreement_at_n7():
-    sc = Scenario(5, 2, k=2, channel_config=one_slow_link(0.03, "cav_3", "cav_4"))
+    sc = Scenario(5, 2, k=2, channel_config=one_slow_link(0.03, "cav_3", "cav_4"), t="max")
     kings = sc.names[1:3]  # t = 2: kings of phases 1 and 2
     honest, outs = play(sc, kings, 6)
     assert_holds(sc, honest, outs, kings)

@@ -36,7 +36,7 @@ def test_phase_king_round_keeps_a_fraction_of_its_wire_bytes(scenario):
     BA frames that differ per receiver only in name and tag. Whatever the protocol and the
     round's outcome keep (last transcript, caches, outcome) must hold far less than that: the
     test fails if whole frames are retained again (a list or tuple copy of the transcript)."""
-    sc = scenario(cavs=8, cises=4)
+    sc = scenario(cavs=8, cises=4, t="max")  # t = 3: phase king every round
     for r in range(3):
         out = sc.step(r)
     assert out.ba_senders  # phase king ran
@@ -103,7 +103,7 @@ def test_wire_log_reads_as_the_frames_put_on_the_air(scenario, monkeypatch):
     ``_record_what_is_sent``), link groups included; each link frame decodes to a message from
     its sender to its receiver that re-encodes (wire.encode, the reference encoder) to it."""
     sent = _record_what_is_sent(monkeypatch)
-    sc = scenario(cavs=8, cises=4)
+    sc = scenario(cavs=8, cises=4, t="max")  # t = 3: phase king every round
     sc.step(0)
     log = sc.step(1).transcript
     want, groups = sent(log)
