@@ -29,10 +29,11 @@ def _status_says_so(out) -> None:
 
 
 @st.composite
-def _setting(draw, within: bool):
-    cavs = draw(st.sampled_from([4, 5]))  # n = 6 (t = 1) or 7 (t = 1 by default, 2 with "max")
+def _setting(draw, within: bool, cavs=(4, 5), policies=T_POLICIES):
+    # n = 6 (t = 1) or 7 (t = 1 by default, 2 with "max"), with the two CISs
+    cavs = draw(st.sampled_from(cavs))
     names = [f"cav_{i}" for i in range(cavs)] + ["cis_0", "cis_1"]
-    policy = draw(st.sampled_from(T_POLICIES))
+    policy = draw(st.sampled_from(policies))
     t = default_t(len(names), policy)
     count = draw(st.integers(1, t) if within else st.integers(t + 1, t + 2))
     # half the time the insiders are kings (the king order is public: index = phase)
@@ -67,6 +68,18 @@ def _setting(draw, within: bool):
 @settings(max_examples=25, deadline=None)
 @given(_setting(within=True), st.integers(0, 2**31))
 def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
+    _within_the_model(setting, seed)
+
+
+@settings(max_examples=20, deadline=None)
+@given(_setting(within=True, cavs=(9, 10), policies=("one-step",)), st.integers(0, 2**31))
+def test_within_the_default_bound_at_n11_and_n12_two_insiders_change_nothing(setting, seed):
+    """n = 11, 12 under the default one-step bound (t = 2): up to two insiders, kings or not,
+    with every strategy; agreement, validity and no honest blame as at n = 6."""
+    _within_the_model(setting, seed)
+
+
+def _within_the_model(setting, seed):
     cavs, policy, insiders, strategies, cc = setting
     sc = Scenario(cavs, 2, seed=seed % 1000, k=2, channel_config=cc, t=policy)
     assert cc.within_bound(tuple(sc.names) + ("rsu_0",)) or any(a in insiders for a, _ in cc.links)
