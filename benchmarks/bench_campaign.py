@@ -13,7 +13,11 @@ comparison of its ``results.csv`` with ``--compare`` (for the whole paper protoc
 
     python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N] [--keep DIR]
 
-``--keep DIR`` keeps the campaign's folder (results, summary, report, plots) in DIR.
+``--keep DIR`` keeps the campaign's folder (results, summary, report, plots) in DIR;
+``--kernels reference`` runs it with the numpy reference (``CONCLAVE_KERNELS``). ``--diff A B``
+runs nothing: it compares two kept folders cell by cell, the verdict columns (detection, time
+to detection, the mechanism that caught it, false alarms, targets) exactly and every float
+within 1e-9 relative, and lists what differs by defense, fault and column.
 
 """
 
@@ -39,6 +43,62 @@ from bench_env import raw_highway  # noqa: E402
 from eval.store import load_rows  # noqa: E402
 
 IGNORED = {"wall_s"}  # the only column that differs between identical runs
+#: columns compared exactly by ``diff``; every other column but ``IGNORED`` holds floats
+VERDICTS = {
+    "test_id", "defense", "fault", "fault_class", "severity", "run", "seed", "start_s",
+    "targets", "detected", "ttd_s", "detected_by", "honest", "false_alarms",
+}  # fmt: skip
+RTOL = 1e-9
+
+
+def diff(a: Path, b: Path) -> dict:
+    """Cell by cell: verdict cells that differ, and float cells beyond ``RTOL`` relative (with
+    the worst relative difference), per (defense, fault, column)."""
+
+    def rows(path: Path) -> dict:
+        folder = path.parent if path.suffix == ".csv" else path
+        return {r["test_id"]: r for r in load_rows(folder)}
+
+    ra, rb = rows(a), rows(b)
+    common = sorted(ra.keys() & rb.keys())
+    verdicts: dict[str, int] = {}
+    floats: dict[str, dict] = {}
+    for key in common:
+        x, y = ra[key], rb[key]
+        for col in x:
+            if col in IGNORED or str(x[col]) == str(y.get(col)):
+                continue
+            where = f"{x['defense']}/{x['fault']}/{col}"
+            if col in VERDICTS:
+                verdicts[where] = verdicts.get(where, 0) + 1
+                continue
+            xs, ys = (
+                [float(v) for v in str(x[col]).split()],
+                [float(v) for v in str(y[col]).split()],
+            )
+            pairs = [(p, q) for p, q in zip(xs, ys, strict=False) if not (p != p and q != q)]
+            rel = max((abs(p - q) / max(abs(p), abs(q), 1e-300) for p, q in pairs), default=0.0)
+            if len(xs) != len(ys):
+                rel = float("inf")
+            if rel > RTOL:
+                entry = floats.setdefault(where, {"cells": 0, "worst_rel": 0.0})
+                entry["cells"] += 1
+                entry["worst_rel"] = max(entry["worst_rel"], rel)
+    return {
+        "a": str(a),
+        "b": str(b),
+        "rows_compared": len(common),
+        "rows_only_in_a": len(ra.keys() - rb.keys()),
+        "rows_only_in_b": len(rb.keys() - ra.keys()),
+        "verdict_cells_differing": sum(verdicts.values()),
+        "verdicts": verdicts,
+        "float_cells_beyond_rtol": sum(e["cells"] for e in floats.values()),
+        "rtol": RTOL,
+        "floats": {
+            k: {"cells": v["cells"], "worst_rel": float(f"{v['worst_rel']:.3g}")}
+            for k, v in sorted(floats.items())
+        },
+    }
 
 
 def compare(ours: Path, committed: Path) -> dict:
@@ -80,7 +140,12 @@ def main() -> None:
         "--compare", type=Path, default=None, help="results.csv to compare (paper: the committed)"
     )
     p.add_argument("--keep", type=Path, default=None, help="keep the campaign folder here")
+    p.add_argument("--kernels", choices=("compiled", "reference"), default=None)
+    p.add_argument("--diff", nargs=2, type=Path, metavar=("A", "B"), help="compare two folders")
     args = p.parse_args()
+    if args.diff is not None:
+        print(json.dumps(diff(*args.diff), indent=2))
+        return
     if args.keep is not None and args.keep.exists():
         sys.exit(f"--keep: {args.keep} exists; choose a new folder")
     if args.compare is None and args.protocol == "paper" and not (args.runs or args.faults):
@@ -97,7 +162,10 @@ def main() -> None:
             cmd += ["--faults", args.faults]
         load = os.getloadavg()[0]
         t0 = time.perf_counter()
-        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        env = dict(os.environ)
+        if args.kernels is not None:
+            env["CONCLAVE_KERNELS"] = args.kernels
+        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:

@@ -11,10 +11,10 @@ count.
 
 Rounds before ``--warmup`` are run but not timed (TruPercept scores nothing in its first 25 s).
 Participants: 6 = 4 CAVs + 2 CISs, 12 = 8 + 4, 24 = 16 + 8, 48 = 16 + 32 (at most 16 CAVs).
-``conclave`` runs the protocol's default fault bound (t the largest with n > 5t: an honest round
-decides in Bosco's one step); ``conclave-tmax`` is CONClave with t = floor((n - 1) / 3), the
-most insiders agreement survives, where every round of a roster above 6 runs t + 1 phase-king
-phases.
+``conclave`` runs the protocol's default fault bound (t the largest with n > 5t: an honest
+round with the whole roster present decides in Bosco's one step); ``conclave-tmax`` is CONClave
+with t = floor((n - 1) / 3), the most insiders agreement survives, where every round of a
+roster above 6 runs t + 1 phase-king phases.
 
     PYTHONPATH=. python benchmarks/bench_scale.py [--rounds 20] [--warmup 30] [--quick]
 """

@@ -6,7 +6,14 @@ faults may do), and from the wire format ``encode``/``decode`` and ``ProtocolErr
 messages themselves and the rest of the codec are in ``conclave_env.protocol.wire``.
 """
 
-from conclave_env.protocol.bosco import T_POLICIES, BoscoConfig, bosco_step, default_t, max_t
+from conclave_env.protocol.bosco import (
+    T_POLICIES,
+    BoscoConfig,
+    bosco_step,
+    default_t,
+    max_t,
+    one_step_t,
+)
 from conclave_env.protocol.channel import Channel, ChannelConfig
 from conclave_env.protocol.checks import REASONS
 from conclave_env.protocol.credentials import Credential, Minter, Stakeholder, enroll
@@ -36,5 +43,6 @@ __all__ = [
     "encode",
     "enroll",
     "max_t",
+    "one_step_t",
     "phase_king",
 ]

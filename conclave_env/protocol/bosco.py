@@ -28,11 +28,11 @@ def one_step_t(n: int) -> int:
     return max(min(1, max_t(n)), (n - 1) // 5)
 
 
-def default_t(n: int, policy: str = "one-step") -> int:
+def default_t(n: int, policy: str | None = "one-step") -> int:
     """The fault bound of a roster of ``n`` under ``policy``: "one-step" (the default: the
     paper's single-shot consensus, ``one_step_t``) or "max" (the most insiders agreement
     survives, ``max_t``, at the price of t + 1 phase-king phases in every round for n > 6)."""
-    if policy == "one-step":
+    if policy is None or policy == "one-step":
         return one_step_t(n)
     if policy == "max":
         return max_t(n)
@@ -50,13 +50,17 @@ class BoscoConfig:
     t: int
 
     @staticmethod
-    def make(n: int, t: int | None = None) -> BoscoConfig:
+    def make(n: int, t: int | str | None = None) -> BoscoConfig:
+        """The configuration of ``n`` processes with fault bound ``t``: an integer, or a policy
+        of ``T_POLICIES`` (None: "one-step"); ConfigError naming ``t`` unless n > 3t."""
         if not isinstance(n, int) or n < 1:
             raise ConfigError("n", f"need at least one participant, got {n!r}")
         if t is None or isinstance(t, str):
-            t = default_t(n, "one-step" if t is None else t)
+            t = default_t(n, t)
         if not isinstance(t, int) or isinstance(t, bool) or t < 0:
-            raise ConfigError("t", f"must be a non-negative integer, got {t!r}")
+            raise ConfigError(
+                "t", f"must be a non-negative integer, {' or '.join(T_POLICIES)}, got {t!r}"
+            )
         if n <= 3 * t:
             raise ConfigError("t", f"Bosco needs n > 3t; n={n}, t={t}")
         return BoscoConfig(n, t)

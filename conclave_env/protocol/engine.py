@@ -45,11 +45,12 @@ class ConclaveProtocol:
     """CONClave's protocol layer: three-party authentication and single-shot consensus.
 
     ``t`` is the fault bound: an integer, or a policy for the roster's n: "one-step" (the
-    default, also ``None``: the largest t with n > 5t, so that an honest round decides in
-    Bosco's one step, the paper's single-shot consensus; t = 1 at n = 4, 5) or "max"
-    (floor((n - 1) / 3), the most insiders agreement survives, every round of a roster above 6
-    then running t + 1 phase-king phases). A roster of fewer than 4 is refused unless t=0 is
-    explicit. Tokens live
+    default, also ``None``: the largest t with n > 5t, so that from n = 6 on an honest round
+    with the whole roster present decides in Bosco's one step, the paper's single-shot
+    consensus; t = 1 without the one-step path at n = 4, 5) or "max" (floor((n - 1) / 3), the
+    most insiders agreement survives, every round of a roster above 6 then running t + 1
+    phase-king phases). A round with fewer present than 5t + 1 has no one-step path either.
+    A roster of fewer than 4 is refused unless t=0 is explicit. Tokens live
     ``token_lifetime_s`` seconds per round-signature epoch and are renewed at 0.9 of it.
     """
 

@@ -34,7 +34,7 @@ def _setting(draw, within: bool, cavs=(4, 5), policies=T_POLICIES):
     cavs = draw(st.sampled_from(cavs))
     names = [f"cav_{i}" for i in range(cavs)] + ["cis_0", "cis_1"]
     policy = draw(st.sampled_from(policies))
-    t = default_t(len(names), policy)
+    t = default_t(len(names), policy)  # None: the default, "one-step"
     count = draw(st.integers(1, t) if within else st.integers(t + 1, t + 2))
     # half the time the insiders are kings (the king order is public: index = phase)
     pool = names[: t + 1] if draw(st.booleans()) and count <= t + 1 else names
@@ -72,7 +72,7 @@ def test_within_the_model_agreement_validity_and_no_honest_blame(setting, seed):
 
 
 @settings(max_examples=20, deadline=None)
-@given(_setting(within=True, cavs=(9, 10), policies=("one-step",)), st.integers(0, 2**31))
+@given(_setting(within=True, cavs=(9, 10), policies=(None,)), st.integers(0, 2**31))
 def test_within_the_default_bound_at_n11_and_n12_two_insiders_change_nothing(setting, seed):
     """n = 11, 12 under the default one-step bound (t = 2): up to two insiders, kings or not,
     with every strategy; agreement, validity and no honest blame as at n = 6."""

@@ -65,6 +65,21 @@ def test_a_large_roster_decides_in_one_step_by_default_and_runs_phase_king_with_
     assert (most.t, most.weakly_one_step, most.one_step) == (3, False, False)
     assert len(most.ba_senders) == 12
     assert one.status == most.status == "agreed" and set(one.agreed) == set(most.agreed)
+    assert all(one.agreed[s].equals(most.agreed[s]) for s in one.agreed)
+
+
+def test_the_conclave_defense_takes_the_protocols_fault_bound():
+    """The registered ``conclave`` factory's ``t``: "max" gives a 12-participant roster t = 3
+    (the default 2); an unknown policy is a ConfigError naming ``t``."""
+    from conclave_env.defense import DEFENSES
+
+    for t, want in ((None, 2), ("max", 3), (1, 1)):
+        defense = DEFENSES.lookup("conclave")(None, t=t)
+        defense.reset(roster(8, 4), np.random.default_rng(0))
+        assert defense.protocol.roster_t == want
+    with pytest.raises(ConfigError) as exc:
+        DEFENSES.lookup("conclave")(None, t="bogus")
+    assert exc.value.field == "t"
 
 
 @st.composite
@@ -159,13 +174,13 @@ def test_small_rosters_refused_at_reset_and_small_rounds_never_raise():
     proto = ConclaveProtocol(t=1)
     proto.reset(roster(4, 2), np.random.default_rng(0))
     reps = make_reports(["cav_0", "cav_1", "cis_0"], 0, np.random.default_rng(1))
-    out = proto.run_round(0, 0.0, reps)  # 3 present with t = 1 used to raise ConfigError
+    out = proto.run_round(0, 0.0, reps)  # 3 present with t = 1: the round lowers t, no error
     assert (out.t, out.roster_t, out.status) == (0, 1, "agreed")
     assert set(out.agreed) == set(reps)
 
 
 def test_default_t_at_five_tolerates_one_and_skips_the_one_step_path():
-    """With t = 0 at n = 5 (the old default) one Byzantine non-king took every honest slot."""
+    """t = 1 at n = 5 (with t = 0 one Byzantine non-king could take every honest slot)."""
     proto = ConclaveProtocol()
     proto.reset(roster(3, 2), np.random.default_rng(0))
     from tests.protocol.conftest import make_reports

@@ -150,7 +150,7 @@ def test_shortcuts_for_unmodified_frames_match_reference_checks(faults, kw):
     [
         {},
         {"channel_config": ChannelConfig(loss=0.1, jitter_s=0.03)},
-        {"cavs": 8, "cises": 4},  # t = 3: phase king every round, four phases
+        {"cavs": 8, "cises": 4, "t": "max"},  # t = 3: phase king every round, four phases
     ],
 )
 def test_phase_king_shortcuts_for_unhooked_senders_match_reference_checks(faults, kw):

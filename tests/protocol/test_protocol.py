@@ -84,7 +84,7 @@ def test_transmit_faults_reject_target_only(fid, reason, kw):
 
 def test_several_targets_and_faults():
     faults = (TRANSMIT_FAULTS["E12"]("E12", ("cav_0", "cis_1"), 0.5, 2.0),)
-    sc = Scenario(k=2, cavs=6, cises=2)
+    sc = Scenario(k=2, cavs=6, cises=2, t="max")  # n = 8, t = 2: two droppers within the bound
     for r in range(6):
         out = sc.step(r, faults)
         if r == 2:
