@@ -208,7 +208,9 @@ def test_cli_targets_reach_the_spec(monkeypatch, tmp_path):
     assert seen["spec"].targets == ("cis_0",)
 
 
-@pytest.mark.parametrize("folder", ["quick", "quick-warmup60", "adaptivity", "full", "full-ablations"])
+@pytest.mark.parametrize(
+    "folder", ["quick", "quick-warmup60", "adaptivity", "full", "full-ablations"]
+)
 def test_committed_leaderboards_render_from_their_json(folder):
     """Each committed leaderboard.md is what the leaderboard's code renders from its
     leaderboard.json: boards with a ``targets`` list and boards naming one ``target``."""
