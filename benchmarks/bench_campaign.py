@@ -9,7 +9,7 @@ of them, the ``conclave eval`` parent or one of its workers), raw highway-env's 
 and after (bench_env.py's ``raw_highway``) and the campaign's wall time in raw highway-env steps
 (``wall_s * raw steps/s``: what the machine's speed of the moment cancels out of), and the
 comparison of its ``results.csv`` with ``--compare`` (for the whole paper protocol, by default
-``docs/results/paper/results.csv``): rows equal, cells differing, every column but ``wall_s``.
+``docs/results/paper/results.csv``), as ``--diff`` makes it.
 
     python benchmarks/bench_campaign.py [--protocol paper] [--workers 2] [--runs N] [--keep DIR]
 
@@ -101,33 +101,6 @@ def diff(a: Path, b: Path) -> dict:
     }
 
 
-def compare(ours: Path, committed: Path) -> dict:
-    """Rows of ``ours`` equal to ``committed`` (by test id), cells differing; each a campaign
-    folder or its results.csv."""
-
-    def rows(path: Path) -> dict:
-        folder = path.parent if path.suffix == ".csv" else path
-        return {r["test_id"]: r for r in load_rows(folder)}  # the campaign's own reader
-
-    a, b = rows(ours), rows(committed)
-    differing = 0
-    equal = 0
-    for key, row in a.items():
-        other = b.get(key)
-        if other is None:
-            continue
-        diff = sum(1 for c in row if c not in IGNORED and row[c] != other.get(c))
-        differing += diff
-        equal += diff == 0
-    return {
-        "rows": len(a),
-        "rows_committed": len(b),
-        "rows_in_both": len(a.keys() & b.keys()),
-        "rows_equal": equal,
-        "cells_differing": differing,
-    }
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--protocol", default="paper")
@@ -170,7 +143,7 @@ def main() -> None:
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:
             sys.exit(f"conclave eval failed ({done.returncode}):\n{done.stderr[-2000:]}")
-        result = None if args.compare is None else compare(out, args.compare)
+        result = None if args.compare is None else diff(out, args.compare)
         if args.keep is not None:
             shutil.copytree(out, args.keep)
     raw_after = raw_highway(args.raw_steps)
@@ -188,7 +161,7 @@ def main() -> None:
                 "raw_steps_per_s_from_mean_ms": 1000 / raw_ms,
                 "wall_in_raw_steps": round(wall * 1000 / raw_ms),
                 "results": result,
-                "targets": {"wall_s": "<= 240", "rows_equal": "all"},
+                "targets": {"wall_s": "<= 240", "verdict_cells_differing": 0},
             },
             indent=2,
         )
