@@ -4,11 +4,14 @@ frame, and channels within (or beyond) the protocol's timing model.
 ``STRATEGIES`` maps a strategy's name to a rewrite of one of the insider's own link frames
 (echo, vote or BA: ``rewrite(msg, ctx) -> msg``; None keeps it, ``DROP`` sends nothing). A new
 strategy is one more entry. ``Insider`` applies its strategies in order and re-MACs the result
-with its own link key, as a participant running its own code could.
+with its own link key, as a participant running its own code could. ``Equivocator`` gives
+honest participants different inputs (two signed reports a round, echoes and BA values to
+match), and ``worst_case_links`` times its split to land before the honest evidence.
 """
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -155,3 +158,68 @@ def within_bound_channel(
     for link, delay in (insider_delays or {}).items():
         links[link] = (delay, loss)
     return replace(base, links=links)
+
+
+SENSING = 1  # a sensing frame's type code
+
+
+@dataclass
+class Equivocator(Fault, TransmitHooks):
+    """Each insider signs two reports per round: ``A`` to every receiver outside ``group_b``,
+    ``B`` (the same report, speed + 1 m/s) to those in it. Its echoes and BA frames then name,
+    for every insider's slot, the digest that receiver's group got ("consistent"), the other
+    group's ("cross"), or one drawn per frame among A, B and none ("random"); honest slots are
+    echoed as received."""
+
+    stage = Stage.TRANSMIT
+    group_b: frozenset = frozenset()
+    mode: str = "consistent"
+    seed: int = 0
+    digests: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        self.rng = np.random.default_rng(self.seed)
+
+    def _value(self, slot: str, receiver: str, rnd: int):
+        a, b = self.digests.get((rnd, slot), (None, None))
+        if self.mode == "random":
+            return (a, b, None)[int(self.rng.integers(3))]
+        in_b = receiver in self.group_b
+        return b if in_b == (self.mode == "consistent") else a
+
+    def tamper_outgoing(self, sender, receiver, packet, history):
+        msg = decode(packet)
+        if packet[3] == SENSING:
+            other = history.reseal(
+                replace(msg, report=replace(msg.report, speed=msg.report.speed + 1.0))
+            )
+            self.digests[history.round, sender] = (
+                hashlib.sha256(packet[:-64]).digest(),
+                hashlib.sha256(other[:-64]).digest(),
+            )
+            return other if receiver in self.group_b else packet
+        if isinstance(msg, EchoMessage | BaMessage):
+            mine = set(self.target)
+            entries = tuple(
+                (s, self._value(s, receiver, history.round) if s in mine else v)
+                for s, v in msg.entries
+            )
+            return history.relink(replace(msg, entries=entries))
+        return packet
+
+
+def worst_case_links(names, insiders, group_a, group_b) -> ChannelConfig:
+    """Insiders' frames arrive at once; honest frames from group A to group B at 45 ms, within
+    the bound: the insiders' split reaches everyone before the honest evidence against it."""
+    links = {}
+    for a in names:
+        for b in [*names, "rsu_0"]:
+            if a == b:
+                continue
+            if a in insiders:
+                links[a, b] = (0.0, 0.0)
+            elif a in group_a and b in group_b:
+                links[a, b] = (0.045, 0.0)
+    cc = ChannelConfig(links=links)
+    assert cc.within_bound((*names, "rsu_0"))
+    return cc
